@@ -1,0 +1,100 @@
+"""Coverage metrics and x-y skill traces.
+
+`unique_cells` is jittable (jnp); `skill_traces` and `plot_traces` are numpy/matplotlib
+helpers for after an evaluation.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+
+def unique_cells(xy, cell: float = 1.0, valid=None):
+    """Number of distinct `cell` x `cell` squares (floor(xy / cell)) visited.
+
+    The LSD/METRA state-coverage metric. xy: [..., 2] (all skills, all steps); valid: optional
+    bool mask of shape xy.shape[:-1] (e.g. steps before the episode ended). Jittable.
+    """
+    ij = jnp.floor(jnp.asarray(xy) / cell).astype(jnp.int32).reshape(-1, 2)
+    v = jnp.ones(ij.shape[0], bool) if valid is None else jnp.asarray(valid, bool).reshape(-1)
+    order = jnp.lexsort((ij[:, 1], ij[:, 0], ~v))  # valid rows first, then by cell
+    ij, v = ij[order], v[order]
+    new = jnp.concatenate([jnp.ones(1, bool), jnp.any(ij[1:] != ij[:-1], axis=-1)])
+    return jnp.sum(new & v)
+
+
+def grid_cells(xy, valid=None):
+    """EDL's maze coverage: distinct unit grid cells visited, in the maze frame (cells [i, i+1))."""
+    return unique_cells(xy, 1.0, valid)
+
+
+def in_lower_room(xy, wall_y: float = 4.5):
+    """Start room of the bottleneck maze (`maze_square_bottleneck`): y < 4.5."""
+    return jnp.asarray(xy)[..., 1] < wall_y
+
+
+def frac_outside_start_room(final_xy, room_fn=in_lower_room):
+    """Fraction of skills whose final position [n, 2] lies outside the start room."""
+    return jnp.mean(~jnp.asarray(room_fn(final_xy), bool))
+
+
+def skill_traces(pos, skill, num_skills=None, start=None, done=None):
+    """Per-skill x-y traces for plotting.
+
+    pos: [T, n, 2] positions s_1..s_T of n rollouts (time-major, e.g. `StepOut.pos` stacked by
+    a scan); skill: [n] int skill of each rollout; start: optional [n, 2] s_0, prepended;
+    done: optional [T, n] bool, steps after a rollout's first done become NaN (matplotlib
+    leaves gaps). Returns a list, index = skill, of float arrays [k, T(+1), 2].
+    """
+    pos = np.asarray(pos, np.float64).copy()
+    skill = np.asarray(skill).reshape(-1)
+    if done is not None:
+        d = np.asarray(done, bool)
+        after = np.cumsum(d, axis=0) - d > 0  # strictly after the first done
+        pos[after] = np.nan
+    if start is not None:
+        pos = np.concatenate([np.asarray(start, np.float64)[None], pos], 0)
+    pos = pos.transpose(1, 0, 2)  # [n, T, 2]
+    k = int(num_skills if num_skills is not None else skill.max() + 1)
+    return [pos[skill == z] for z in range(k)]
+
+
+def _draw_layout(ax, layout):
+    walls = getattr(layout, "walls", None)
+    segs = getattr(layout, "segments", layout if walls is None else None)
+    if walls is not None:  # grid world: boolean [H, W], wall cells as unit squares
+        w = np.asarray(walls)
+        ax.imshow(w, origin="lower", cmap="Greys", vmin=0, vmax=1.3, interpolation="nearest",
+                  extent=(-0.5, w.shape[1] - 0.5, -0.5, w.shape[0] - 0.5))
+    else:  # point maze: [S, 2, 2] segments
+        for (x0, y0), (x1, y1) in np.asarray(segs):
+            ax.plot([x0, x1], [y0, y1], color="k", lw=2)
+
+
+def plot_traces(traces, layout=None, path=None, ax=None, title=None):
+    """Plot skill traces (from `skill_traces`), one colour per skill, over the maze walls.
+
+    layout: an env with `.segments` (point maze) or `.walls` (grid world), or the array
+    itself. Saves to `path` if given; returns the figure.
+    """
+    import matplotlib.pyplot as plt
+
+    fig, ax = (plt.subplots(figsize=(5, 5)) if ax is None else (ax.figure, ax))
+    if layout is not None:
+        _draw_layout(ax, layout)
+    cmap = plt.get_cmap("tab10" if len(traces) <= 10 else "tab20" if len(traces) <= 20
+                        else "viridis", max(len(traces), 1))
+    for z, tr in enumerate(traces):
+        for i, t in enumerate(np.asarray(tr)):
+            ax.plot(t[:, 0], t[:, 1], color=cmap(z), alpha=0.6, lw=1.2,
+                    label=f"skill {z}" if i == 0 and len(traces) <= 10 else None)
+            end = t[~np.isnan(t[:, 0])][-1:]  # final valid position
+            ax.plot(end[:, 0], end[:, 1], "o", color=cmap(z), ms=3)
+    ax.set_aspect("equal")
+    if title:
+        ax.set_title(title)
+    if 0 < len(traces) <= 10:
+        ax.legend(fontsize=6, loc="upper right")
+    if path is not None:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    return fig

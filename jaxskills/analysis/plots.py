@@ -1,0 +1,107 @@
+"""Matplotlib (Agg) plots of training metrics, per-skill numbers and x-y traces -> PNG files."""
+from __future__ import annotations
+
+import numbers
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _numeric(v):
+    return isinstance(v, numbers.Number) or (np.ndim(v) == 0 and np.issubdtype(
+        np.asarray(v).dtype, np.number))
+
+
+def plot_training_curves(metrics_rows, keys=None, path="curves.png", x_key="env_steps") -> str:
+    """One panel per metric key against `x_key` (row index if absent).
+
+    `metrics_rows`: list of dicts, one per logging interval. `keys`: None = every scalar
+    numeric key but `x_key`; rows lacking a key are skipped for that panel.
+    """
+    if keys is None:
+        keys = [k for k in dict.fromkeys(k for r in metrics_rows for k in r)
+                if k != x_key and any(_numeric(r.get(k)) for r in metrics_rows if k in r)]
+    keys = list(keys)
+    if not keys:
+        raise ValueError("no metric keys to plot")
+    n_cols = min(3, len(keys))
+    n_rows = -(-len(keys) // n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4 * n_cols, 2.8 * n_rows), squeeze=False)
+    for ax, k in zip(axes.flat, keys):
+        pts = [(r.get(x_key, i), float(r[k])) for i, r in enumerate(metrics_rows)
+               if k in r and _numeric(r[k])]
+        if pts:
+            x, y = zip(*pts)
+            ax.plot(x, y, marker="." if len(pts) < 30 else None)
+        ax.set_title(k, fontsize=9)
+        ax.set_xlabel(x_key if any(x_key in r for r in metrics_rows) else "log step", fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(keys):]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return str(path)
+
+
+def plot_per_skill_bars(values, ylabel, path, labels=None, title=None) -> str:
+    """Bar per skill. `values`: [K] or [K, E] (E episodes -> mean with std error bars)."""
+    v = np.asarray(values, np.float64)
+    mean = v.mean(-1) if v.ndim == 2 else v
+    err = v.std(-1) if v.ndim == 2 else None
+    k = np.arange(len(mean))
+    fig, ax = plt.subplots(figsize=(max(4, 0.25 * len(k) + 2), 3))
+    ax.bar(k, mean, yerr=err, color="tab:blue", capsize=2)
+    ax.set_xticks(k, labels if labels is not None else [str(i) for i in k],
+                  fontsize=7 if len(k) > 20 else 9)
+    ax.set_xlabel("skill")
+    ax.set_ylabel(ylabel)
+    ax.axhline(0, color="k", lw=0.5)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return str(path)
+
+
+def plot_xy_traces(traces, path, segments=None, layout=None, extent=None, labels=None,
+                   title=None, xlabel="x", ylabel="y") -> str:
+    """x-y traces, one colour per skill, start o / end x markers.
+
+    `traces`: one [T, 2] array or a sequence of them. Optional walls: `segments` [S, 2, 2];
+    `layout` 2-D occupancy array (nonzero = wall, row 0 at the top) over `extent`.
+    """
+    if np.ndim(traces[0]) == 1:  # a single [T, 2] trace
+        traces = [traces]
+    fig, ax = plt.subplots(figsize=(5, 5))
+    if layout is not None:
+        lay = np.asarray(layout)
+        ext = extent or (0, lay.shape[1], 0, lay.shape[0])
+        ax.imshow(lay != 0, cmap="Greys", extent=ext, origin="upper", alpha=0.6,
+                  interpolation="nearest")
+    if segments is not None:
+        for (x0, y0), (x1, y1) in np.asarray(segments, np.float64):
+            ax.plot([x0, x1], [y0, y1], color="k", lw=2)
+    cmap = plt.get_cmap("tab20" if len(traces) > 10 else "tab10")
+    for i, tr in enumerate(traces):
+        tr = np.asarray(tr, np.float64)
+        c = cmap(i % cmap.N)
+        ax.plot(tr[:, 0], tr[:, 1], color=c, lw=1, label=labels[i] if labels else None)
+        ax.plot(*tr[0], "o", color=c, ms=4)
+        ax.plot(*tr[-1], "x", color=c, ms=6)
+    if labels:
+        ax.legend(fontsize=6, ncol=2)
+    if layout is not None or segments is not None:  # maps: keep distances true
+        ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return str(path)

@@ -1,0 +1,64 @@
+"""Adapter for Brax environments: the only module that imports brax."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxskills.envs.base import Env, EnvState, make_state
+
+BRAX_ENVS = ("halfcheetah", "hopper", "ant", "walker2d", "humanoid", "inverted_pendulum")
+BACKENDS = ("mjx", "generalized", "positional", "spring")
+
+
+class BraxEnv(Env):
+    """A Brax env seen through the jaxskills `Env` interface.
+
+    Brax's own auto-reset/episode wrappers are *not* used (brax.envs.get_environment returns
+    the raw env), so `step` returns the true next observation and Brax's `done` is the MDP
+    termination only (e.g. Hopper/Ant unhealthy); time limits are added by `VecEnv`.
+    """
+
+    has_position = True
+    has_renderer = True
+
+    def __init__(self, name: str, backend: str):
+        from brax import envs as brax_envs
+
+        self.name = name
+        self.backend = backend
+        # Brax only terminates on 'unhealthy' states; keep its defaults (as gym-v1).
+        self._env = brax_envs.get_environment(name, backend=backend)
+        self.observation_size = int(self._env.observation_size)
+        self.action_size = int(self._env.action_size)
+        self.default_episode_length = 1000
+
+    @property
+    def sys(self):
+        return self._env.sys
+
+    def _wrap(self, s) -> EnvState:
+        ps = s.pipeline_state
+        pos = ps.x.pos[0, :2]  # torso (first body) x-y
+        x_vel = s.metrics.get("x_velocity", jnp.zeros(()))
+        return make_state(ps, s.obs, s.reward, s.done > 0.5, pos, x_vel)
+
+    def reset(self, key: jax.Array) -> EnvState:
+        s = self._env.reset(key)
+        return self._wrap(s)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        from brax.envs.base import State as BraxState
+
+        # Rebuild a minimal brax State around the pipeline state; brax envs recompute
+        # obs/reward/metrics from it. Metrics keys must match what the env's step writes.
+        ps = state.inner
+        zero = jnp.zeros(())
+        bs = BraxState(ps, state.obs, zero, zero, self._metrics_template(), {})
+        s = self._env.step(bs, action)
+        return self._wrap(s)
+
+    def _metrics_template(self):
+        if not hasattr(self, "_mkeys"):
+            s = jax.eval_shape(self._env.reset, jax.random.PRNGKey(0))
+            self._mkeys = tuple(s.metrics.keys())
+        return {k: jnp.zeros(()) for k in self._mkeys}

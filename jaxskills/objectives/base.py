@@ -1,0 +1,106 @@
+"""The interface between the one trainer and an option-discovery objective.
+
+An objective is a static description (sizes, networks, optimiser) plus a PyTree state
+(parameters, optimiser state, curriculum counters) that the trainer carries through `lax.scan`.
+The trainer never branches on the algorithm: it asks the objective
+
+- `prior_logits(state, s0)`: log p(Ω|s0) (uniform for DIAYN/VALOR, learned p^C for VIC);
+- `option_ends(state, opt, next_obs)`: the option's own termination (never / every k / learned);
+- `init_memory`, `update_memory`: per-env memory carried with the option (VALOR's trajectory);
+- `reward(state, batch)`: r_I recomputed at sample time from raw transitions;
+- `bootstrap_mask(batch)`: where the intra-option critic may bootstrap;
+- `update(state, batch, key)`: one gradient step of the discriminator / decoder / prior.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class OptionState:
+    """Per-env option bookkeeping, carried in the training state next to the env state."""
+
+    z: jax.Array  # [n] int32 current option Ω
+    s0: jax.Array  # [n, obs] observation where the option started
+    t: jax.Array  # [n] int32 steps taken in the current option
+    memory: Any  # objective-defined PyTree (e.g. VALOR's sampled trajectory); () if unused
+
+
+@struct.dataclass
+class Transition:
+    """One raw env step, as stored in the replay buffer (reward is recomputed at sample time)."""
+
+    obs: jax.Array  # s_t
+    action: jax.Array
+    next_obs: jax.Array  # the true s_{t+1}, never the post-reset observation
+    z: jax.Array  # Ω followed at s_t
+    s0: jax.Array  # where Ω started
+    t: jax.Array  # steps in Ω including this one
+    reward_env: jax.Array  # the env's own reward (finetuning, evaluation)
+    terminated: jax.Array  # MDP termination: no bootstrap
+    truncated: jax.Array  # time limit: bootstrap
+    option_end: jax.Array  # Ω ended by its own rule at s_{t+1} (VIC), not by the env
+    memory: Any  # memory after this step
+
+
+class Objective:
+    """Defaults implement a fixed uniform prior and options that last the whole episode."""
+
+    num_options: int
+    obs_size: int
+
+    # --- state --------------------------------------------------------------------------
+    def init(self, key) -> Any:
+        raise NotImplementedError
+
+    # --- options ------------------------------------------------------------------------
+    def prior_logits(self, state, s0: jax.Array) -> jax.Array:
+        """log p(Ω|s0), shape s0.shape[:-1] + (K,). Default: uniform."""
+        return jnp.full(s0.shape[:-1] + (self.num_options,), -jnp.log(self.num_options))
+
+    def sample_option(self, state, key, s0: jax.Array) -> jax.Array:
+        return jax.random.categorical(key, self.prior_logits(state, s0)).astype(jnp.int32)
+
+    def option_ends(self, state, opt: OptionState, next_obs: jax.Array) -> jax.Array:
+        """The option's own termination after `opt.t` steps (already counting this one)."""
+        return jnp.zeros(opt.z.shape, bool)
+
+    def init_memory(self, s0: jax.Array):
+        return ()
+
+    def update_memory(self, memory, next_obs: jax.Array, t: jax.Array):
+        return memory
+
+    def policy_input(self, obs: jax.Array, z: jax.Array, t: jax.Array) -> jax.Array:
+        """What the intra-option policy and critics see: obs ⊕ one-hot(Ω)."""
+        return jnp.concatenate([obs, jax.nn.one_hot(z, self.num_options, dtype=obs.dtype)], -1)
+
+    @property
+    def policy_input_size(self) -> int:
+        return self.obs_size + self.num_options
+
+    # --- learning -----------------------------------------------------------------------
+    def reward(self, state, batch: Transition) -> jax.Array:
+        raise NotImplementedError
+
+    def bootstrap_mask(self, batch: Transition) -> jax.Array:
+        """1 where the critic bootstraps from s_{t+1}: not at termination or option end."""
+        return 1.0 - (batch.terminated | batch.option_end).astype(jnp.float32)
+
+    def update(self, state, batch: Transition, key) -> tuple[Any, dict]:
+        raise NotImplementedError
+
+    # --- evaluation ---------------------------------------------------------------------
+    def eval_accuracy(self, state, obs: jax.Array, z: jax.Array, valid: jax.Array) -> jax.Array:
+        """Per-option accuracy of the discriminator on the states of evaluation rollouts.
+
+        obs [K, T, obs], z [K], valid [K, T] -> [K]."""
+        raise NotImplementedError
+
+    def curriculum_step(self, state, metrics: dict):
+        """Host-free hook called once per logging interval inside the compiled chunk."""
+        return state

@@ -1,0 +1,43 @@
+"""Ring buffer of PyTrees in device memory: O(rows) insert at a ring index, uniform sampling.
+
+No whole-buffer `jnp.roll` on insert (brax's and QDax's queues do that once full).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class ReplayState:
+    data: object  # PyTree of arrays [capacity, ...]
+    pos: jax.Array  # [] int32 next row to write
+    size: jax.Array  # [] int32 rows written so far (<= capacity)
+
+    @property
+    def capacity(self) -> int:
+        return jax.tree.leaves(self.data)[0].shape[0]
+
+
+def init(example_row, capacity: int) -> ReplayState:
+    """Zeroed buffer whose rows look like `example_row` (a PyTree of unbatched arrays)."""
+    data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example_row)
+    return ReplayState(data, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+
+
+def insert(buf: ReplayState, rows) -> ReplayState:
+    """Write a batch of rows (leading dim n <= capacity) at the ring index."""
+    n = jax.tree.leaves(rows)[0].shape[0]
+    cap = buf.capacity
+    if n > cap:
+        raise ValueError(f"insert of {n} rows into a buffer of {cap}")
+    idx = (buf.pos + jnp.arange(n)) % cap
+    data = jax.tree.map(lambda d, r: d.at[idx].set(r.astype(d.dtype)), buf.data, rows)
+    return ReplayState(data, (buf.pos + n) % cap, jnp.minimum(buf.size + n, cap))
+
+
+def sample(buf: ReplayState, key: jax.Array, batch_size: int):
+    """Uniform sample of `batch_size` written rows (with replacement)."""
+    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
+    return jax.tree.map(lambda d: d[idx], buf.data)

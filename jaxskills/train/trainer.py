@@ -1,0 +1,220 @@
+"""The one fused trainer shared by every objective.
+
+One training iteration (all inside `lax.scan`, one compiled call per logging interval):
+
+    policy(obs ⊕ Ω) → vmapped env.step → option bookkeeping (end? new Ω from the prior)
+    → Transition (true s_{t+1}) → ring-buffer insert
+    → U × [sample → r_I = objective.reward → SAC update → objective.update]
+"""
+from __future__ import annotations
+
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxskills.envs import make_env
+from jaxskills.envs.wrappers import VecState
+from jaxskills.objectives.base import OptionState, Transition
+from jaxskills.objectives.registry import make_objective
+from jaxskills.rl import replay
+from jaxskills.rl.sac import SAC, Batch, SACConfig, SACState
+from jaxskills.train.config import Config, validate
+
+
+@struct.dataclass
+class TrainState:
+    sac: SACState
+    obj: Any
+    env: VecState
+    opt: OptionState
+    buffer: replay.ReplayState
+    key: jax.Array
+    iteration: jax.Array  # [] int32 training iterations done (env steps = iteration * num_envs)
+
+
+class Trainer:
+    """Static description of a run (env, learner, objective); state lives in `TrainState`."""
+
+    def __init__(self, cfg: Config):
+        validate(cfg)
+        self.cfg = cfg
+        self.venv = make_env(cfg.env, cfg.backend, cfg.episode_length, cfg.num_envs)
+        self.obs_size = self.venv.observation_size
+        self.act_size = self.venv.action_size
+        self.objective = make_objective(cfg, self.obs_size)
+        sc = SACConfig(tuple(cfg.hidden), cfg.lr, cfg.gamma, cfg.tau, cfg.alpha, cfg.auto_alpha)
+        self.sac = SAC(sc, self.objective.policy_input_size, self.act_size)
+        u = cfg.updates_per_iter
+        self.updates_per_iter = int(round(u)) if u >= 1 else 1
+        self.update_every = 1 if u >= 1 else int(round(1 / u))
+        self.iters_per_chunk = max(1, cfg.log_every // cfg.num_envs)
+        total_iters = -(-cfg.total_steps // cfg.num_envs)
+        self.num_chunks = -(-total_iters // self.iters_per_chunk)
+        self.chunk = jax.jit(self._chunk, donate_argnums=0)
+        self.iterate = jax.jit(self._iteration, donate_argnums=0)  # unfused (benchmarks)
+
+    @property
+    def steps_per_chunk(self) -> int:
+        return self.iters_per_chunk * self.cfg.num_envs
+
+    # --- state --------------------------------------------------------------------------
+    def init(self, seed: int | None = None) -> TrainState:
+        seed = self.cfg.seed if seed is None else seed
+        return jax.jit(self._init)(jax.random.PRNGKey(seed))
+
+    def _init(self, key) -> TrainState:
+        k_env, k_sac, k_obj, k_z, key = jax.random.split(key, 5)
+        env = self.venv.reset(k_env)
+        obj = self.objective.init(k_obj)
+        s0 = env.env.obs
+        z = self.objective.sample_option(obj, k_z, s0)
+        n = self.cfg.num_envs
+        opt = OptionState(z, s0, jnp.zeros(n, jnp.int32), jax.vmap(self.objective.init_memory)(s0))
+        row = jax.tree.map(lambda x: x[0], self._transition_example(env, opt))
+        buf = replay.init(row, self.cfg.buffer_size)
+        return TrainState(self.sac.init(k_sac), obj, env, opt, buf, key, jnp.zeros((), jnp.int32))
+
+    def _transition_example(self, env, opt):
+        n = self.cfg.num_envs
+        f = jnp.zeros(n, bool)
+        return Transition(env.env.obs, jnp.zeros((n, self.act_size)), env.env.obs, opt.z, opt.s0,
+                          opt.t, jnp.zeros(n), f, f, f, opt.memory)
+
+    # --- acting in the env ---------------------------------------------------------------
+    def _env_step(self, ts: TrainState, key, explore=True):
+        """One vmapped env step with option bookkeeping; returns (new env, new opt, Transition)."""
+        obj, o = self.objective, ts.opt
+        k_act, k_env, k_z, k_rand = jax.random.split(key, 4)
+        obs = ts.env.env.obs
+        x = obj.policy_input(obs, o.z, o.t)
+        a = self.sac.act(ts.sac.policy, x, k_act, deterministic=not explore)
+        if explore and self.cfg.random_steps > 0:
+            rand = jax.random.uniform(k_rand, a.shape, minval=-1.0, maxval=1.0)
+            a = jnp.where(ts.iteration * self.cfg.num_envs < self.cfg.random_steps, rand, a)
+        env, out = self.venv.step(ts.env, a, k_env)
+        t = o.t + 1
+        own_end = obj.option_ends(ts.obj, o.replace(t=t), out.next_obs)
+        mem = jax.vmap(obj.update_memory)(o.memory, out.next_obs, t)
+        tr = Transition(obs, a, out.next_obs, o.z, o.s0, t, out.reward, out.terminated,
+                        out.truncated, own_end, mem)
+        # a new option after every reset, and where the option ended by itself (s0 <- s_f)
+        new = out.done | own_end
+        s0 = jnp.where(out.done[:, None], env.env.obs, out.next_obs)
+        z = obj.sample_option(ts.obj, k_z, s0)
+        sel = lambda m, a, b: jnp.where(m.reshape(m.shape + (1,) * (a.ndim - 1)), a, b)
+        opt = OptionState(
+            jnp.where(new, z, o.z), sel(new, s0, o.s0), jnp.where(new, 0, t),
+            jax.tree.map(partial(sel, new), jax.vmap(obj.init_memory)(s0), mem))
+        return env, opt, tr, out
+
+    # --- learning ---------------------------------------------------------------------------
+    def _update(self, carry, key):
+        """One gradient step of SAC and of the objective on one sampled batch."""
+        sac, obj, buf = carry
+        k_s, k_sac, k_obj = jax.random.split(key, 3)
+        b = replay.sample(buf, k_s, self.cfg.batch_size)
+        o = self.objective
+        r = jax.lax.stop_gradient(o.reward(obj, b))
+        sb = Batch(o.policy_input(b.obs, b.z, b.t - 1), b.action, r, o.bootstrap_mask(b),
+                   o.policy_input(b.next_obs, b.z, b.t))
+        sac, m_sac = self.sac.update(sac, sb, k_sac)
+        obj, m_obj = o.update(obj, b, k_obj)
+        return (sac, obj, buf), {**m_sac, **m_obj, "reward_intrinsic": jnp.mean(r)}
+
+    def _iteration(self, ts: TrainState):
+        key, k_env, k_upd = jax.random.split(ts.key, 3)
+        env, opt, tr, out = self._env_step(ts, k_env)
+        buf = replay.insert(ts.buffer, tr)
+        it = ts.iteration + 1
+        ready = (it * self.cfg.num_envs >= self.cfg.min_replay) & (it % self.update_every == 0)
+
+        def do_updates(c):
+            keys = jax.random.split(k_upd, self.updates_per_iter)
+            c, m = jax.lax.scan(self._update, c, keys)
+            return c, jax.tree.map(jnp.mean, m)
+
+        carry = (ts.sac, ts.obj, buf)
+        m_shape = jax.eval_shape(do_updates, carry)[1]
+        skip = lambda c: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
+        (sac, obj, buf), m = jax.lax.cond(ready, do_updates, skip, carry)
+        done = out.done.astype(jnp.float32)
+        stats = {"updated": ready.astype(jnp.float32), "episodes": jnp.sum(done),
+                 "ep_return_sum": jnp.sum(done * out.ep_return),
+                 "ep_length_sum": jnp.sum(done * out.ep_length),
+                 "option_ends": jnp.sum(tr.option_end | out.done)}
+        ts = TrainState(sac, obj, env, opt, buf, key, it)
+        return ts, (m, stats)
+
+    def _chunk(self, ts: TrainState):
+        """`iters_per_chunk` fused iterations; returns the state and the interval's metrics."""
+        ts, (m, s) = jax.lax.scan(lambda c, _: self._iteration(c), ts, None, self.iters_per_chunk)
+        w = s["updated"]
+        nw = jnp.maximum(jnp.sum(w), 1.0)
+        out = {k: jnp.sum(v * w) / nw for k, v in m.items()}
+        ne = jnp.sum(s["episodes"])
+        out["ep_return"] = jnp.where(ne > 0, jnp.sum(s["ep_return_sum"]) / jnp.maximum(ne, 1), jnp.nan)
+        out["ep_length"] = jnp.where(ne > 0, jnp.sum(s["ep_length_sum"]) / jnp.maximum(ne, 1), jnp.nan)
+        out["mean_option_length"] = (self.iters_per_chunk * self.cfg.num_envs) / jnp.maximum(jnp.sum(s["option_ends"]), 1)
+        out["updates"] = jnp.sum(w) * self.updates_per_iter
+        ts = ts.replace(obj=self.objective.curriculum_step(ts.obj, out))
+        out["finite"] = all_finite((ts.sac, ts.obj)) & jnp.all(
+            jnp.array([jnp.isfinite(v) for k, v in m.items()]))
+        return ts, out
+
+    # --- evaluation -------------------------------------------------------------------------
+    def evaluate(self, ts: TrainState, key=None, episodes: int | None = None):
+        """Deterministic rollout of every option for one episode (vmapped); numbers per option."""
+        episodes = episodes or self.cfg.eval_episodes
+        key = jax.random.PRNGKey(self.cfg.seed + 1) if key is None else key
+        if not hasattr(self, "_eval_fn"):
+            self._eval_fn = jax.jit(self._evaluate, static_argnums=1)
+        return self._eval_fn(ts.sac.policy, episodes, ts.obj, key)
+
+    def rollout_options(self, policy, obj_state, key, z, record_inner=False):
+        """Roll out options `z` [n] with the deterministic policy for one episode, z held fixed.
+
+        Returns obs [n,T,obs], pos [n,T,2], x_vel [n,T], reward [n,T], valid [n,T] (before the
+        first termination), and the env's inner states if `record_inner`."""
+        cfg, obj = self.cfg, self.objective
+        n = z.shape[0]
+        venv = make_env(cfg.env, cfg.backend, cfg.episode_length, n)
+        k_reset, key = jax.random.split(key)
+        vs = venv.reset(k_reset)
+
+        def step(carry, k):
+            vs, alive, t = carry
+            x = obj.policy_input(vs.env.obs, z, t)
+            a = self.sac.act(policy, x, None, deterministic=True)
+            vs2, out = venv.step(vs, a, k)
+            rec = {"obs": out.next_obs, "pos": out.pos, "x_vel": out.x_vel,
+                   "reward": out.reward, "valid": alive}
+            if record_inner:
+                rec["inner"] = jax.tree.map(lambda x: x, vs.env.inner)
+            alive = alive & ~out.terminated
+            return (vs2, alive, t + 1), rec
+
+        keys = jax.random.split(key, cfg.episode_length)
+        _, rec = jax.lax.scan(step, (vs, jnp.ones(n, bool), jnp.zeros(n, jnp.int32)), keys)
+        return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rec)
+
+    def _evaluate(self, policy, episodes, obj_state, key):
+        K = self.objective.num_options
+        z = jnp.tile(jnp.arange(K, dtype=jnp.int32), episodes)
+        r = self.rollout_options(policy, obj_state, key, z)
+        valid = r["valid"]
+        ret = jnp.sum(r["reward"] * valid, 1)
+        acc = self.objective.eval_accuracy(obj_state, r["obs"], z, valid)
+        length = jnp.sum(valid, 1)
+        vel = jnp.sum(r["x_vel"] * valid, 1) / jnp.maximum(length, 1)
+        per = lambda v: v.reshape(episodes, K).mean(0)
+        return {"return": per(ret), "disc_acc": per(acc), "length": per(length.astype(jnp.float32)),
+                "x_velocity": per(vel), "final_pos": r["pos"][:K, -1], "pos": r["pos"][:K]}
+
+
+def all_finite(tree) -> jax.Array:
+    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)
+              if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)]
+    return jnp.all(jnp.array(leaves)) if leaves else jnp.array(True)

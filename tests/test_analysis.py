@@ -1,0 +1,236 @@
+"""Tests of jaxskills.analysis: rendering, skill classification, plots and the HTML report."""
+import os
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from jaxskills.analysis import classify, html, plots, render
+
+CHROMIUM = "/usr/bin/chromium"
+
+
+@pytest.fixture(scope="module")
+def cheetah_sys():
+    from brax.envs import half_cheetah
+    from brax.io import mjcf
+
+    return mjcf.load(os.path.join(os.path.dirname(half_cheetah.__file__),
+                                  "assets", "half_cheetah.xml"))
+
+
+@pytest.fixture(scope="module")
+def cheetah_frames(cheetah_sys):
+    m = cheetah_sys.mj_model
+    q = np.tile(m.qpos0, (4, 1))
+    q[1:, 2:] += np.random.default_rng(0).normal(0, 0.6, (3, m.nq - 2))  # perturb pose
+    return render.render_trajectory(cheetah_sys, q, height=96, width=128)
+
+
+# --- rendering -------------------------------------------------------------------------------
+def test_render_frames_nonblank_and_change(cheetah_frames):
+    f = cheetah_frames
+    assert f.shape == (4, 96, 128, 3) and f.dtype == np.uint8
+    assert all(fr.astype(float).var() > 0 for fr in f)
+    diffs = [np.abs(f[t + 1].astype(int) - f[t]).mean() for t in range(3)]
+    assert min(diffs) > 0.5, diffs
+
+
+def test_tracking_camera_keeps_torso_in_view(cheetah_sys):
+    """The torso moved 20 m along x still shows; a fixed free camera would lose it."""
+    m = cheetah_sys.mj_model
+    q = np.tile(m.qpos0, (2, 1))
+    q[1, 0] = 20.0
+
+    def body_pixels(track):  # the body is brown: reddish, darkish pixels near the centre
+        f = render.render_trajectory(cheetah_sys, q, 64, 64, track=track)
+        c = f[:, 16:48, 16:48].astype(int)
+        return ((c[..., 0] - c[..., 2] > 10) & (c.sum(-1) < 400)).sum((1, 2))
+
+    tracked, fixed = body_pixels(True), body_pixels(False)
+    assert tracked[0] > 20 and tracked[1] > 20, tracked
+    assert fixed[1] < 5, fixed  # control: without tracking the torso leaves the view
+
+
+def test_render_rejects_wrong_qpos(cheetah_sys):
+    with pytest.raises(ValueError):
+        render.render_trajectory(cheetah_sys, np.zeros((2, 3)), 32, 32)
+    with pytest.raises(TypeError):
+        render.mj_model_of(object())
+
+
+def test_gif_and_figures(tmp_path, cheetah_frames):
+    from PIL import Image
+
+    g = render.save_gif(cheetah_frames, tmp_path / "a.gif", fps=10)
+    im = Image.open(g)
+    assert im.n_frames == 4 and im.size == (128, 96)
+    rows = render.skill_rows_figure([cheetah_frames, cheetah_frames[::-1]], tmp_path / "r.png", 3)
+    grid = render.final_pose_grid(cheetah_frames, tmp_path / "g.png", n_cols=3)
+    for p in (rows, grid):
+        assert np.asarray(Image.open(p).convert("L")).std() > 5
+
+
+# --- classification --------------------------------------------------------------------------
+def test_is_static():
+    rng = np.random.default_rng(0)
+    T, D = 100, 17
+    const = np.ones((T, D)) + 1e-4 * rng.normal(size=(T, D))
+    t = np.arange(T)[:, None] * 0.05
+    moving = np.sin(3 * t + np.arange(D))  # oscillating in place: not static
+    drift = np.ones((T, D)) + np.linspace(0, 3, T)[:, None]  # slow drift: not static
+    settles = np.concatenate([rng.normal(size=(T // 2, D)), np.zeros((T // 2, D))])
+    assert classify.is_static(const)
+    assert not classify.is_static(moving)
+    assert not classify.is_static(drift)
+    assert classify.is_static(settles, frac=0.5) and not classify.is_static(settles, frac=0.8)
+    batch = classify.is_static(np.stack([const, moving]))
+    assert batch.tolist() == [True, False]
+
+
+def test_reachable_untrained():
+    rng = np.random.default_rng(1)
+    untrained = rng.normal(size=(500, 6))
+    near = untrained[:3] + 0.01
+    far = np.full((2, 6), 6.0)
+    ok, dist, thr = classify.reachable_untrained(np.concatenate([near, far]), untrained)
+    assert ok.tolist() == [True, True, True, False, False]
+    assert dist.shape == (5,) and dist[3] > thr > dist[0]
+    ok2, _, thr2 = classify.reachable_untrained(far, untrained, threshold=100.0)
+    assert ok2.all() and thr2 == 100.0
+
+
+def test_torso_changes_and_recoverability():
+    T = 5
+    pos = np.zeros((T, 3))
+    pos[:, 0] = np.linspace(0, 2, T)  # moves 2 m forward
+    pos[:, 2] = 0.6
+    rot = np.tile([1.0, 0, 0, 0], (T, 1))
+    a = np.pi / 2  # last step pitched 90 degrees
+    rot[-1] = [np.cos(a / 2), 0, np.sin(a / 2), 0]
+    ch = classify.torso_changes(pos=pos, rot=rot)
+    assert np.isclose(ch["position"], 2.0) and np.isclose(ch["height"], 0.0)
+    assert np.isclose(ch["orientation"], a)
+
+    class X:  # brax-like pipeline states: x.pos [T, nbody, 3], torso = body 0
+        pass
+
+    s = X()
+    s.x = X()
+    s.x.pos = np.stack([pos, pos + 5], 1)
+    s.x.rot = np.stack([rot, rot], 1)
+    assert np.isclose(classify.torso_changes(s)["position"], 2.0)
+
+    changes = {  # 4 settled states x 2 controllers (e.g. a skill and a random policy)
+        "position": [[0.0, 0.1], [2.0, 0.0], [0.0, 0.0], [0.1, 1.0]],
+        "height": [[0.0, 0.0], [0.0, 0.0], [0.3, 0.0], [0.0, 0.0]],
+        "orientation": [[0.0, 0.1], [0.0, 0.0], [0.0, 0.0], [0.0, 0.9]],
+    }
+    got = classify.recoverability(changes).tolist()
+    assert got == ["unrecoverable", "semi-recoverable", "semi-recoverable", "recoverable"]
+    # raising the position threshold makes the mover semi-recoverable
+    got = classify.recoverability(changes, {"position": 5.0}).tolist()
+    assert got == ["unrecoverable", "unrecoverable", "semi-recoverable", "semi-recoverable"]
+
+
+def test_summarize():
+    s = classify.summarize({
+        "static": [True] * 19 + [False],
+        "reachable_untrained": [True] * 11 + [False] * 9,
+        "recoverability": ["unrecoverable"] * 9 + ["semi-recoverable"] * 6 + ["recoverable"] * 5,
+    })
+    assert (s["n_options"], s["static"], s["reachable_untrained"]) == (20, 19, 11)
+    assert (s["unrecoverable"], s["semi-recoverable"], s["recoverable"]) == (9, 6, 5)
+    assert s["text"] == ("19 of 20 options static; 11 reachable untrained; "
+                         "9 unrecoverable, 6 semi-recoverable, 5 recoverable")
+
+
+# --- plots and report ------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def report(tmp_path_factory, cheetah_frames):
+    d = tmp_path_factory.mktemp("run")
+    rows = [{"env_steps": 1000 * i, "disc_loss": 3.9 / (i + 1), "disc_acc": i / 10, "tag": "x"}
+            for i in range(10)]
+    imgs = [
+        plots.plot_training_curves(rows, None, d / "curves.png"),
+        plots.plot_per_skill_bars(np.random.default_rng(0).normal(size=(5, 3)), "return",
+                                  d / "bars.png"),
+        plots.plot_xy_traces([np.cumsum(np.ones((20, 2)), 0), np.zeros((20, 2))], d / "xy.png"),
+        render.draw_2d_states(np.random.default_rng(0).normal(size=(30, 2)), d / "maze.png",
+                              segments=[[[0, 0], [0, 1]]], layout=np.eye(3)),
+        render.save_gif(cheetah_frames, d / "skill.gif"),
+    ]
+    summary = classify.summarize({"static": [True, False], "reachable_untrained": [True, True]})
+    sections = [
+        {"title": "Training", "text": "Curves <of> the run.", "images": imgs[:2]},
+        {"title": "Skills", "images": [("x-y traces", imgs[2]), ("maze", imgs[3]),
+                                       ("skill 0", imgs[4])],
+         "table": [{"skill": 0, "return": 1.5}, {"skill": 1, "return": float("nan")}]},
+        {"title": "Classification", "text": summary["text"], "table": summary},
+    ]
+    html.write_summary(d, {"classes": summary, "x": np.float32(np.nan), "a": np.arange(3)})
+    return html.write_report(d, sections), imgs
+
+
+def test_plot_training_curves_selects_keys(tmp_path):
+    with pytest.raises(ValueError):
+        plots.plot_training_curves([{"env_steps": 1, "tag": "a"}], None, tmp_path / "c.png")
+
+
+def test_report_embeds_every_image(report):
+    path, imgs = report
+    page = open(path, encoding="utf-8").read()
+    uris = re.findall(r'<img src="(data:image/[a-z+]+;base64,[^"]+)"', page)
+    assert len(uris) == len(imgs) == page.count("<img")
+    for p in imgs:
+        assert html.data_uri(p) in page
+    assert "Curves &lt;of&gt; the run." in page and "<th>return</th>" in page
+    import json
+
+    s = json.load(open(os.path.join(os.path.dirname(path), "summary.json")))
+    assert s["x"] is None and s["a"] == [0, 1, 2] and s["classes"]["static"] == 1
+
+
+def _chromium(url, tmp_path, *extra):
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=3000"]
+    r = subprocess.run([CHROMIUM, *flags, *extra, url], capture_output=True, text=True,
+                       timeout=60, cwd=tmp_path)
+    return r.stdout
+
+
+_PROBE = ("<script>window.addEventListener('load',()=>{const a=[...document.images];"
+          "document.body.setAttribute('data-loaded',a.filter(i=>i.complete&&i.naturalWidth>0)"
+          ".length+'/'+a.length)});</script></body>")
+
+
+def _loaded(page_path, tmp_path):
+    probe = tmp_path / "probe.html"
+    probe.write_text(open(page_path, encoding="utf-8").read().replace("</body>", _PROBE))
+    m = re.search(r'data-loaded="(\d+)/(\d+)"', _chromium(probe.as_uri(), tmp_path, "--dump-dom"))
+    assert m, "chromium did not run the probe"
+    return int(m.group(1)), int(m.group(2))
+
+
+@pytest.mark.skipif(not os.path.exists(CHROMIUM),
+                    reason="needs /usr/bin/chromium (apt-get install -y chromium)")
+def test_report_loads_in_headless_chromium(report, tmp_path):
+    path, imgs = report
+    assert _loaded(path, tmp_path) == (len(imgs), len(imgs))
+    # the probe can fail: a page with one broken image reports it
+    bad = tmp_path / "bad.html"
+    bad.write_text(open(path, encoding="utf-8").read().replace(
+        "data:image/png;base64,", "data:image/png;base64,AAAA", 1))
+    assert _loaded(bad, tmp_path) == (len(imgs) - 1, len(imgs))
+    shot = tmp_path / "shot.png"
+    _chromium(f"file://{os.path.abspath(path)}", tmp_path, f"--screenshot={shot}",
+              "--window-size=1200,1600")
+    from PIL import Image
+
+    assert shot.exists() and np.asarray(Image.open(shot).convert("L")).std() > 5
+    keep = os.environ.get("JAXSKILLS_TEST_ARTIFACTS")
+    if keep:
+        shutil.copy(shot, keep)
