@@ -1,17 +1,55 @@
 """Command line shared by every experiment: each Config field is a flag, defaults from the preset.
 
     python -m experiments.diayn_halfcheetah --preset paper --num-envs 1 --run-dir runs/x
+    python -m experiments.diayn_halfcheetah --resume runs/x          # continue it
+    python -m experiments.common --env point_maze ...                # any env
+
+Exit codes: 0 finished (or stopped by a test hook), 2 bad flags / run dir refused, 3 non-finite
+values or no usable checkpoint, 128+signal (130 SIGINT, 143 SIGTERM) stopped by a signal after
+writing a checkpoint.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import os
+import re
+import shlex
 import sys
 import time
 import typing
 
 from jaxskills.train.config import PRESETS, Config, make_config
+
+# flags that may be given with --resume (everything else comes from the run's config.json)
+RESUME_FLAGS = ("total_steps", "eval_episodes", "quiet", "checkpoint_every", "keep_checkpoints",
+                "checkpoint_buffer", "resume")
+
+_HELP = {"algo": "skill-discovery objective", "env": "environment", "seed": "PRNG seed",
+         "num_envs": "parallel environments", "num_skills": "number of skills (options)",
+         "batch_size": "SAC / discriminator minibatch", "buffer_size": "replay buffer rows",
+         "hidden": "policy / Q layer widths, e.g. 256,256", "disc_hidden": "discriminator layer widths",
+         "lr": "SAC learning rate", "gamma": "discount", "tau": "target network update rate",
+         "alpha": "SAC entropy temperature (initial value with --auto-alpha)",
+         "auto_alpha": "tune alpha to a target entropy", "disc_lr": "discriminator learning rate",
+         "preset": "hyper-parameter preset (sets the other defaults)"}
+
+
+def _field_help():
+    """Help per Config field: the table above, else the field's comment in config.py."""
+    out = dict(_HELP)
+    for line in inspect.getsource(Config).splitlines():
+        m = re.match(r"\s+(\w+):[^#]*#\s*(.+)$", line)
+        if m and m.group(1) not in out:
+            out[m.group(1)] = m.group(2).replace("%", "%%")
+    return out
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    def _get_help_string(self, action):
+        h = action.help or ""
+        return h if "default:" in h else super()._get_help_string(action)
 
 
 def _tuple(s: str):
@@ -26,38 +64,64 @@ def _flag(name):
 
 
 def build_parser(defaults: Config, description: str, fixed=()) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--run-dir", default=None, help="where results go (default: runs/<algo>_<env>_<time>)")
-    p.add_argument("--resume", metavar="RUN_DIR", default=None, help="continue the run in RUN_DIR from its newest good checkpoint")
+    p = argparse.ArgumentParser(description=description, formatter_class=_Formatter, allow_abbrev=False,
+                                epilog="exit codes: 0 done, 2 bad flags or run dir refused, 3 non-finite "
+                                       "values or no usable checkpoint, 130/143 stopped by SIGINT/SIGTERM "
+                                       "(checkpoint written; continue with --resume). See docs/RUNS.md.")
+    p.add_argument("--run-dir", default=None, help="where results go (default: runs/<algo>_<env>_<preset>_s<seed>_<time>)")
+    p.add_argument("--resume", metavar="RUN_DIR", default=None,
+                   help="continue the run in RUN_DIR from its newest good checkpoint, with its config.json "
+                        f"(only {', '.join(_flag(f) for f in RESUME_FLAGS[:-1])} may be given too)")
     p.add_argument("--overwrite", action="store_true", help="delete an existing --run-dir and start again")
     p.add_argument("--quiet", action="store_true", help="no progress line (logs, CI)")
-    p.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints (default: every logging interval)")
+    p.add_argument("--checkpoint-every", type=int, default=None,
+                   help="env steps between checkpoints, rounded up to whole logging intervals; 0: only at "
+                        "the end (default: None = every --log-every)")
     p.add_argument("--keep-checkpoints", type=int, default=3, help="how many recent checkpoints to keep")
     p.add_argument("--checkpoint-buffer", action=argparse.BooleanOptionalAction, default=True,
                    help="include the replay buffer in checkpoints (without it, resume is not exact)")
     hints = typing.get_type_hints(Config)
+    helps = _field_help()
     for f in dataclasses.fields(Config):
         if f.name in fixed:
             continue
         d = getattr(defaults, f.name)
         t = hints[f.name]
-        kw = {"default": d, "dest": f.name}
+        kw = {"default": d, "dest": f.name, "help": helps.get(f.name, f.name.replace("_", " "))}
         if f.name == "preset":
-            kw.update(choices=list(PRESETS), help="hyper-parameter preset (sets the other defaults)")
+            kw.update(choices=list(PRESETS))
         elif t is bool:
             kw.update(action=argparse.BooleanOptionalAction)
         elif "Tuple" in str(t) or "tuple" in str(t):
-            kw.update(type=_tuple, help="layer widths, e.g. 256,256")
+            kw.update(type=_tuple, metavar="W,W")
+            kw["default"] = ",".join(map(str, d))  # shown as 256,256; parsed by type
         else:
             kw.update(type=t if t in (int, float, str) else str)
         p.add_argument(_flag(f.name), **kw)
     return p
 
 
+def _given(parser, argv):
+    """dests of the flags present on the command line."""
+    out = set()
+    for a in argv:
+        if a.startswith("--"):
+            act = parser._option_string_actions.get(a.split("=")[0])
+            if act is not None:
+                out.add(act.dest)
+    return out
+
+
+def _resume_command(run_dir):
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    mod = spec.name if spec and spec.name else "experiments.common"
+    return f"python -m {mod} --resume {shlex.quote(run_dir)}"
+
+
 def main(argv=None, *, env: str | None = None, algo: str = "diayn", description: str = "", **fixed_overrides):
     """Parse flags (preset and env first, so that --help shows the real defaults) and train."""
     argv = sys.argv[1:] if argv is None else argv
-    pre = argparse.ArgumentParser(add_help=False)
+    pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     pre.add_argument("--preset", default="demo")
     pre.add_argument("--env", default=env or "halfcheetah")
     pre.add_argument("--algo", default=algo)
@@ -70,18 +134,31 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         return 2
     parser = build_parser(defaults, description or f"Train {algo} on {env or 'an env'}", fixed)
     args = parser.parse_args(argv)
-    from jaxskills.train.loop import load_config, train
+    from jaxskills.train.loop import ConfigError, Interrupted, RunError, load_config, train
 
     vals = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if f.name not in fixed}
+    vals = {k: (_tuple(v) if isinstance(v, str) and isinstance(getattr(defaults, k), tuple) else v)
+            for k, v in vals.items()}
     if env is not None:
         vals["env"] = env
     run_dir = args.resume or args.run_dir
     try:
         if args.resume:
+            errs = [f"{_flag(k)}: cannot be changed on --resume (the run's config is "
+                    f"{os.path.join(args.resume, 'config.json')}); start a new run instead"
+                    for k in sorted(_given(parser, argv) - set(RESUME_FLAGS)) if k != "run_dir"]
+            if args.run_dir and os.path.abspath(args.run_dir) != os.path.abspath(args.resume):
+                errs.append("--run-dir: give either --run-dir or --resume RUN_DIR, not both")
+            if errs:
+                raise ConfigError("\n".join(errs))
+            if not os.path.exists(os.path.join(args.resume, "config.json")):
+                raise ConfigError(f"--resume {args.resume}: no config.json there (not a run dir)")
             cfg = load_config(args.resume)
-            given = {a.split("=")[0] for a in argv if a.startswith("--")}
-            for name in ("total_steps", "log_every", "eval_episodes"):
-                if _flag(name) in given:
+            if env is not None and cfg.env != env:
+                raise ConfigError(f"--resume {args.resume}: that run trains {cfg.env}, not {env}; "
+                                 f"use python -m experiments.common --resume {args.resume}")
+            for name in ("total_steps", "eval_episodes"):
+                if name in _given(parser, argv):
                     cfg = dataclasses.replace(cfg, **{name: vals[name]})
         else:
             cfg = Config(**vals)
@@ -92,11 +169,21 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         train(cfg, run_dir, resume=bool(args.resume), overwrite=args.overwrite, quiet=args.quiet,
               checkpoint_every=ce, keep_checkpoints=args.keep_checkpoints,
               checkpoint_buffer=args.checkpoint_buffer)
-    except (ValueError, FileExistsError, FileNotFoundError) as e:
+    except ConfigError as e:
         for line in str(e).splitlines():
             print(f"error: {line}", file=sys.stderr)
         return 2
-    except RuntimeError as e:  # NonFiniteError and unusable checkpoints
+    except RunError as e:  # non-finite values, no usable checkpoint
         print(f"error: {e}", file=sys.stderr)
         return 3
+    except Interrupted as e:
+        print(f"interrupted: {e}\nresume with: {_resume_command(e.run_dir)}", file=sys.stderr)
+        return 128 + e.signum
+    except KeyboardInterrupt:
+        print("interrupted before training started (no checkpoint); start again", file=sys.stderr)
+        return 130
     return 0
+
+
+if __name__ == "__main__":  # any env: python -m experiments.common --env point_maze ...
+    sys.exit(main())

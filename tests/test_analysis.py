@@ -234,3 +234,46 @@ def test_report_loads_in_headless_chromium(report, tmp_path):
     keep = os.environ.get("JAXSKILLS_TEST_ARTIFACTS")
     if keep:
         shutil.copy(shot, keep)
+
+
+def test_random_rollout_helpers():
+    """On a toy env whose torso moves by the action: random actions move it, zero gain not."""
+    import jax
+    import jax.numpy as jnp
+    from flax import struct
+
+    from jaxskills.envs.base import Env, make_state
+
+    @struct.dataclass
+    class X:
+        pos: jax.Array
+        rot: jax.Array
+
+    @struct.dataclass
+    class Inner:
+        x: X
+
+    class Toy(Env):
+        observation_size, action_size = 3, 3
+
+        def __init__(self, gain):
+            self.gain = gain
+
+        def reset(self, key):
+            p = jnp.zeros((1, 3))
+            return make_state(Inner(X(p, jnp.array([[1.0, 0, 0, 0]]))), p[0])
+
+        def step(self, s, a):
+            p = s.inner.x.pos + self.gain * a
+            return make_state(Inner(X(p, s.inner.x.rot)), p[0])
+
+    key = jax.random.PRNGKey(0)
+    for gain, moves in ((1.0, True), (0.0, False)):
+        env = Toy(gain)
+        states = classify.random_policy_rollout(env, env.reset(key), key, n=4, steps=10)
+        assert states.x.pos.shape == (11, 4, 1, 3)
+        ch = classify.torso_changes(states)
+        assert ch["position"].shape == (4,)
+        assert (ch["position"] > 0.5).all() == moves and (ch["orientation"] < 1e-6).all()
+        obs = classify.untrained_states(env, key, n=3, k=5)
+        assert obs.shape == (15, 3) and (obs.std() > 0.1) == moves

@@ -189,19 +189,20 @@ def test_maze_throws_at_wall_ends_and_corners():
 
 def test_maze_wall_stops_move_just_before_it():
     env = PointMaze("square_bottleneck")
+    step = jax.jit(env.step)
     s = env.reset(jax.random.PRNGKey(0)).replace(inner=jnp.array([5.0, 4.0]))
-    s = env.step(s, jnp.array([0.0, 1.0]))
+    s = step(s, jnp.array([0.0, 1.0]))
     assert 4.49 < float(s.pos[1]) < 4.5 and float(s.pos[0]) == 5.0
-    s2 = env.step(s, jnp.array([0.0, 1.0]))  # pressing on: stays put
+    s2 = step(s, jnp.array([0.0, 1.0]))  # pressing on: stays put
     np.testing.assert_allclose(np.asarray(s2.pos), np.asarray(s.pos), atol=1e-6)
-    s3 = env.step(s2, jnp.array([-1.0, 0.0]))  # sliding along the wall is free
+    s3 = step(s2, jnp.array([-1.0, 0.0]))  # sliding along the wall is free
     assert abs(float(s3.pos[0]) - 4.05) < 1e-5
-    s4 = env.step(s, jnp.array([0.0, -1.0]))  # moving away is free
+    s4 = step(s, jnp.array([0.0, -1.0]))  # moving away is free
     assert abs(float(s4.pos[1]) - (float(s.pos[1]) - 0.95)) < 1e-5
     s0 = env.reset(jax.random.PRNGKey(0))
     for a, want in [([0.6, 0.8], [0.57, 0.76]), ([1, 1], [0.95 / 2**0.5] * 2),  # norm clip
                     ([-3, 0], [-0.95, 0])]:  # action clip
-        got = np.asarray(env.step(s0, jnp.array(a, jnp.float32)).pos) - [5, 2]
+        got = np.asarray(step(s0, jnp.array(a, jnp.float32)).pos) - [5, 2]
         np.testing.assert_allclose(got, want, atol=1e-5)
 
 
@@ -297,7 +298,8 @@ def test_skill_traces_and_plot(tmp_path):
     np.testing.assert_array_equal(tr[0][0, 1:], pos[:, 0])
     assert np.isfinite(tr[0][1, :3]).all() and np.isnan(tr[0][1, 3:]).all()  # after done
     maze = PointMaze("square_bottleneck")
-    for layout, name in [(maze, "maze.png"), (GridWorld("four_rooms"), "grid.png"), (None, "x.png")]:
+    grid = GridWorld("four_rooms")
+    for layout, name in [(maze, "maze.png"), (grid, "grid.png"), (None, "x.png")]:
         coverage.plot_traces(tr, layout=layout, path=tmp_path / name)
         assert (tmp_path / name).stat().st_size > 1000
 

@@ -146,3 +146,44 @@ def summarize(classes) -> dict:
     out["n_options"] = int(n or 0)
     out["text"] = "; ".join(parts)
     return out
+
+
+# --- measurements with physics (JAX; any jaxskills Env) ------------------------------------
+def random_policy_rollout(env, start, key, n: int, steps: int):
+    """`n` uniform-random-action rollouts of `steps` steps from the unbatched EnvState `start`.
+
+    Returns the time-major inner states [steps + 1, n, ...] (start included), e.g. brax
+    pipeline states for `torso_changes(states)`. Ignores termination (physics goes on).
+    """
+    import jax
+
+    def one(k):
+        def step(s, k):
+            a = jax.random.uniform(k, (env.action_size,), minval=-1.0, maxval=1.0)
+            s = env.step(s, a)
+            return s, s.inner
+
+        _, inner = jax.lax.scan(step, start, jax.random.split(k, steps))
+        return inner
+
+    inner = jax.jit(jax.vmap(one, out_axes=1))(jax.random.split(key, n))
+    first = jax.tree.map(lambda x: jax.numpy.broadcast_to(x, (1, n) + x.shape), start.inner)
+    return jax.tree.map(lambda a, b: jax.numpy.concatenate([a, b]), first, inner)
+
+
+def untrained_states(env, key, n: int, k: int) -> np.ndarray:
+    """Observations [n * k, D] of `n` episodes' first `k` steps under uniform random actions
+    (the "no training whatsoever" reference of `reachable_untrained`)."""
+    import jax
+
+    def one(kk):
+        k0, k1 = jax.random.split(kk)
+
+        def step(s, kk):
+            s = env.step(s, jax.random.uniform(kk, (env.action_size,), minval=-1.0, maxval=1.0))
+            return s, s.obs
+
+        return jax.lax.scan(step, env.reset(k0), jax.random.split(k1, k))[1]
+
+    obs = jax.jit(jax.vmap(one))(jax.random.split(key, n))
+    return np.asarray(obs).reshape(n * k, -1)

@@ -130,7 +130,8 @@ def skill_rows_figure(frames_per_skill, path, n_cols: int = 8, labels=None) -> s
     n = len(frames_per_skill)
     labels = labels or [f"skill {k}" for k in range(n)]
     h, w = np.asarray(frames_per_skill[0]).shape[1:3]
-    fig, axes = plt.subplots(n, n_cols, figsize=(n_cols * 1.6 * w / h, n * 1.6), squeeze=False)
+    size = (n_cols * 1.6 * w / h, n * 1.6 + 0.3)
+    fig, axes = plt.subplots(n, n_cols, figsize=size, squeeze=False)
     for k, frames in enumerate(frames_per_skill):
         frames = np.asarray(frames)
         idx = np.linspace(0, len(frames) - 1, n_cols).round().astype(int)

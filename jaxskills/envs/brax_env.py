@@ -28,7 +28,8 @@ class BraxEnv(Env):
         self.backend = backend
         # Brax only terminates on 'unhealthy' states; keep its defaults (as gym-v1).
         self._env = brax_envs.get_environment(name, backend=backend)
-        self.observation_size = int(self._env.observation_size)
+        # brax's observation_size property runs an un-jitted reset (slow on CPU): use shapes
+        self.observation_size = int(jax.eval_shape(self._env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
         self.action_size = int(self._env.action_size)
         self.default_episode_length = 1000
 

@@ -6,6 +6,7 @@ The trainer never branches on the algorithm: it asks the objective
 
 - `prior_logits(state, s0)`: log p(Ω|s0) (uniform for DIAYN/VALOR, learned p^C for VIC);
 - `option_ends(state, opt, next_obs)`: the option's own termination (never / every k / learned);
+- `observe(state, transition)`: once per env step, sees the new transitions (end-row buffers);
 - `init_memory`, `update_memory`: per-env memory carried with the option (VALOR's trajectory);
 - `reward(state, batch)`: r_I recomputed at sample time from raw transitions;
 - `bootstrap_mask(batch)`: where the intra-option critic may bootstrap;
@@ -52,6 +53,7 @@ class Objective:
 
     num_options: int
     obs_size: int
+    extra_action_size: int = 0  # policy outputs beyond the env's actions (e.g. a stop decision)
 
     # --- state --------------------------------------------------------------------------
     def init(self, key) -> Any:
@@ -65,8 +67,9 @@ class Objective:
     def sample_option(self, state, key, s0: jax.Array) -> jax.Array:
         return jax.random.categorical(key, self.prior_logits(state, s0)).astype(jnp.int32)
 
-    def option_ends(self, state, opt: OptionState, next_obs: jax.Array) -> jax.Array:
-        """The option's own termination after `opt.t` steps (already counting this one)."""
+    def option_ends(self, state, opt: OptionState, next_obs: jax.Array, action=None) -> jax.Array:
+        """The option's own termination after `opt.t` steps (already counting this one);
+        `action` is the full policy output, env action ⊕ `extra_action_size` extra dims."""
         return jnp.zeros(opt.z.shape, bool)
 
     def init_memory(self, s0: jax.Array):
@@ -90,6 +93,10 @@ class Objective:
     def bootstrap_mask(self, batch: Transition) -> jax.Array:
         """1 where the critic bootstraps from s_{t+1}: not at termination or option end."""
         return 1.0 - (batch.terminated | batch.option_end).astype(jnp.float32)
+
+    def observe(self, state, transition: Transition):
+        """Called once per iteration with the [num_envs] new transitions, before the updates."""
+        return state
 
     def update(self, state, batch: Transition, key) -> tuple[Any, dict]:
         raise NotImplementedError

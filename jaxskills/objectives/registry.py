@@ -2,13 +2,20 @@
 from __future__ import annotations
 
 
-def _diayn(cfg, obs_size):
-    from jaxskills.objectives.diayn import DIAYN, DIAYNConfig
+def _options(cfg, obs_size):
+    """diayn, vic, valor, proposal: presets of the one configurable objective (options.py)."""
+    from jaxskills.objectives.options import from_config
 
-    return DIAYN(DIAYNConfig(cfg.num_skills, tuple(cfg.disc_hidden), cfg.disc_lr, cfg.add_log_p), obs_size)
+    return from_config(cfg, obs_size)
 
 
-_FACTORIES = {"diayn": _diayn}
+def _sac(cfg, obs_size):
+    from jaxskills.objectives.extrinsic import Extrinsic
+
+    return Extrinsic(cfg.num_skills, obs_size, cfg.fixed_skill, cfg.reward_scale)
+
+
+_FACTORIES = {"diayn": _options, "vic": _options, "valor": _options, "proposal": _options, "sac": _sac}
 
 
 def register(name, factory):

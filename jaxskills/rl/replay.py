@@ -37,6 +37,16 @@ def insert(buf: ReplayState, rows) -> ReplayState:
     return ReplayState(data, (buf.pos + n) % cap, jnp.minimum(buf.size + n, cap))
 
 
+def insert_masked(buf: ReplayState, rows, mask) -> ReplayState:
+    """Write only the rows where `mask` [n] (n <= capacity), packed at the ring index."""
+    cap = buf.capacity
+    m = mask.astype(jnp.int32)
+    k = jnp.sum(m)
+    idx = jnp.where(mask, (buf.pos + jnp.cumsum(m) - 1) % cap, cap)  # cap: out of range, dropped
+    data = jax.tree.map(lambda d, r: d.at[idx].set(r.astype(d.dtype), mode="drop"), buf.data, rows)
+    return ReplayState(data, (buf.pos + k) % cap, jnp.minimum(buf.size + k, cap))
+
+
 def sample(buf: ReplayState, key: jax.Array, batch_size: int):
     """Uniform sample of `batch_size` written rows (with replacement)."""
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))

@@ -1,41 +1,120 @@
 """Atomic orbax checkpoints of the whole `TrainState` (networks, optimisers, replay buffer,
 env and option states, PRNG keys, counters, curriculum), keeping the last K.
 
-Orbax writes each step into a temporary directory and renames it when complete, so a crash
-mid-save leaves the previous checkpoint as the newest valid one. A checkpoint that fails to
-restore (truncated file, other config) is reported in one line and the previous one is tried.
+Orbax writes each step into `<step>.orbax-checkpoint-tmp-*` and renames it when complete, so a
+crash mid-save leaves the previous checkpoint as the newest one (`all_steps` ignores tmp dirs;
+we delete them when a run is continued). After the rename we add `jaxskills_files.json`, the
+size and CRC32 of every file, so that a later truncation or corruption of any file is caught
+before orbax reads it. A checkpoint that fails to restore (bad file, other config, other code)
+is reported in one line and the previous one is tried; when an older one is used, the newer
+unusable ones are moved to `<run>/checkpoints_unusable/` (kept for inspection, never
+overwritten by the continued run).
 """
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import sys
+import time
+import zlib
 
 import jax
 import orbax.checkpoint as ocp
 
 from jaxskills.rl import replay
 
+MANIFEST = "jaxskills_files.json"
+TMP_MARK = ".orbax-checkpoint-tmp"
+
 
 def _meta_keys(cfg_dict):
-    # fields that may change on resume without changing what a checkpoint means
-    skip = {"total_steps", "log_every", "eval_episodes", "preset"}
+    # fields that may change on resume without changing the trajectory of training
+    skip = {"total_steps", "eval_episodes"}
     return {k: v for k, v in cfg_dict.items() if k not in skip}
 
 
+def _crc(path, block=1 << 22):
+    c = 0
+    with open(path, "rb") as f:
+        while b := f.read(block):
+            c = zlib.crc32(b, c)
+    return c
+
+
+def _files(step_dir):
+    out = {}
+    for root, _, names in os.walk(step_dir):
+        for n in names:
+            p = os.path.join(root, n)
+            rel = os.path.relpath(p, step_dir)
+            if rel != MANIFEST:
+                out[rel] = p
+    return out
+
+
+def write_manifest(step_dir: str) -> None:
+    files = {rel: [os.path.getsize(p), _crc(p)] for rel, p in sorted(_files(step_dir).items())}
+    tmp = os.path.join(step_dir, MANIFEST + ".tmp")
+    with open(tmp, "w") as f:
+        json.dump(files, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, os.path.join(step_dir, MANIFEST))
+
+
+def verify_manifest(step_dir: str) -> None:
+    """Raise ValueError naming the first missing, truncated or changed file. No manifest (a kill
+    between orbax's rename and our write): nothing to check, orbax's own errors still apply."""
+    path = os.path.join(step_dir, MANIFEST)
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        want = json.load(f)
+    for rel, (size, crc) in want.items():
+        p = os.path.join(step_dir, rel)
+        if not os.path.exists(p):
+            raise ValueError(f"file {rel} is missing")
+        got = os.path.getsize(p)
+        if got != size:
+            raise ValueError(f"file {rel} is {got} bytes, {size} were written (truncated?)")
+        if _crc(p) != crc:
+            raise ValueError(f"file {rel} has changed since it was written (CRC mismatch)")
+
+
+def _err_line(e: Exception) -> str:
+    s = str(e).strip()
+    return (s.splitlines()[0] if s else type(e).__name__)[:200]
+
+
 class Checkpointer:
-    def __init__(self, directory: str, keep: int = 3, save_buffer: bool = True):
+    def __init__(self, directory: str, keep: int = 3, save_buffer: bool = True, log=None):
         self.directory = os.path.abspath(directory)
         self.save_buffer = save_buffer
-        opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
-                                            enable_async_checkpointing=False)
-        self.mngr = ocp.CheckpointManager(self.directory, options=opts,
-                                          item_names=("state", "meta"))
+        self.log = log or (lambda m: print(m, file=sys.stderr, flush=True))
+        self._remove_partial()
+        self.opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
+                                                 enable_async_checkpointing=False)
+        self.mngr = self._manager()
+
+    def _manager(self):
+        return ocp.CheckpointManager(self.directory, options=self.opts, item_names=("state", "meta"))
+
+    def _remove_partial(self):
+        if not os.path.isdir(self.directory):
+            return
+        for name in sorted(os.listdir(self.directory)):
+            if TMP_MARK in name:
+                shutil.rmtree(os.path.join(self.directory, name), ignore_errors=True)
+                self.log(f"removed {name}: a checkpoint whose save was interrupted")
 
     def _strip(self, ts):
         if self.save_buffer:
             return ts
         return ts.replace(buffer=replay.ReplayState((), ts.buffer.pos, ts.buffer.size * 0))
+
+    def step_dir(self, step: int) -> str:
+        return os.path.join(self.directory, str(int(step)))
 
     def save(self, step: int, ts, cfg_dict: dict, extra: dict | None = None) -> None:
         meta = {"step": int(step), "config": _meta_keys(cfg_dict), "has_buffer": self.save_buffer,
@@ -43,34 +122,56 @@ class Checkpointer:
         self.mngr.save(int(step), args=ocp.args.Composite(
             state=ocp.args.StandardSave(self._strip(ts)), meta=ocp.args.JsonSave(meta)), force=True)
         self.mngr.wait_until_finished()
+        write_manifest(self.step_dir(step))
 
     def steps(self):
         return sorted(self.mngr.all_steps())
 
-    def restore_latest(self, template, cfg_dict: dict, log=print):
-        """Newest checkpoint that restores and matches the config: (step, state, meta) or None."""
+    def _restore(self, step, template, want):
+        verify_manifest(self.step_dir(step))
+        meta = self.mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        got = meta.get("config", {})
+        if got != want:
+            diff = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
+            raise ValueError(f"written with another config (differs in: {', '.join(diff)})")
+        has_buf = meta.get("has_buffer", True)
+        tmpl = template if has_buf else template.replace(
+            buffer=replay.ReplayState((), template.buffer.pos, template.buffer.size))
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, tmpl)
+        st = self.mngr.restore(step, args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract)))["state"]
+        if not has_buf:
+            st = st.replace(buffer=template.buffer)
+        return st, meta
+
+    def restore_latest(self, template, cfg_dict: dict):
+        """Newest checkpoint that verifies, restores and matches the config: (step, state, meta),
+        or None (then nothing was moved). Newer unusable ones are moved aside."""
         want = json.loads(json.dumps(_meta_keys(cfg_dict)))
+        bad = []
         for step in reversed(self.steps()):
             try:
-                meta = self.mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-                if meta.get("config") != want:
-                    diff = sorted(k for k in set(want) | set(meta.get("config", {}))
-                                  if want.get(k) != meta.get("config", {}).get(k))
-                    raise ValueError(f"written with another config (differs in: {', '.join(diff)})")
-                has_buf = meta.get("has_buffer", True)
-                tmpl = template if has_buf else template.replace(
-                    buffer=replay.ReplayState((), template.buffer.pos, template.buffer.size))
-                abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, tmpl)
-                st = self.mngr.restore(step, args=ocp.args.Composite(
-                    state=ocp.args.StandardRestore(abstract)))["state"]
-                if not has_buf:
-                    st = st.replace(buffer=template.buffer)
-                return step, st, meta
+                st, meta = self._restore(step, template, want)
             except Exception as e:  # noqa: BLE001 - any failure means: fall back
-                msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-                log(f"checkpoint {step} in {self.directory} is unusable ({msg[:200]}); trying the previous one",
-                    file=sys.stderr)
+                self.log(f"checkpoint {self.step_dir(step)} is unusable: {_err_line(e)}")
+                bad.append(step)
+                continue
+            if bad:
+                self._move_aside(bad)
+                self.log(f"using the previous good checkpoint, step {step:,}")
+            return step, st, meta
         return None
+
+    def _move_aside(self, steps):
+        dest = self.directory + "_unusable"
+        os.makedirs(dest, exist_ok=True)
+        for s in steps:
+            target = os.path.join(dest, f"{s}" if not os.path.exists(os.path.join(dest, str(s)))
+                                  else f"{s}-{time.strftime('%Y%m%d-%H%M%S')}")
+            os.replace(self.step_dir(s), target)
+            self.log(f"moved unusable checkpoint {s} to {target}")
+        self.mngr.close()
+        self.mngr = self._manager()
 
     def close(self):
         self.mngr.close()

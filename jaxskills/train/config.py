@@ -8,7 +8,24 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Tuple
 
-ALGOS = ("diayn",)  # grown by objectives that register (see jaxskills.objectives.registry)
+ALGOS = ("diayn", "vic", "valor", "proposal")  # more register in jaxskills.objectives.registry
+
+# The seed paper's design axes (§III, §V) and the algorithms as presets of them
+# (jaxskills.objectives.options explains each switch). A switch left at "auto" takes the --algo's value.
+AXES = {"prior": ("uniform", "learned"), "duration": ("episode", "fixed", "learned"),
+        "disc_input": ("state", "s0_sf", "trajectory"), "curriculum": ("none", "valor")}
+ALGO_AXES = {
+    "diayn": dict(prior="uniform", duration="episode", disc_input="state", curriculum="none"),
+    "valor": dict(prior="uniform", duration="episode", disc_input="trajectory", curriculum="valor"),
+    "vic": dict(prior="learned", duration="fixed", disc_input="s0_sf", curriculum="none"),
+    "proposal": dict(prior="learned", duration="fixed", disc_input="state", curriculum="none"),
+}
+
+
+def resolve_axes(cfg) -> dict:
+    """The four switches of `cfg`, "auto" replaced by the --algo's preset (diayn's if none)."""
+    pre = ALGO_AXES.get(cfg.algo, ALGO_AXES["diayn"])
+    return {a: (pre[a] if getattr(cfg, a) == "auto" else getattr(cfg, a)) for a in AXES}
 
 
 @dataclass
@@ -39,6 +56,22 @@ class Config:
     disc_hidden: Tuple[int, ...] = (300, 300)
     disc_lr: float = 3e-4
     add_log_p: bool = True  # reward includes −log p(z)
+    # option-discovery switches ("auto": the --algo's preset, see ALGO_AXES)
+    prior: str = "auto"  # uniform | learned (p^C(Ω|s0), REINFORCE on r_I)
+    duration: str = "auto"  # episode | fixed (--option-length) | learned (stop action, --max-option-length)
+    disc_input: str = "auto"  # state: q(Ω|s) | s0_sf: q(Ω|s0,s_f) | trajectory: VALOR's decoder
+    curriculum: str = "auto"  # none | valor (grow the active options K)
+    option_length: int = 50  # duration=fixed: steps per option
+    max_option_length: int = 100  # duration=learned: cap on an option's length
+    prior_lr: float = 3e-4
+    prior_entropy_coef: float = 0.0  # learned prior: extra entropy bonus β H(p^C(·|s0))
+    traj_points: int = 10  # trajectory: N equally spaced state differences
+    lstm_hidden: int = 64  # trajectory: decoder LSTM width (each direction)
+    curriculum_k_init: int = 2  # valor curriculum: initial K
+    curriculum_threshold: float = 0.86  # valor curriculum: grow K when E[log P_D] >= log(this)
+    end_buffer_size: int = 10_000  # option-end rows kept for the end-paid discriminator and the prior
+    fixed_skill: int = 0  # algo=sac: the skill whose one-hot the policy sees (finetuning)
+    reward_scale: float = 1.0  # algo=sac: multiplies the env's reward
     # logging / evaluation
     log_every: int = 10_000  # env steps per compiled chunk (one host round-trip each)
     eval_episodes: int = 1  # deterministic rollouts per skill at evaluation
@@ -85,6 +118,9 @@ def make_config(preset: str = "demo", env: str = "halfcheetah", **overrides) -> 
         raise ValueError(f"--preset: unknown preset '{preset}'; choose one of: {', '.join(PRESETS)}")
     vals = PRESETS[preset](env)
     vals.update({k: v for k, v in overrides.items() if v is not None})
+    for a, v in ALGO_AXES.get(vals.get("algo", "diayn"), {}).items():  # show the preset's switches
+        if vals.get(a, "auto") == "auto":
+            vals[a] = v
     names = {f.name for f in dataclasses.fields(Config)}
     bad = sorted(set(vals) - names)
     if bad:
@@ -133,5 +169,40 @@ def validate(cfg: Config) -> None:
     need(cfg.random_steps >= 0, f"--random-steps must be >= 0, got {cfg.random_steps}")
     need(cfg.log_every >= cfg.num_envs, f"--log-every ({cfg.log_every}) must be >= --num-envs ({cfg.num_envs})")
     need(cfg.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {cfg.eval_episodes}")
+    _validate_axes(cfg, need)
     if errs:
         raise ValueError("\n".join(errs))
+
+
+def _validate_axes(cfg, need) -> None:
+    """The option-discovery switches: allowed values and the combinations that make no sense."""
+    for a, allowed in AXES.items():
+        v = getattr(cfg, a)
+        need(v == "auto" or v in allowed, f"--{a.replace('_', '-')}: unknown value '{v}'; choose one of: auto, {', '.join(allowed)}")
+    if cfg.algo not in ALGO_AXES and all(getattr(cfg, a) == "auto" for a in AXES):
+        return  # an objective outside the presets (e.g. algo=sac) ignores the switches
+    ax = resolve_axes(cfg)
+    if any(ax[a] not in AXES[a] for a in AXES):
+        return
+    T, d = cfg.episode_length, ax["duration"]
+    need(not (ax["disc_input"] == "trajectory" and d != "episode"),
+         f"--disc-input trajectory needs --duration episode (the decoder reads one episode-long trajectory), got chained options --duration {d}")
+    need(not (d == "fixed" and not 1 <= cfg.option_length <= T),
+         f"--duration fixed needs --option-length in [1, --episode-length ({T})], got {cfg.option_length}")
+    need(not (d == "learned" and not 1 <= cfg.max_option_length <= T),
+         f"--duration learned needs --max-option-length in [1, --episode-length ({T})], got {cfg.max_option_length}")
+    need(not (ax["curriculum"] == "valor" and ax["prior"] != "uniform"),
+         f"--curriculum valor needs --prior uniform (it grows the number of uniform options), got --prior {ax['prior']}")
+    need(not (ax["curriculum"] == "valor" and not 1 <= cfg.curriculum_k_init <= cfg.num_skills),
+         f"--curriculum-k-init must be in [1, --num-skills ({cfg.num_skills})], got {cfg.curriculum_k_init}")
+    need(0 < cfg.curriculum_threshold < 1, f"--curriculum-threshold must be in (0, 1), got {cfg.curriculum_threshold}")
+    need(not (ax["disc_input"] == "trajectory" and not 1 <= cfg.traj_points <= T),
+         f"--disc-input trajectory needs --traj-points in [1, --episode-length ({T})], got {cfg.traj_points}")
+    need(cfg.lstm_hidden >= 1, f"--lstm-hidden must be >= 1, got {cfg.lstm_hidden}")
+    need(cfg.prior_lr > 0, f"--prior-lr must be > 0, got {cfg.prior_lr}")
+    need(cfg.prior_entropy_coef >= 0, f"--prior-entropy-coef must be >= 0, got {cfg.prior_entropy_coef}")
+    need(not (cfg.prior_entropy_coef > 0 and ax["prior"] != "learned"),
+         f"--prior-entropy-coef ({cfg.prior_entropy_coef}) needs --prior learned, got --prior {ax['prior']}")
+    if ax["disc_input"] != "state" or ax["prior"] == "learned":
+        need(cfg.end_buffer_size >= cfg.num_envs,
+             f"--end-buffer-size ({cfg.end_buffer_size}) must be >= --num-envs ({cfg.num_envs})")

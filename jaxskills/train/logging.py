@@ -1,66 +1,90 @@
-"""metrics.jsonl, TensorBoard event files and a terminal progress line (steps/s, ETA)."""
+"""metrics.jsonl, TensorBoard event files and a terminal progress line (steps/s, ETA).
+
+metrics.jsonl is the record of a run: one JSON object per logging interval, `env_steps` first.
+`tb/` mirrors its numeric columns (except the wall clock `time`) as TensorBoard scalars and is
+rebuilt from metrics.jsonl on resume, so neither holds rows from after the checkpoint used.
+"""
 from __future__ import annotations
 
+import glob
 import json
 import math
 import os
+import shutil
+import struct
 import sys
 import time
 
+TIMING_KEYS = ("steps_per_sec", "updates_per_sec", "time")  # differ run to run; all else must not
+
 
 def _clean(v):
+    if isinstance(v, (bool, str)) or v is None:
+        return v
+    if isinstance(v, int):
+        return v
     v = float(v)
     return None if math.isnan(v) or math.isinf(v) else v
 
 
 class MetricsLogger:
-    """Appends one JSON object per logging interval; mirrors scalars to TensorBoard."""
+    """Appends one JSON object per logging interval; mirrors scalars to TensorBoard.
 
-    def __init__(self, run_dir: str, tensorboard: bool = True):
+    resume_step: None for a new run; else keep only rows with env_steps <= resume_step (a torn
+    last line from a kill is dropped too) and rebuild tb/ from them."""
+
+    def __init__(self, run_dir: str, resume_step: int | None = None, tensorboard: bool = True):
         self.path = os.path.join(run_dir, "metrics.jsonl")
+        self.tb_dir = os.path.join(run_dir, "tb")
+        kept = self._truncate(resume_step) if resume_step is not None else []
         self.tb = None
         if tensorboard:
-            try:
-                from tensorboardX import SummaryWriter
+            from tensorboardX import SummaryWriter
 
-                self.tb = SummaryWriter(os.path.join(run_dir, "tb"), flush_secs=5)
-            except ImportError:  # pragma: no cover
-                self.tb = None
+            shutil.rmtree(self.tb_dir, ignore_errors=True)
+            self.tb = SummaryWriter(self.tb_dir, flush_secs=5)
+            for row in kept:
+                self._tb_row(row)
+            self.tb.flush()
 
-    def truncate_after(self, env_steps: int) -> None:
-        """On resume: drop rows written after the checkpoint we resumed from."""
-        if not os.path.exists(self.path):
-            return
-        with open(self.path) as f:
-            rows = [l for l in f if l.strip()]
+    def _truncate(self, env_steps: int):
         keep = []
-        for line in rows:
-            try:
-                if json.loads(line)["env_steps"] <= env_steps:
-                    keep.append(line)
-            except (ValueError, KeyError):
-                break  # a torn last line from a kill
+        if os.path.exists(self.path):
+            with open(self.path) as f:
+                for line in f:
+                    try:
+                        row = json.loads(line)
+                    except ValueError:
+                        break  # a torn last line from a kill
+                    if row["env_steps"] > env_steps:
+                        break
+                    keep.append(row)
         tmp = self.path + ".tmp"
         with open(tmp, "w") as f:
-            f.writelines(keep)
+            f.writelines(json.dumps(r) + "\n" for r in keep)
         os.replace(tmp, self.path)
+        return keep
+
+    def _tb_row(self, row):
+        step = int(row["env_steps"])
+        for k, v in row.items():
+            if k not in ("env_steps", "time") and isinstance(v, (int, float)) and not isinstance(v, bool):
+                self.tb.add_scalar(k, v, step)
 
     def log(self, row: dict) -> None:
-        row = {k: (_clean(v) if not isinstance(v, (str, bool)) else v) for k, v in row.items()}
+        row = {k: _clean(v) for k, v in row.items()}
         with open(self.path, "a") as f:
             f.write(json.dumps(row) + "\n")
             f.flush()
             os.fsync(f.fileno())
         if self.tb is not None:
-            step = int(row["env_steps"])
-            for k, v in row.items():
-                if k != "env_steps" and isinstance(v, float):
-                    self.tb.add_scalar(k, v, step)
+            self._tb_row(row)
             self.tb.flush()
 
     def close(self):
         if self.tb is not None:
             self.tb.close()
+            self.tb = None
 
 
 def read_metrics(run_dir: str):
@@ -68,10 +92,41 @@ def read_metrics(run_dir: str):
         return [json.loads(l) for l in f if l.strip()]
 
 
+def read_tensorboard(tb_dir: str) -> dict:
+    """{tag: [(step, value), ...]} from every event file in tb_dir (TFRecord framing, CRCs
+    checked), without TensorFlow or tensorboard."""
+    from tensorboardX.crc32c import crc32c
+    from tensorboardX.proto.event_pb2 import Event
+
+    def masked(data):
+        c = crc32c(data)
+        return (((c >> 15) | (c << 17)) + 0xA282EAD8) & 0xFFFFFFFF
+
+    out = {}
+    for path in sorted(glob.glob(os.path.join(tb_dir, "events.out.tfevents.*"))):
+        with open(path, "rb") as f:
+            buf = f.read()
+        i = 0
+        while i < len(buf):
+            header = buf[i:i + 8]
+            (n,) = struct.unpack("<Q", header)
+            (hcrc,) = struct.unpack("<I", buf[i + 8:i + 12])
+            data = buf[i + 12:i + 12 + n]
+            (dcrc,) = struct.unpack("<I", buf[i + 12 + n:i + 16 + n])
+            if masked(header) != hcrc or masked(data) != dcrc:
+                raise ValueError(f"{path}: bad record CRC at byte {i}")
+            i += 16 + n
+            ev = Event.FromString(data)
+            for v in ev.summary.value:
+                out.setdefault(v.tag, []).append((ev.step, v.simple_value))
+    return out
+
+
 class Progress:
     """One updating terminal line: steps, steps/s, ETA and a few metrics. Silent if quiet."""
 
-    def __init__(self, total: int, quiet: bool = False, keys=("disc_acc", "disc_loss", "ep_return")):
+    def __init__(self, total: int, quiet: bool = False,
+                 keys=("disc_acc", "disc_loss", "q_loss", "ep_return")):
         self.total, self.quiet, self.keys = total, quiet, keys
         self.t0 = time.time()
         self.start_steps = None
@@ -84,14 +139,14 @@ class Progress:
             self.start_steps, self.t0 = steps, time.time()
             return self._print(steps, None, metrics)
         dt = time.time() - self.t0
-        sps = (steps - self.start_steps) / max(dt, 1e-9)
-        self._print(steps, sps, metrics)
+        self._print(steps, (steps - self.start_steps) / max(dt, 1e-9), metrics)
 
     def _print(self, steps, sps, metrics):
         frac = min(steps / max(self.total, 1), 1.0)
         bar = "#" * int(24 * frac) + "-" * (24 - int(24 * frac))
         eta = "?" if not sps else _fmt_time((self.total - steps) / sps)
-        ms = " ".join(f"{k}={metrics[k]:.3g}" for k in self.keys if k in metrics and metrics[k] is not None)
+        ms = " ".join(f"{k}={metrics[k]:.3g}" for k in self.keys
+                      if isinstance(metrics.get(k), (int, float)) and math.isfinite(metrics[k]))
         line = (f"[{bar}] {steps:,}/{self.total:,} steps  "
                 f"{'' if sps is None else f'{sps:,.0f} steps/s  '}ETA {eta}  {ms}")
         end = "\r" if self.tty and steps < self.total else "\n"

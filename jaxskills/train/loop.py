@@ -1,8 +1,13 @@
 """`train(cfg, run_dir)`: the host loop around the fused trainer.
 
 Python runs only between logging intervals: one compiled call per interval, then metrics,
-checkpoints and signals. The run dir holds config.json, run_info.json, metrics.jsonl, tb/,
-checkpoints/ and (at the end) eval.json.
+checkpoints and signals. Run dir layout and resume rules: docs/RUNS.md.
+
+    config.json      the full Config (what --resume reads)
+    run_info.json    config, and per session: versions, git commit, argv, start/end step, status
+    metrics.jsonl    one row per logging interval      tb/   the same scalars for TensorBoard
+    checkpoints/     orbax, one dir per env step, last K kept
+    eval.json        deterministic evaluation at the end
 """
 from __future__ import annotations
 
@@ -11,8 +16,10 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 
 import jax
@@ -22,9 +29,29 @@ from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.config import Config, validate
 from jaxskills.train.logging import MetricsLogger, Progress
 
+NOT_LOSSES = ("ep_return", "ep_length")  # NaN by design in an interval where no episode ended
 
-class NonFiniteError(RuntimeError):
-    pass
+
+class ConfigError(ValueError):
+    """Bad flags or run dir: one line per problem (the CLI prints them, exit code 2)."""
+
+
+class RunError(RuntimeError):
+    """The run cannot go on: no usable checkpoint (exit code 3)."""
+
+
+class NonFiniteError(RunError):
+    """A loss or parameter became NaN/Inf (exit code 3); the newest checkpoint is the last good one."""
+
+
+class Interrupted(Exception):
+    """SIGINT/SIGTERM: a checkpoint was written (if any interval ran) and the run stopped."""
+
+    def __init__(self, signum: int, step: int, run_dir: str):
+        self.signum, self.step, self.run_dir = signum, step, run_dir
+        where = f"checkpoint at env step {step:,}" if step else "no checkpoint needed yet"
+        super().__init__(f"stopped by {signal.Signals(signum).name} at env step {step:,} ({where}); "
+                         f"continue with --resume {run_dir}")
 
 
 def config_dict(cfg: Config) -> dict:
@@ -39,34 +66,59 @@ def load_config(run_dir: str) -> Config:
     return Config(**d)
 
 
-def _run_info():
+def _write_json(path, obj):
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=1)
+    os.replace(tmp, path)
+
+
+def _git(*args):
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        r = subprocess.run(["git", "-C", here, *args], capture_output=True, text=True, timeout=5)
+        return r.stdout.strip() if r.returncode == 0 else None
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def session_info() -> dict:
     import importlib.metadata as md
 
     vers = {}
-    for p in ("jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint", "numpy"):
+    for p in ("jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint",
+              "numpy", "tensorboardX"):
         try:
             vers[p] = md.version(p)
         except md.PackageNotFoundError:
             vers[p] = None
-    try:
-        here = os.path.dirname(os.path.abspath(__file__))
-        commit = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True,
-                                text=True, timeout=5).stdout.strip() or None
-    except Exception:  # noqa: BLE001
-        commit = None
-    return {"versions": vers, "git_commit": commit, "devices": [str(d) for d in jax.devices()],
-            "python": sys.version.split()[0], "argv": sys.argv}
+    commit = _git("rev-parse", "HEAD")
+    dirty = None if commit is None else bool(_git("status", "--porcelain", "--untracked-files=no"))
+    return {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git_commit": commit, "git_dirty": dirty,
+            "versions": vers, "python": sys.version.split()[0], "host": socket.gethostname(),
+            "devices": [str(d) for d in jax.devices()], "argv": sys.argv, "status": "running"}
+
+
+def _looks_like_run_dir(d):
+    return any(os.path.exists(os.path.join(d, n)) for n in ("config.json", "run_info.json", "metrics.jsonl"))
 
 
 def prepare_run_dir(run_dir: str, resume: bool, overwrite: bool) -> None:
-    """Refuse to touch an existing run dir unless --resume or --overwrite."""
+    """Refuse to touch an existing run dir unless --resume or --overwrite; check before writing."""
     exists = os.path.isdir(run_dir) and any(os.scandir(run_dir))
-    if exists and not (resume or overwrite):
-        raise FileExistsError(f"run dir {run_dir} exists: pass --resume {run_dir} to continue it "
-                              f"or --overwrite to start again")
-    if resume and not os.path.exists(os.path.join(run_dir, "config.json")):
-        raise FileNotFoundError(f"--resume {run_dir}: no config.json there")
-    if overwrite and exists and not resume:
+    if resume and overwrite:
+        raise ConfigError("--resume and --overwrite exclude each other")
+    if resume:
+        if not os.path.exists(os.path.join(run_dir, "config.json")):
+            raise ConfigError(f"--resume {run_dir}: no config.json there (not a run dir)")
+        return
+    if exists and not overwrite:
+        raise ConfigError(f"run dir {run_dir} exists: pass --resume {run_dir} to continue it "
+                              f"or --overwrite to delete it and start again")
+    if exists and not _looks_like_run_dir(run_dir):
+        raise ConfigError(f"--overwrite: {run_dir} is not empty and does not look like a run dir "
+                              f"(no config.json); refusing to delete it")
+    if exists:
         shutil.rmtree(run_dir)
     os.makedirs(run_dir, exist_ok=True)
 
@@ -75,106 +127,155 @@ def _to_py(tree):
     return jax.tree.map(lambda x: np.asarray(x).tolist(), jax.device_get(tree))
 
 
+def _check_loop_args(cfg, checkpoint_every, keep_checkpoints):
+    errs = []
+    try:
+        validate(cfg)
+    except ValueError as e:
+        errs += str(e).splitlines()
+    if not (isinstance(checkpoint_every, int) and checkpoint_every >= 0):
+        errs.append(f"--checkpoint-every must be >= 0 env steps (0: only at the end), got {checkpoint_every}")
+    if not (isinstance(keep_checkpoints, int) and keep_checkpoints >= 1):
+        errs.append(f"--keep-checkpoints must be >= 1, got {keep_checkpoints}")
+    if errs:
+        raise ConfigError("\n".join(errs))
+
+
+def _non_finite(m):
+    bad = [k for k, v in m.items() if k != "finite" and k not in NOT_LOSSES and not np.isfinite(v)]
+    return sorted(bad, key=lambda k: ("loss" not in k, k)) or ["the network parameters"]
+
+
 def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwrite: bool = False,
           quiet: bool = False, checkpoint_every: int = 0, keep_checkpoints: int = 3,
-          checkpoint_buffer: bool = True, stop_after_chunks: int | None = None, trainer=None):
-    """Train; returns (trainer, final TrainState, list of metric rows, eval dict).
+          checkpoint_buffer: bool = True, stop_after_chunks: int | None = None, trainer=None,
+          evaluate: bool = True):
+    """Train; returns (trainer, final TrainState, this session's metric rows, eval dict or None).
 
     checkpoint_every: env steps between checkpoints (0: only at the end; rounded up to whole
-    logging intervals). stop_after_chunks: test hook, stop (with a checkpoint) after that many."""
+    logging intervals); one is always written at the end and on SIGINT/SIGTERM (which then raise
+    `Interrupted`). A non-finite loss or parameter raises `NonFiniteError` before anything of
+    that interval is logged or saved. stop_after_chunks: test hook, stop (with a checkpoint)."""
     from jaxskills.train.trainer import Trainer
 
-    validate(cfg)
+    _check_loop_args(cfg, checkpoint_every, keep_checkpoints)
     cdict = config_dict(cfg)
-    logger = ckpt = None
+    logger = ckpt = info = None
     if run_dir:
         prepare_run_dir(run_dir, resume, overwrite)
-        if not resume:
-            with open(os.path.join(run_dir, "config.json"), "w") as f:
-                json.dump(cdict, f, indent=1)
-        with open(os.path.join(run_dir, "run_info.json"), "w") as f:
-            json.dump(_run_info(), f, indent=1)
+        info_path = os.path.join(run_dir, "run_info.json")
+        info = {"config": cdict, "sessions": []}
+        if resume and os.path.exists(info_path):
+            with open(info_path) as f:
+                info["sessions"] = json.load(f).get("sessions", [])
+        _write_json(os.path.join(run_dir, "config.json"), cdict)  # on resume: new total_steps
+        info["sessions"].append(session_info())
+        _write_json(info_path, info)
+    sess = info["sessions"][-1] if info else {}
+
+    def end_session(status, **kw):
+        if info:
+            sess.update(status=status, ended=time.strftime("%Y-%m-%dT%H:%M:%S%z"), **kw)
+            _write_json(os.path.join(run_dir, "run_info.json"), info)
+
     tr = trainer or Trainer(cfg)
-    prog = Progress(tr.num_chunks * tr.steps_per_chunk, quiet)
-    ts = tr.init()
+    spc = tr.steps_per_chunk
+    prog = Progress(tr.num_chunks * spc, quiet)
+    ts = tr.init(cfg.seed)
     start_chunk = 0
     if run_dir:
         ckpt = Checkpointer(os.path.join(run_dir, "checkpoints"), keep_checkpoints, checkpoint_buffer)
-        logger = MetricsLogger(run_dir)
         if resume:
-            got = ckpt.restore_latest(ts, cdict, log=lambda m, file=None: print(m, file=sys.stderr))
-            if got is None:
-                if ckpt.steps():
-                    raise RuntimeError(f"--resume {run_dir}: no usable checkpoint")
-                logger.truncate_after(0)
-            else:
+            had = ckpt.steps()
+            got = ckpt.restore_latest(ts, cdict)
+            if got is None and had:
+                raise RunError(f"--resume {run_dir}: none of the checkpoints {had} is usable "
+                                   f"(see above); nothing was changed in checkpoints/")
+            if got is not None:
                 step, ts, _ = got
-                start_chunk = step // tr.steps_per_chunk
-                logger.truncate_after(step)
+                if step % spc:
+                    raise RunError(f"--resume: checkpoint step {step} is not a multiple of the "
+                                       f"logging interval ({spc} env steps)")
+                start_chunk = step // spc
                 prog.message(f"resumed {run_dir} at env step {step:,}")
-    every = max(1, -(-checkpoint_every // tr.steps_per_chunk)) if checkpoint_every else None
+            else:
+                prog.message(f"--resume {run_dir}: no checkpoint yet, starting from the beginning")
+            if start_chunk < tr.num_chunks and os.path.exists(os.path.join(run_dir, "eval.json")):
+                os.remove(os.path.join(run_dir, "eval.json"))  # it described an earlier end
+        logger = MetricsLogger(run_dir, resume_step=start_chunk * spc if resume else None)
+    every = max(1, -(-checkpoint_every // spc)) if checkpoint_every else None
+    sess.update(start_step=start_chunk * spc)
+
+    t_compile = time.time()
+    chunk = tr.chunk.lower(ts).compile()
+    t_compile = time.time() - t_compile
+    sess["compile_seconds"] = round(t_compile, 2)
+    prog.message(f"compiled the training step in {t_compile:.1f}s "
+                 f"({tr.iters_per_chunk} iterations x {cfg.num_envs} envs per call)")
 
     stop = {"sig": None}
 
     def handler(signum, frame):
+        if stop["sig"] is None:
+            prog.message(f"got {signal.Signals(signum).name}: stopping after the current interval "
+                         f"(with a checkpoint)")
         stop["sig"] = signum
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} \
-        if run_dir and _main_thread() else {}
-    t_compile = time.time()
-    chunk = tr.chunk.lower(ts).compile()
-    t_compile = time.time() - t_compile
-    prog.message(f"compiled the training step in {t_compile:.1f}s "
-                 f"({tr.iters_per_chunk} iterations x {cfg.num_envs} envs per call)")
+        if run_dir and threading.current_thread() is threading.main_thread() else {}
     rows = []
-    last_saved = start_chunk
+    done = saved = start_chunk
     try:
-        prog.update(start_chunk * tr.steps_per_chunk, {})
+        prog.update(start_chunk * spc, {})
         for c in range(start_chunk, tr.num_chunks):
+            if stop["sig"] is not None or (stop_after_chunks is not None and c - start_chunk >= stop_after_chunks):
+                break
             t0 = time.time()
             ts, m = chunk(ts)
-            m = jax.device_get(m)
+            m = {k: v.item() for k, v in jax.device_get(m).items()}
             dt = time.time() - t0
-            steps = (c + 1) * tr.steps_per_chunk
-            row = {"env_steps": steps, **{k: float(v) for k, v in m.items()},
-                   "steps_per_sec": tr.steps_per_chunk / dt,
-                   "updates_per_sec": float(m["updates"]) / dt, "time": time.time()}
-            row["finite"] = bool(m["finite"])
-            if not row["finite"]:
-                bad = [k for k, v in m.items() if not np.isfinite(v)] or ["a parameter"]
-                raise NonFiniteError(
-                    f"non-finite {', '.join(bad)} in the interval ending at env step {steps:,}; "
-                    f"stopped, last good checkpoint kept (step {last_saved * tr.steps_per_chunk:,})")
+            steps = (c + 1) * spc
+            if not m["finite"]:
+                good = f"newest checkpoint: env step {saved * spc:,}" if ckpt and ckpt.steps() \
+                    else "no checkpoint was written yet"
+                msg = (f"non-finite {', '.join(_non_finite(m))} in env steps {c * spc + 1:,}-{steps:,} "
+                       f"(interval ending at env step {steps:,}); stopped, {good}")
+                end_session("non-finite", end_step=c * spc, error=msg)
+                raise NonFiniteError(msg)
+            row = {"env_steps": steps, **{k: (bool(v) if k == "finite" else float(v)) for k, v in m.items()},
+                   "steps_per_sec": spc / dt, "updates_per_sec": m["updates"] / dt, "time": time.time()}
             rows.append(row)
             if logger:
                 logger.log(row)
             prog.update(steps, row)
-            final = c + 1 == tr.num_chunks
-            halt = stop["sig"] is not None or (stop_after_chunks is not None and c + 1 - start_chunk >= stop_after_chunks)
-            if ckpt and (final or halt or (every and (c + 1) % every == 0)):
+            done = c + 1
+            if ckpt and (done == tr.num_chunks or (every and done % every == 0)):
                 ckpt.save(steps, ts, cdict)
-                last_saved = c + 1
-            if halt and not final:
-                prog.message(f"stopped at env step {steps:,}; checkpoint written; continue with --resume {run_dir}")
-                return tr, ts, rows, None
+                saved = done
+        if done < tr.num_chunks:
+            if ckpt and saved < done:
+                ckpt.save(done * spc, ts, cdict)
+                saved = done
+            if stop["sig"] is not None:
+                end_session("interrupted", end_step=done * spc, signal=signal.Signals(stop["sig"]).name)
+                raise Interrupted(stop["sig"], done * spc, run_dir)
+            end_session("stopped", end_step=done * spc)
+            prog.message(f"stopped at env step {done * spc:,}; continue with --resume {run_dir}")
+            return tr, ts, rows, None
     finally:
         for s, h in old.items():
             signal.signal(s, h)
         if logger:
             logger.close()
+        if ckpt:
+            ckpt.close()
+    if not evaluate:
+        return tr, ts, rows, None
     ev = tr.evaluate(ts)
     ev.pop("pos", None)
     ev = _to_py(ev)
-    ev["compile_seconds"] = t_compile
     if run_dir:
-        with open(os.path.join(run_dir, "eval.json"), "w") as f:
-            json.dump(ev, f)
-        ckpt.close()
+        _write_json(os.path.join(run_dir, "eval.json"), ev)
+        end_session("finished", end_step=done * spc)
         prog.message(f"done: results in {run_dir} (config.json, metrics.jsonl, eval.json, tb/, checkpoints/)")
     return tr, ts, rows, ev
-
-
-def _main_thread():
-    import threading
-
-    return threading.current_thread() is threading.main_thread()

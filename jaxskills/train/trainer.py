@@ -46,7 +46,8 @@ class Trainer:
         self.act_size = self.venv.action_size
         self.objective = make_objective(cfg, self.obs_size)
         sc = SACConfig(tuple(cfg.hidden), cfg.lr, cfg.gamma, cfg.tau, cfg.alpha, cfg.auto_alpha)
-        self.sac = SAC(sc, self.objective.policy_input_size, self.act_size)
+        # the policy may output more than the env's actions (a learned stop decision)
+        self.sac = SAC(sc, self.objective.policy_input_size, self.act_size + self.objective.extra_action_size)
         u = cfg.updates_per_iter
         self.updates_per_iter = int(round(u)) if u >= 1 else 1
         self.update_every = 1 if u >= 1 else int(round(1 / u))
@@ -55,6 +56,7 @@ class Trainer:
         self.num_chunks = -(-total_iters // self.iters_per_chunk)
         self.chunk = jax.jit(self._chunk, donate_argnums=0)
         self.iterate = jax.jit(self._iteration, donate_argnums=0)  # unfused (benchmarks)
+        self._eval_envs = {cfg.num_envs: self.venv}
 
     @property
     def steps_per_chunk(self) -> int:
@@ -80,7 +82,7 @@ class Trainer:
     def _transition_example(self, env, opt):
         n = self.cfg.num_envs
         f = jnp.zeros(n, bool)
-        return Transition(env.env.obs, jnp.zeros((n, self.act_size)), env.env.obs, opt.z, opt.s0,
+        return Transition(env.env.obs, jnp.zeros((n, self.sac.action_size)), env.env.obs, opt.z, opt.s0,
                           opt.t, jnp.zeros(n), f, f, f, opt.memory)
 
     # --- acting in the env ---------------------------------------------------------------
@@ -94,9 +96,9 @@ class Trainer:
         if explore and self.cfg.random_steps > 0:
             rand = jax.random.uniform(k_rand, a.shape, minval=-1.0, maxval=1.0)
             a = jnp.where(ts.iteration * self.cfg.num_envs < self.cfg.random_steps, rand, a)
-        env, out = self.venv.step(ts.env, a, k_env)
+        env, out = self.venv.step(ts.env, a[..., :self.act_size], k_env)
         t = o.t + 1
-        own_end = obj.option_ends(ts.obj, o.replace(t=t), out.next_obs)
+        own_end = obj.option_ends(ts.obj, o.replace(t=t), out.next_obs, a)
         mem = jax.vmap(obj.update_memory)(o.memory, out.next_obs, t)
         tr = Transition(obs, a, out.next_obs, o.z, o.s0, t, out.reward, out.terminated,
                         out.truncated, own_end, mem)
@@ -128,6 +130,7 @@ class Trainer:
         key, k_env, k_upd = jax.random.split(ts.key, 3)
         env, opt, tr, out = self._env_step(ts, k_env)
         buf = replay.insert(ts.buffer, tr)
+        obj = self.objective.observe(ts.obj, tr)  # e.g. keep option-end rows
         it = ts.iteration + 1
         ready = (it * self.cfg.num_envs >= self.cfg.min_replay) & (it % self.update_every == 0)
 
@@ -136,7 +139,7 @@ class Trainer:
             c, m = jax.lax.scan(self._update, c, keys)
             return c, jax.tree.map(jnp.mean, m)
 
-        carry = (ts.sac, ts.obj, buf)
+        carry = (ts.sac, obj, buf)
         m_shape = jax.eval_shape(do_updates, carry)[1]
         skip = lambda c: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
         (sac, obj, buf), m = jax.lax.cond(ready, do_updates, skip, carry)
@@ -180,7 +183,9 @@ class Trainer:
         first termination), and the env's inner states if `record_inner`."""
         cfg, obj = self.cfg, self.objective
         n = z.shape[0]
-        venv = make_env(cfg.env, cfg.backend, cfg.episode_length, n)
+        if n not in self._eval_envs:
+            self._eval_envs[n] = make_env(cfg.env, cfg.backend, cfg.episode_length, n)
+        venv = self._eval_envs[n]
         k_reset, key = jax.random.split(key)
         vs = venv.reset(k_reset)
 
@@ -188,7 +193,7 @@ class Trainer:
             vs, alive, t = carry
             x = obj.policy_input(vs.env.obs, z, t)
             a = self.sac.act(policy, x, None, deterministic=True)
-            vs2, out = venv.step(vs, a, k)
+            vs2, out = venv.step(vs, a[..., :self.act_size], k)
             rec = {"obs": out.next_obs, "pos": out.pos, "x_vel": out.x_vel,
                    "reward": out.reward, "valid": alive}
             if record_inner:

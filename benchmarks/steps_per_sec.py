@@ -1,0 +1,96 @@
+"""Env steps/s and gradient updates/s of the fused training step (compile time separate).
+
+    python -m benchmarks.steps_per_sec --env halfcheetah --num-envs 256 --batch-size 256 --utd 0.25
+    python -m benchmarks.steps_per_sec ... --unfused     # also a Python loop over a jitted iteration
+
+Prints a line per mode and one JSON object (also written to --json PATH).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+
+
+def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None):
+    from jaxskills.train.trainer import Trainer
+
+    tr = Trainer(cfg)
+    ts = tr.init()
+    t0 = time.time()
+    chunk = tr.chunk.lower(ts).compile()
+    compile_s = time.time() - t0
+    ts, m = chunk(ts)  # warm-up chunk: fills the buffer past min_replay
+    jax.block_until_ready(m)
+    t0 = time.time()
+    ups = 0.0
+    for _ in range(chunks):
+        ts, m = chunk(ts)
+        ups += float(m["updates"])
+    jax.block_until_ready(ts)
+    dt = time.time() - t0
+    steps = chunks * tr.steps_per_chunk
+    out = {"env": cfg.env, "backend": cfg.backend, "num_envs": cfg.num_envs, "batch_size": cfg.batch_size,
+           "utd": cfg.utd, "num_skills": cfg.num_skills, "hidden": list(cfg.hidden),
+           "iters_per_chunk": tr.iters_per_chunk, "compile_s": compile_s,
+           "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
+           "device": str(jax.devices()[0]), "finite": bool(m["finite"])}
+    if unfused:
+        n = unfused_iters or tr.iters_per_chunk
+        t0 = time.time()
+        it = tr.iterate.lower(ts).compile()
+        out["unfused_compile_s"] = time.time() - t0
+        ts, _ = it(ts)
+        jax.block_until_ready(ts)
+        t0 = time.time()
+        for _ in range(n):
+            ts, _ = it(ts)
+        jax.block_until_ready(ts)
+        dt = time.time() - t0
+        out["unfused_env_steps_per_sec"] = n * cfg.num_envs / dt
+        out["fusion_ratio"] = out["env_steps_per_sec"] / out["unfused_env_steps_per_sec"]
+    return out
+
+
+def main(argv=None):
+    from jaxskills.train.config import make_config
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", default="halfcheetah")
+    p.add_argument("--algo", default="diayn")
+    p.add_argument("--backend", default=None)
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--num-skills", type=int, default=50)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--utd", type=float, default=0.25)
+    p.add_argument("--hidden", default="256,256")
+    p.add_argument("--iters-per-chunk", type=int, default=100, help="iterations per compiled call")
+    p.add_argument("--chunks", type=int, default=3, help="timed compiled calls")
+    p.add_argument("--episode-length", type=int, default=1000)
+    p.add_argument("--unfused", action="store_true", help="also time a Python loop over a jitted iteration")
+    p.add_argument("--json", default=None, help="also write the result here")
+    a = p.parse_args(argv)
+    h = tuple(int(x) for x in a.hidden.split(","))
+    kw = dict(algo=a.algo, num_envs=a.num_envs, num_skills=a.num_skills, batch_size=a.batch_size,
+              utd=a.utd, hidden=h, disc_hidden=h, episode_length=a.episode_length,
+              log_every=a.iters_per_chunk * a.num_envs, buffer_size=max(100_000, a.batch_size),
+              min_replay=max(a.batch_size, 1), total_steps=10_000_000)
+    if a.backend:
+        kw["backend"] = a.backend
+    cfg = make_config("paper", a.env, **kw)
+    r = measure(cfg, a.chunks, a.unfused)
+    print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
+          f"(compile {r['compile_s']:.1f}s) on {r['device']}")
+    if a.unfused:
+        print(f"unfused: {r['unfused_env_steps_per_sec']:,.0f} env steps/s; fusion ratio {r['fusion_ratio']:.2f}x")
+    print(json.dumps(r))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(r, f, indent=1)
+    return r
+
+
+if __name__ == "__main__":
+    main()

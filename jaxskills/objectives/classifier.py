@@ -1,0 +1,58 @@
+"""A categorical classifier over options, q(Ω|x), trained by (weighted) cross-entropy.
+
+The three discriminator kinds (seed paper §II–III) differ only in what x is, `features(s0, s_f,
+memory)`: the state s_f (DIAYN eq. 3), the pair (s0, s_f) (VIC, Algorithm 1), or the sampled
+trajectory (VALOR). They share the loss, the optimiser step and the accuracy metric here.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+
+@struct.dataclass
+class ClassifierState:
+    params: dict
+    opt: optax.OptState
+
+
+class Classifier:
+    """Static part: a flax `net` mapping inputs of shape `in_shape` to K logits, and its optimiser."""
+
+    def __init__(self, net, in_shape, lr):
+        self.net, self.in_shape, self.opt = net, tuple(in_shape), optax.adam(lr)
+
+    def features(self, s0, s_f, memory):
+        raise NotImplementedError
+
+    def init_memory(self, s0):
+        return ()
+
+    def update_memory(self, memory, next_obs, t):
+        return memory
+
+    def init(self, key) -> ClassifierState:
+        p = self.net.init(key, jnp.zeros((1,) + self.in_shape))
+        return ClassifierState(p, self.opt.init(p))
+
+    def log_probs(self, params, x):
+        return jax.nn.log_softmax(self.net.apply(params, x), -1)
+
+    def log_q(self, params, x, z):
+        return jnp.take_along_axis(self.log_probs(params, x), z[..., None], -1)[..., 0]
+
+    def loss(self, params, x, z, weight=None):
+        lp = self.log_probs(params, x)
+        nll = -jnp.take_along_axis(lp, z[..., None], -1)[..., 0]
+        acc = (jnp.argmax(lp, -1) == z).astype(jnp.float32)
+        w = jnp.ones_like(nll) if weight is None else weight
+        n = jnp.maximum(jnp.sum(w), 1.0)
+        loss = jnp.sum(w * nll) / n
+        return loss, {"disc_loss": loss, "disc_acc": jnp.sum(w * acc) / n}
+
+    def step(self, st: ClassifierState, x, z, weight=None):
+        (_, m), g = jax.value_and_grad(self.loss, has_aux=True)(st.params, x, z, weight)
+        upd, opt = self.opt.update(g, st.opt, st.params)
+        return ClassifierState(optax.apply_updates(st.params, upd), opt), m

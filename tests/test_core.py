@@ -1,0 +1,181 @@
+"""Core trainer (issue 2): formulas, buffer, episode boundaries, learning, determinism, validation."""
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxskills.envs import make_env
+from jaxskills.objectives.diayn import DIAYN, DIAYNConfig
+from jaxskills.rl import replay
+from jaxskills.rl.sac import SAC, Batch, SACConfig
+from jaxskills.train.config import validate
+from jaxskills.train.loop import train
+from jaxskills.train.trainer import Trainer
+from tests.conftest import tiny
+
+
+# --- formulas -----------------------------------------------------------------------------
+def test_diayn_reward_is_log_q_minus_log_p():
+    K, obs = 5, 3
+    d = DIAYN(DIAYNConfig(num_skills=K, hidden=(8,)), obs)
+    st = d.init(jax.random.PRNGKey(0))
+    x = jax.random.normal(jax.random.PRNGKey(1), (6, obs))
+    z = jnp.array([0, 1, 2, 3, 4, 0])
+    # by hand: relu MLP then log-softmax, in numpy float64
+    p = jax.tree.map(np.asarray, st.params)["params"]
+    h = np.maximum(np.asarray(x, np.float64) @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"], 0)
+    logits = h @ p["Dense_1"]["kernel"] + p["Dense_1"]["bias"]
+    logq = logits - np.log(np.exp(logits).sum(-1, keepdims=True))
+    want = logq[np.arange(6), np.asarray(z)] + np.log(K)
+
+    class B:  # only the fields the reward reads
+        next_obs, obs = x, x * 0 + 100.0  # the reward must use s_{t+1}, not s_t
+
+    B.z = z
+    np.testing.assert_allclose(d.reward(st, B), want, rtol=1e-5, atol=1e-5)
+    d2 = DIAYN(DIAYNConfig(num_skills=K, hidden=(8,), add_log_p=False), obs)
+    np.testing.assert_allclose(d2.reward(st, B), want - np.log(K), rtol=1e-5, atol=1e-5)
+
+
+def test_critic_target_cuts_bootstrap_only_where_masked():
+    sac = SAC(SACConfig(hidden=(8,), gamma=0.9), 3, 2)
+    st = sac.init(jax.random.PRNGKey(0))
+    o = jax.random.normal(jax.random.PRNGKey(1), (4, 3))
+    a = jnp.zeros((4, 2))
+    r = jnp.ones(4)
+    key = jax.random.PRNGKey(2)
+    l1 = sac.critic_loss(st.q, st, Batch(o, a, r, jnp.zeros(4), o), key)[0]
+    # with mask 0 the target is exactly r: loss = mean((q - r)^2) over both heads / 2 ... by hand:
+    q1, q2 = sac.q_net.apply(st.q, o, a)
+    want = 0.5 * (jnp.mean((q1 - 1) ** 2) + jnp.mean((q2 - 1) ** 2))
+    np.testing.assert_allclose(l1, want, rtol=1e-6)
+    l2 = sac.critic_loss(st.q, st, Batch(o, a, r, jnp.ones(4), o), key)[0]
+    assert abs(float(l2) - float(l1)) > 1e-6  # bootstrapping changes the target
+
+
+# --- ring buffer --------------------------------------------------------------------------
+def test_ring_buffer_wraps_keeping_newest_and_samples_written_rows():
+    buf = replay.init({"x": jnp.zeros(()), "y": jnp.zeros(2)}, capacity=10)
+    rows = lambda a, b: {"x": jnp.arange(a, b, dtype=jnp.float32), "y": jnp.zeros((b - a, 2))}
+    buf = replay.insert(buf, rows(0, 4))
+    s = replay.sample(buf, jax.random.PRNGKey(0), 500)["x"]
+    assert set(np.unique(s).tolist()) == {0.0, 1.0, 2.0, 3.0}  # only written rows
+    for a in range(4, 24, 4):
+        buf = replay.insert(buf, rows(a, a + 4))
+    assert int(buf.size) == 10 and int(buf.pos) == 24 % 10
+    assert sorted(np.asarray(buf.data["x"]).tolist()) == list(range(14, 24))  # the newest 10
+    s = replay.sample(buf, jax.random.PRNGKey(1), 2000)["x"]
+    assert set(np.unique(s).tolist()) == set(float(v) for v in range(14, 24))
+
+
+# --- episode boundaries -------------------------------------------------------------------
+def test_vecenv_keeps_true_last_obs_and_separates_termination_from_truncation():
+    venv = make_env("test_counter", episode_length=3, num_envs=2)  # truncates at t=3
+    vs = venv.reset(jax.random.PRNGKey(0))
+    step = jax.jit(venv.step)
+    outs = []
+    for i in range(4):
+        vs, out = step(vs, jnp.zeros((2, 1)), jax.random.PRNGKey(i))
+        outs.append((out, vs))
+    out, vs3 = outs[2]
+    assert bool(out.truncated.all()) and not bool(out.terminated.any())
+    np.testing.assert_array_equal(out.next_obs[:, 0], [3.0, 3.0])  # true s_T, not the reset obs
+    np.testing.assert_array_equal(vs3.env.obs[:, 1], [1.0, 1.0])  # the env itself was reset
+    venv = make_env("test_counter", episode_length=10, num_envs=2)  # terminates at t=4
+    vs = venv.reset(jax.random.PRNGKey(0))
+    for i in range(4):
+        vs, out = jax.jit(venv.step)(vs, jnp.zeros((2, 1)), jax.random.PRNGKey(i))
+    assert bool(out.terminated.all()) and not bool(out.truncated.any())
+    np.testing.assert_array_equal(out.next_obs[:, 0], [4.0, 4.0])
+
+
+def test_trainer_transitions_resample_z_at_every_reset_and_mask_bootstrap():
+    cfg = tiny(env="test_counter", num_envs=256, num_skills=50, episode_length=6)  # term at t=4
+    tr = Trainer(cfg)
+    ts = tr.init()
+    step = jax.jit(lambda ts, k: tr._env_step(ts, k))
+    z_before = ts.opt.z
+    for i in range(4):
+        env, opt, t, out = step(ts, jax.random.PRNGKey(i))
+        ts = ts.replace(env=env, opt=opt)
+        if i < 3:
+            assert not bool(out.done.any())
+            np.testing.assert_array_equal(opt.z, z_before)  # z held within the episode
+    assert bool(t.terminated.all())
+    np.testing.assert_array_equal(t.next_obs[:, 0], 4.0)  # the stored s' is the true last obs
+    np.testing.assert_array_equal(opt.s0[:, 1], 1.0)  # the new option starts at the reset obs
+    np.testing.assert_array_equal(opt.t, 0)
+    assert float(jnp.mean(opt.z != z_before)) > 0.8  # resampled after early termination
+    mask = tr.objective.bootstrap_mask(t)
+    np.testing.assert_array_equal(mask, 0.0)  # termination: no bootstrap
+    trunc = t.replace(terminated=jnp.zeros_like(t.terminated), truncated=jnp.ones_like(t.truncated))
+    np.testing.assert_array_equal(tr.objective.bootstrap_mask(trunc), 1.0)  # truncation: bootstrap
+
+
+# --- learning -----------------------------------------------------------------------------
+def _eval_return(tr, ts):
+    return float(np.mean(np.asarray(tr.evaluate(ts)["return"])))
+
+
+def test_sac_alone_learns_extrinsic_reward():
+    cfg = tiny(algo="sac", env="test_point_goal", num_envs=8, total_steps=6000, utd=0.5,
+               batch_size=128, log_every=2000, hidden=(64, 64), num_skills=2, alpha=0.02)
+    tr = Trainer(cfg)
+    random_return = _eval_return(tr, tr.init())  # untrained deterministic policy
+    # a uniformly random policy on this task, for the threshold
+    venv = make_env("test_point_goal", num_envs=64, episode_length=30)
+    vs = venv.reset(jax.random.PRNGKey(0))
+    tot = 0.0
+    for i in range(30):
+        a = jax.random.uniform(jax.random.PRNGKey(100 + i), (64, 2), minval=-1, maxval=1)
+        vs, out = venv.step(vs, a, jax.random.PRNGKey(i))
+        tot += float(out.reward.mean())
+    _, ts, rows, ev = train(cfg, quiet=True, trainer=tr)
+    learned = float(np.mean(ev["return"]))
+    # optimum ≈ −13 (reach (1,1) in ~14 steps); random ≈ −42
+    assert learned > max(random_return, tot) + 15, (learned, random_return, tot)
+
+
+def test_diayn_discriminator_beats_chance():
+    cfg = tiny(env="test_point_goal", num_envs=16, num_skills=4, total_steps=12000, utd=0.25,
+               batch_size=128, log_every=4000, hidden=(64, 64), disc_hidden=(64, 64))
+    _, ts, rows, ev = train(cfg, quiet=True)
+    assert rows[-1]["disc_acc"] > 0.6, rows[-1]  # chance = 0.25
+    assert float(np.mean(ev["disc_acc"])) > 0.6, ev["disc_acc"]
+
+
+def test_same_seed_same_metrics():
+    cfg = tiny(total_steps=800, log_every=400)
+    tr = Trainer(cfg)
+    r1 = train(cfg, quiet=True, trainer=tr, evaluate=False)[2]
+    r2 = train(cfg, quiet=True, evaluate=False)[2]  # a fresh trainer and compilation
+    strip = lambda rows: [{k: v for k, v in r.items() if "per_sec" not in k and k != "time"} for r in rows]
+    assert strip(r1) == strip(r2)
+    r3 = train(tiny(total_steps=800, log_every=400, seed=1), quiet=True, trainer=tr, evaluate=False)[2]
+    assert strip(r3) != strip(r1)
+
+
+# --- validation ---------------------------------------------------------------------------
+@pytest.mark.parametrize("kw,flag", [
+    (dict(env="nope"), "unknown env 'nope'"),
+    (dict(num_skills=1), "--num-skills must be >= 2"),
+    (dict(num_envs=0), "--num-envs must be >= 1"),
+    (dict(batch_size=5000, buffer_size=4000), "--batch-size (5000) must be <= --buffer-size (4000)"),
+])
+def test_bad_inputs_fail_in_validation(kw, flag):
+    with pytest.raises(ValueError) as e:
+        validate(tiny(**kw))
+    assert flag in str(e.value)
+
+
+def test_cli_bad_input_is_one_line_before_compilation(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "experiments.diayn_halfcheetah", "--num-skills", "1",
+                        "--num-envs", "0", "--run-dir", str(tmp_path / "r"), "--quiet"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    errs = [l for l in r.stderr.splitlines() if l.startswith("error:")]
+    assert len(errs) == 2 and any("--num-skills" in e for e in errs) and any("--num-envs" in e for e in errs), r.stderr
+    assert "compiled" not in r.stderr and not (tmp_path / "r").exists()
