@@ -54,6 +54,7 @@ class Objective:
     num_options: int
     obs_size: int
     extra_action_size: int = 0  # policy outputs beyond the env's actions (e.g. a stop decision)
+    trains_policy: bool = True  # False: the SAC policy and critics stay frozen (skill controller)
 
     # --- state --------------------------------------------------------------------------
     def init(self, key) -> Any:

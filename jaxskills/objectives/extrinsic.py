@@ -2,7 +2,9 @@
 
 Used for the "SAC alone learns" check and for finetuning a discovered skill (DIAYN §4.2 of
 Eysenbach et al.: fix the best skill z*, continue SAC on the task reward). The policy input keeps
-the one-hot(z) of all K skills so a skill's networks load unchanged.
+the one-hot(z) of all K skills so a skill's networks load unchanged; with `inputs` (the objective
+the skills were trained with, see `skill_inputs`) it is exactly that objective's input (e.g. VIC's
+time left in the option) and action size (a learned stop decision, then ignored).
 """
 from __future__ import annotations
 
@@ -11,12 +13,22 @@ import jax.numpy as jnp
 from jaxskills.objectives.base import Objective
 
 
+def skill_inputs(cfg, obs_size):
+    """The option objective of `cfg`'s switches (diayn's where all are "auto"), used only for its
+    policy input and extra action dims: what skills trained with those switches see and output."""
+    from jaxskills.objectives.options import from_config
+
+    return from_config(cfg, obs_size)
+
+
 class Extrinsic(Objective):
-    def __init__(self, num_options: int, obs_size: int, skill: int = 0, reward_scale: float = 1.0):
+    def __init__(self, num_options: int, obs_size: int, skill: int = 0, reward_scale: float = 1.0,
+                 inputs: Objective | None = None):
         if not 0 <= skill < num_options:
             raise ValueError(f"--fixed-skill must be in [0, {num_options - 1}], got {skill}")
         self.num_options, self.obs_size = num_options, obs_size
-        self.skill, self.reward_scale = skill, reward_scale
+        self.skill, self.reward_scale, self.inputs = skill, reward_scale, inputs
+        self.extra_action_size = inputs.extra_action_size if inputs else 0
 
     def init(self, key):
         return ()
@@ -24,6 +36,13 @@ class Extrinsic(Objective):
     def prior_logits(self, state, s0):
         onehot = jnp.arange(self.num_options) == self.skill
         return jnp.broadcast_to(jnp.where(onehot, 0.0, -jnp.inf), s0.shape[:-1] + (self.num_options,))
+
+    def policy_input(self, obs, z, t):
+        return self.inputs.policy_input(obs, z, t) if self.inputs else super().policy_input(obs, z, t)
+
+    @property
+    def policy_input_size(self):
+        return self.inputs.policy_input_size if self.inputs else super().policy_input_size
 
     def reward(self, state, batch):
         return self.reward_scale * batch.reward_env

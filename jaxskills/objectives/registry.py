@@ -10,12 +10,20 @@ def _options(cfg, obs_size):
 
 
 def _sac(cfg, obs_size):
-    from jaxskills.objectives.extrinsic import Extrinsic
+    """Policy input and action size as the skills of `cfg`'s switches (obs ⊕ one-hot if all auto)."""
+    from jaxskills.objectives.extrinsic import Extrinsic, skill_inputs
 
-    return Extrinsic(cfg.num_skills, obs_size, cfg.fixed_skill, cfg.reward_scale)
+    return Extrinsic(cfg.num_skills, obs_size, cfg.fixed_skill, cfg.reward_scale, skill_inputs(cfg, obs_size))
 
 
-_FACTORIES = {"diayn": _options, "vic": _options, "valor": _options, "proposal": _options, "sac": _sac}
+def _controller(cfg, obs_size):
+    from jaxskills.objectives.controller import from_config
+
+    return from_config(cfg, obs_size)
+
+
+_FACTORIES = {"diayn": _options, "vic": _options, "valor": _options, "proposal": _options, "sac": _sac,
+              "controller": _controller}
 
 
 def register(name, factory):

@@ -72,6 +72,8 @@ class Config:
     end_buffer_size: int = 10_000  # option-end rows kept for the end-paid discriminator and the prior
     fixed_skill: int = 0  # algo=sac: the skill whose one-hot the policy sees (finetuning)
     reward_scale: float = 1.0  # algo=sac: multiplies the env's reward
+    switch_every: int = 100  # algo=controller: the meta-policy picks a frozen skill every k steps
+    meta_epsilon: float = 0.1  # algo=controller: ε of the ε-greedy meta-policy while training
     # logging / evaluation
     log_every: int = 10_000  # env steps per compiled chunk (one host round-trip each)
     eval_episodes: int = 1  # deterministic rollouts per skill at evaluation
@@ -104,8 +106,8 @@ def _fast(env):
 def _demo(env):
     """A short but real run for a 2-core CPU (a few minutes): the default with no flags."""
     p = _paper(env)
-    p.update(num_envs=16, batch_size=256, utd=0.25, total_steps=100_000, buffer_size=100_000,
-             hidden=(256, 256), disc_hidden=(256, 256), min_replay=2_000, log_every=5_000,
+    p.update(num_envs=32, batch_size=256, utd=0.125, total_steps=50_000, buffer_size=100_000,
+             hidden=(256, 256), disc_hidden=(256, 256), min_replay=2_000, log_every=3_200,
              num_skills=10)
     return p
 
@@ -169,6 +171,8 @@ def validate(cfg: Config) -> None:
     need(cfg.random_steps >= 0, f"--random-steps must be >= 0, got {cfg.random_steps}")
     need(cfg.log_every >= cfg.num_envs, f"--log-every ({cfg.log_every}) must be >= --num-envs ({cfg.num_envs})")
     need(cfg.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {cfg.eval_episodes}")
+    need(cfg.switch_every >= 1, f"--switch-every must be >= 1 env steps, got {cfg.switch_every}")
+    need(0 <= cfg.meta_epsilon <= 1, f"--meta-epsilon must be in [0, 1], got {cfg.meta_epsilon}")
     _validate_axes(cfg, need)
     if errs:
         raise ValueError("\n".join(errs))

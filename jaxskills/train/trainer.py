@@ -122,7 +122,7 @@ class Trainer:
         r = jax.lax.stop_gradient(o.reward(obj, b))
         sb = Batch(o.policy_input(b.obs, b.z, b.t - 1), b.action, r, o.bootstrap_mask(b),
                    o.policy_input(b.next_obs, b.z, b.t))
-        sac, m_sac = self.sac.update(sac, sb, k_sac)
+        sac, m_sac = self.sac.update(sac, sb, k_sac) if o.trains_policy else (sac, {})
         obj, m_obj = o.update(obj, b, k_obj)
         return (sac, obj, buf), {**m_sac, **m_obj, "reward_intrinsic": jnp.mean(r)}
 

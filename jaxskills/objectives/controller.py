@@ -1,0 +1,161 @@
+"""Skill controller: a meta-policy that picks one of K frozen skills every k steps (`--switch-every`)
+to maximise the env's own reward, hosted by the fused trainer as an objective.
+
+- The skill index is the option Ω. `option_ends` after exactly k steps (and the env's reset starts
+  a new one), and the trainer draws the next Ω from `prior_logits`: the meta-policy, ε-greedy in
+  Q(s0, ·) (`--meta-epsilon`); evaluation is greedy.
+- The low-level policy is the skill run's SAC policy, loaded into the state and frozen
+  (`trains_policy = False`: the trainer skips SAC's update); it sees exactly the input it was
+  trained with (`inputs`, e.g. VIC's time left in the option).
+- Learning is SMDP Q-learning (Sutton, Precup & Singh 1999) on the segments: `observe` sums the
+  discounted env reward of each env's current segment, and keeps every finished one (s0, Ω,
+  R = Σ γ^i r_i, s_f, length, terminated) in a ring buffer of `--end-buffer-size` segments;
+  `update` is a Double-DQN step on `--batch-size` of them, target R + γ^len (1 − terminated)
+  Q_target(s_f, argmax Q(s_f, ·)), Polyak-averaged target (`--tau`). A segment cut by the time
+  limit bootstraps (the time limit is not in the state). The Q network uses the learned prior's
+  settings: `--disc-hidden` widths (as VIC's p^C), `--prior-lr`.
+
+Why Q-learning rather than REINFORCE on a categorical p(Ω|s): it is off-policy (every stored
+segment is reused, no importance weights needed for old segments), it bootstraps across segments
+(the worth of a k-step choice depends on the choices after it, which a per-segment REINFORCE
+ignores or must wait a whole episode for), and ε-greedy does not depend on the reward's scale
+(a softmax over returns would need a temperature tuned per env).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxskills.objectives.base import Objective, Transition
+from jaxskills.rl import replay
+from jaxskills.rl.networks import MLP
+
+
+@struct.dataclass
+class Segment:
+    s0: jax.Array
+    z: jax.Array
+    ret: jax.Array  # Σ_i γ^i r_i over the segment
+    s_f: jax.Array
+    length: jax.Array
+    terminated: jax.Array
+
+
+@struct.dataclass
+class ControllerState:
+    q: dict
+    q_target: dict
+    opt: optax.OptState
+    acc: jax.Array  # [num_envs] discounted env return of each env's current segment
+    segs: replay.ReplayState  # finished segments
+
+
+class Controller(Objective):
+    trains_policy = False
+
+    def __init__(self, num_options, obs_size, num_envs, switch_every, inputs: Objective, hidden=(300, 300),
+                 lr=3e-4, gamma=0.99, tau=0.01, epsilon=0.1, batch_size=128, segment_buffer=10_000):
+        self.num_options, self.obs_size, self.num_envs = num_options, obs_size, num_envs
+        self.k, self.inputs, self.gamma, self.tau, self.epsilon = switch_every, inputs, gamma, tau, epsilon
+        self.batch_size, self.segment_buffer = batch_size, segment_buffer
+        self.extra_action_size = inputs.extra_action_size
+        self.net, self.opt = MLP(tuple(hidden), num_options), optax.adam(lr)
+
+    def init(self, key):
+        o = jnp.zeros(self.obs_size)
+        q = self.net.init(key, o[None])
+        row = Segment(o, jnp.zeros((), jnp.int32), jnp.zeros(()), o, jnp.zeros((), jnp.int32), jnp.zeros((), bool))
+        return ControllerState(q, q, self.opt.init(q), jnp.zeros(self.num_envs),
+                               replay.init(row, self.segment_buffer))
+
+    # --- the meta-policy over skills ----------------------------------------------------------
+    def q_values(self, state, s):
+        return self.net.apply(state.q, s)
+
+    def prior_logits(self, state, s0):
+        """log of ε-greedy in Q(s0, ·): (1 − ε) on the greedy skill, ε/K on each."""
+        greedy = jax.nn.one_hot(jnp.argmax(self.q_values(state, s0), -1), self.num_options)
+        return jnp.log((1 - self.epsilon) * greedy + self.epsilon / self.num_options)
+
+    def option_ends(self, state, opt, next_obs, action=None):
+        return opt.t >= self.k
+
+    def policy_input(self, obs, z, t):
+        return self.inputs.policy_input(obs, z, t)
+
+    @property
+    def policy_input_size(self):
+        return self.inputs.policy_input_size
+
+    # --- learning -----------------------------------------------------------------------------
+    def reward(self, state, batch):  # the SAC batch's reward (unused: SAC is frozen)
+        return batch.reward_env
+
+    def observe(self, state, tr: Transition):
+        acc = state.acc + self.gamma ** (tr.t - 1).astype(jnp.float32) * tr.reward_env
+        end = tr.option_end | tr.terminated | tr.truncated
+        rows = Segment(tr.s0, tr.z, acc, tr.next_obs, tr.t, tr.terminated)
+        return state.replace(acc=jnp.where(end, 0.0, acc), segs=replay.insert_masked(state.segs, rows, end))
+
+    def update(self, state, batch, key):
+        seg = replay.sample(state.segs, key, self.batch_size)
+        w = (state.segs.size > 0).astype(jnp.float32)
+        a2 = jnp.argmax(self.net.apply(state.q, seg.s_f), -1)
+        v2 = jnp.take_along_axis(self.net.apply(state.q_target, seg.s_f), a2[:, None], -1)[:, 0]
+        disc = self.gamma ** seg.length.astype(jnp.float32) * (1.0 - seg.terminated.astype(jnp.float32))
+        y = jax.lax.stop_gradient(seg.ret + disc * v2)
+
+        def loss(p):
+            qz = jnp.take_along_axis(self.net.apply(p, seg.s0), seg.z[:, None], -1)[:, 0]
+            return w * jnp.mean((qz - y) ** 2), qz
+
+        (l, qz), g = jax.value_and_grad(loss, has_aux=True)(state.q)
+        upd, opt = self.opt.update(g, state.opt, state.q)
+        q = optax.apply_updates(state.q, upd)
+        qt = jax.tree.map(lambda t, s: (1 - self.tau) * t + self.tau * s, state.q_target, q)
+        m = {"meta_q_loss": l, "meta_q_mean": jnp.mean(qz), "segment_return": jnp.mean(seg.ret),
+             "segments": state.segs.size.astype(jnp.float32)}
+        return state.replace(q=q, q_target=qt, opt=opt), m
+
+    def eval_accuracy(self, state, obs, z, valid):
+        return jnp.full(z.shape, jnp.nan)
+
+
+def from_config(cfg, obs_size):
+    from jaxskills.objectives.extrinsic import skill_inputs
+
+    return Controller(cfg.num_skills, obs_size, cfg.num_envs, cfg.switch_every, skill_inputs(cfg, obs_size),
+                      tuple(cfg.disc_hidden), cfg.prior_lr, cfg.gamma, cfg.tau, cfg.meta_epsilon,
+                      cfg.batch_size, cfg.end_buffer_size)
+
+
+def rollout(trainer, ts, key, episodes: int, mode: str = "greedy"):
+    """Deterministic skills, one episode each of `episodes` envs; the skill re-chosen every k steps
+    by the greedy meta-policy (`greedy`) or uniformly at random (`uniform`, the baseline).
+    Returns return [E], z [E, T] (the skill followed at each step), valid [E, T]."""
+    from jaxskills.envs import make_env
+
+    cfg, obj = trainer.cfg, trainer.objective
+    venv = make_env(cfg.env, cfg.backend, cfg.episode_length, episodes)
+    k_reset, key = jax.random.split(key)
+    vs = venv.reset(k_reset)
+
+    def step(carry, k):
+        vs, z, t, alive, ret = carry
+        k_z, k_env = jax.random.split(k)
+        obs = vs.env.obs
+        pick = jnp.argmax(obj.q_values(ts.obj, obs), -1) if mode == "greedy" else \
+            jax.random.randint(k_z, (episodes,), 0, obj.num_options)
+        z = jnp.where(t % obj.k == 0, pick.astype(jnp.int32), z)
+        a = trainer.sac.act(ts.sac.policy, obj.policy_input(obs, z, t % obj.k), None, deterministic=True)
+        vs, out = venv.step(vs, a[..., :trainer.act_size], k_env)
+        rec = (z, alive)
+        ret = ret + out.reward * alive
+        return (vs, z, t + 1, alive & ~out.terminated, ret), rec
+
+    n = episodes
+    init = (vs, jnp.zeros(n, jnp.int32), jnp.zeros((), jnp.int32), jnp.ones(n, bool), jnp.zeros(n))
+    (_, _, _, _, ret), (z, valid) = jax.lax.scan(step, init, jax.random.split(key, cfg.episode_length))
+    return ret, z.T, valid.T

@@ -1,0 +1,178 @@
+"""VIC, VALOR, the proposal and the design-axis switches (issue 3). CPU, small."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxskills.objectives.options import OptionObjective, OptionSpec
+from jaxskills.objectives.valor import TrajectoryDecoder, next_k
+from jaxskills.objectives.vic import LearnedPrior
+from jaxskills.train.config import validate
+from jaxskills.train.trainer import Trainer
+from tests.conftest import tiny
+
+
+# --- VIC ------------------------------------------------------------------------------------
+def test_prior_reinforce_raises_probability_of_higher_reward_options():
+    K = 4
+    prior = LearnedPrior(3, K, (8,), lr=0.05)
+    st = prior.init(jax.random.PRNGKey(0))
+    s0 = jnp.tile(jnp.array([[0.3, -0.2, 1.0]]), (4 * 50, 1))
+    z = jnp.tile(jnp.arange(K), 50)
+    ret = jnp.array([0.0, 2.0, 1.0, 3.0])[z]  # r_I of each option, hand-built
+    p0 = jnp.exp(prior.log_probs(st.params, s0[:1]))[0]
+    st2, _ = prior.reinforce_step(st, s0, z, ret, jnp.ones(z.shape))
+    dp = np.asarray(jnp.exp(prior.log_probs(st2.params, s0[:1]))[0] - p0)
+    assert list(np.argsort(dp)) == [0, 2, 1, 3], dp  # ordered as the rewards
+    assert dp[3] > 0 > dp[0]
+
+
+@pytest.fixture(scope="module")
+def vic_rollout():
+    """10 steps of VIC through the trainer's `_env_step`: T = 7, options of k = 3 steps."""
+    cfg = tiny(algo="vic", env="maze_open", num_envs=4, episode_length=7, option_length=3)
+    tr = Trainer(cfg)
+    ts = tr.init()
+    step = jax.jit(lambda ts, k: tr._env_step(ts, k))
+    trs, opts = [], [ts.opt]
+    for i in range(10):
+        env, opt, t, _ = step(ts, jax.random.PRNGKey(i))
+        ts = ts.replace(env=env, opt=opt)
+        trs.append(t)
+        opts.append(opt)
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *trs)
+    return tr, ts, trs, opts, stacked
+
+
+def test_vic_options_end_every_k_and_chain_s0_from_s_f(vic_rollout):
+    tr, ts, trs, opts, _ = vic_rollout
+    ends = [bool(t.option_end.all()) for t in trs]
+    # steps 1..10: own ends at 3, 6, (7 truncates mid-option), 10 = 3 steps into episode 2
+    assert ends == [False, False, True, False, False, True, False, False, False, True], ends
+    assert bool(trs[6].truncated.all()) and not bool(trs[6].option_end.any())
+    for i in (2, 5):  # the option after an own end starts at its s_f, t = 0, no reset
+        np.testing.assert_array_equal(opts[i + 1].s0, trs[i].next_obs)
+        np.testing.assert_array_equal(opts[i + 1].t, 0)
+        np.testing.assert_array_equal(trs[i + 1].s0, trs[i].next_obs)
+    start = np.asarray(opts[0].s0)  # after the truncation: the reset obs (maze start)
+    np.testing.assert_allclose(opts[7].s0, start)
+    assert not np.allclose(trs[2].next_obs, start)  # (the chained s0 really differs from it)
+
+
+def test_vic_reward_only_at_option_end_and_mask(vic_rollout):
+    tr, ts, trs, opts, b = vic_rollout
+    o = tr.objective
+    r = np.asarray(o.reward(ts.obj, b))  # [10, n]
+    end = np.asarray(b.option_end | b.terminated)
+    assert np.all(r[~end] == 0.0) and np.all(r[end] != 0.0)
+    mask = np.asarray(o.bootstrap_mask(b))
+    np.testing.assert_array_equal(mask, 1.0 - end)  # option end: no bootstrap
+    assert mask[6].min() == 1.0  # mid-option truncation: bootstrap (the option would go on)
+    left = np.asarray(o.policy_input(b.obs, b.z, b.t - 1))[..., -1]  # time left in the option
+    np.testing.assert_allclose(left[:3, 0], [1.0, 2 / 3, 1 / 3], rtol=1e-6)
+
+
+def test_learned_termination_is_a_stop_action_capped_at_max_length():
+    o = OptionObjective(OptionSpec(4, prior="learned", duration="learned", disc_input="s0_sf",
+                                   max_option_length=5, hidden=(8,)), 2)
+    assert o.extra_action_size == 1
+
+    class Opt:
+        t = jnp.array([1, 2, 5, 5])
+
+    a = jnp.array([[0.0, 0.5], [0.0, -0.5], [0.0, -0.9], [0.0, 0.1]])  # last dim: stop
+    np.testing.assert_array_equal(o.option_ends(None, Opt, None, a), [True, False, True, True])
+
+
+# --- VALOR ----------------------------------------------------------------------------------
+def test_valor_memory_keeps_n_equally_spaced_points():
+    d = TrajectoryDecoder(2, 4, episode_length=8, num_points=4, hidden=8, lr=1e-3)  # k = 2
+    m = d.init_memory(jnp.zeros(2))
+    for t in range(1, 9):
+        m = d.update_memory(m, jnp.array([float(t), 0.0]), jnp.asarray(t))
+        if t == 5:
+            early = m  # an episode terminated at t = 5: later points stay at s_5
+    np.testing.assert_array_equal(m[:, 0], [0, 2, 4, 6, 8])
+    np.testing.assert_array_equal(early[:, 0], [0, 2, 4, 5, 5])
+    np.testing.assert_array_equal(d.features(None, None, m)[:, 0], [2, 2, 2, 2])
+
+
+def test_valor_decoder_learns_separable_trajectories():
+    K, N = 4, 5
+    d = TrajectoryDecoder(2, K, episode_length=50, num_points=N, hidden=16, lr=1e-2)
+    st = d.init(jax.random.PRNGKey(0))
+
+    def batch(key, n=128):  # context c walks in direction 2πc/K, plus noise
+        k1, k2 = jax.random.split(key)
+        c = jax.random.randint(k1, (n,), 0, K)
+        ang = 2 * jnp.pi * c / K
+        step = 0.5 * jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1)
+        pts = jnp.arange(N + 1)[None, :, None] * step[:, None] + 0.2 * jax.random.normal(k2, (n, N + 1, 2))
+        return d.features(None, None, pts), c
+
+    @jax.jit
+    def train(st, key):
+        return d.step(st, *batch(key))
+
+    for i in range(150):
+        st, m = train(st, jax.random.PRNGKey(i))
+    x, c = batch(jax.random.PRNGKey(999), 512)
+    acc = float(jnp.mean(jnp.argmax(d.log_probs(st.params, x), -1) == c))
+    assert acc > 0.9, acc  # chance 0.25
+
+
+def test_valor_curriculum_grows_k_by_the_formula():
+    o = OptionObjective(OptionSpec(50, disc_input="trajectory", curriculum="valor", k_init=2,
+                                   episode_length=20, traj_points=4, lstm_hidden=4), 2)
+    st = o.init(jax.random.PRNGKey(0))
+    step = jax.jit(o.curriculum_step)
+    hi = {"log_q_mean": jnp.log(0.86) + 1e-4, "updates": 1.0, "end_ready": 1.0}
+    lo = dict(hi, log_q_mean=jnp.log(0.86) - 1e-4)
+    assert int(step(st, lo).k) == 2  # below log 0.86: K unchanged
+    assert int(step(st, dict(hi, end_ready=0.5)).k) == 2  # not a full batch of episodes yet
+    ks, want, k = [], [], 2
+    for _ in range(9):
+        st = step(st, hi)
+        k = min(int(1.5 * k + 1), 50)
+        ks.append(int(st.k))
+        want.append(k)
+    assert ks == want == [4, 7, 11, 17, 26, 40, 50, 50, 50], ks
+    st = st.replace(k=jnp.asarray(7, jnp.int32))  # contexts uniform among the first K only
+    z = o.sample_option(st, jax.random.PRNGKey(1), jnp.zeros((4000, 2)))
+    assert set(np.unique(z).tolist()) == set(range(7))
+    np.testing.assert_allclose(o.log_prior(st, None, z[:3]), -np.log(7), rtol=1e-6)
+    assert int(next_k(jnp.asarray(3), 0.0, 50)) == 5
+
+
+# --- a short run of every algorithm in the fused trainer --------------------------------------
+RUNS = {  # chance: 1 / active options (uniform), E_s0 max p^C(Ω|s0) (learned)
+    "diayn": dict(),
+    "valor": dict(curriculum_k_init=4, traj_points=5),
+    "vic": dict(option_length=10),
+    "proposal": dict(option_length=10),
+}
+
+
+@pytest.mark.parametrize("algo", list(RUNS))
+def test_short_run_discriminator_beats_chance(algo):
+    cfg = tiny(algo=algo, env="maze_open", num_envs=16, num_skills=4, total_steps=8000, utd=0.25,
+               batch_size=128, log_every=4000, episode_length=20, hidden=(64, 64),
+               disc_hidden=(64, 64), lstm_hidden=32, **RUNS[algo])
+    tr = Trainer(cfg)
+    ts = tr.init()
+    for _ in range(tr.num_chunks):
+        ts, m = tr.chunk(ts)
+    m = jax.device_get(m)
+    assert bool(m["finite"]) and m["updates"] > 0
+    for key in ("disc_loss", "disc_acc", "prior_entropy", "effective_options", "mi_bits", "mean_option_length"):
+        assert np.isfinite(m[key]), key
+    o = tr.objective
+    if o.prior_net:
+        s0 = ts.obj.ends.data.s0[: int(ts.obj.ends.size)]
+        chance = float(jnp.mean(jnp.max(jnp.exp(o.prior_logits(ts.obj, s0)), -1)))
+        assert abs(float(m["mean_option_length"]) - 10) < 0.5
+    else:
+        chance = 1.0 / float(ts.obj.k)
+    assert m["disc_acc"] > chance + 0.15, (m, chance)
+    if algo == "valor":
+        assert m["valor_k"] >= 4
