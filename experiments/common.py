@@ -177,10 +177,11 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         print(f"error: {e}", file=sys.stderr)
         return 3
     except Interrupted as e:
-        print(f"interrupted: {e}\nresume with: {_resume_command(e.run_dir)}", file=sys.stderr)
+        print(f"{e.where}; resume with: {_resume_command(e.run_dir)}", file=sys.stderr)
         return 128 + e.signum
     except KeyboardInterrupt:
-        print("interrupted before training started (no checkpoint); start again", file=sys.stderr)
+        print(f"interrupted before training started (no checkpoint yet); resume with: "
+              f"{_resume_command(run_dir)}", file=sys.stderr)
         return 130
     return 0
 

@@ -117,7 +117,7 @@ def test_sigterm_writes_checkpoint_and_resume_continues(env, reference, tmp_path
     assert p.returncode == 128 + signal.SIGTERM, err
     last = read_metrics(d)[-1]["env_steps"]
     assert os.listdir(os.path.join(d, "checkpoints")) == [str(last)] and last < 2400
-    assert f"resume with: python -m experiments.common --resume {d}" in err
+    assert f"stopped by SIGTERM at env step {last:,} (checkpoint written); resume with: python -m experiments.common --resume {d}" in err
     assert json.load(open(os.path.join(d, "run_info.json")))["sessions"][-1]["status"] == "interrupted"
     r = cli(env, "--resume", d, "--quiet")
     assert r.returncode == 0, r.stderr
@@ -267,6 +267,14 @@ def test_validation_names_flags_one_line_each(capsys):
     for flag in ("--num-envs", "--gamma", "--keep-checkpoints"):
         assert any(l.startswith(f"error: {flag}") for l in err), (flag, err)
     assert not os.path.exists("/nonexistent/x")
+    import dataclasses
+
+    from jaxskills.train.config import make_config, validate
+
+    with pytest.raises(ValueError, match=r"^--lr must be a finite number, got nan$"):
+        validate(dataclasses.replace(make_config("demo", "point_maze"), lr=float("nan")))
+    with pytest.raises(ValueError, match=r"--fixed-skill must be in \[0, --num-skills \(10\)\), got 10"):
+        validate(dataclasses.replace(make_config("demo", "point_maze"), fixed_skill=10))
 
 
 def test_every_flag_in_help_has_a_default():

@@ -44,11 +44,17 @@ def is_static(traj, frac: float = 0.5, threshold: float = 0.05, dev_threshold: f
     return (step < threshold) & (dev < dev_threshold)
 
 
-def _nn_dist(a, b, exclude_self=False):
-    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).mean(-1))  # RMS over dims
-    if exclude_self:
-        np.fill_diagonal(d, np.inf)
-    return d.min(1)
+def _nn_dist(a, b, exclude_self=False, chunk: int = 256):
+    """RMS-over-dims distance from each row of a to its nearest row of b (rows of `a` in
+    chunks, so memory is chunk x len(b) x D rather than len(a) x len(b) x D)."""
+    out = np.empty(len(a))
+    for i in range(0, len(a), chunk):
+        d = np.sqrt(((a[i:i + chunk, None, :] - b[None, :, :]) ** 2).mean(-1))  # RMS over dims
+        if exclude_self:
+            j = np.arange(i, min(i + chunk, len(a)))
+            d[j - i, j] = np.inf
+        out[i:i + chunk] = d.min(1)
+    return out
 
 
 def reachable_untrained(settled_states, untrained_states, threshold=None, quantile: float = 0.95):

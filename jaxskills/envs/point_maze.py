@@ -24,7 +24,7 @@ EPS = 1e-3
 
 # Inner walls as (x0, y0, x1, y1) segments; the outer box [0, W] x [0, H] is added.
 LAYOUTS = {
-    "square_bottleneck": dict(size=(10, 10), start=(5.0, 2.0),
+    "square_bottleneck": dict(size=(10, 10), start=(5.0, 2.0), start_room_y=4.5,
                               walls=[(0, 4.5, 2, 4.5), (3, 4.5, 10, 4.5)]),
     "open": dict(size=(10, 10), start=(5.0, 5.0), walls=[]),
     "four_rooms": dict(size=(10, 10), start=(2.5, 2.5),
@@ -88,6 +88,13 @@ class PointMaze(Env):
         self.start = np.asarray(LAYOUTS[layout]["start"], np.float32)
         self.segments = layout_segments(layout)  # for plotting and tests
         self.max_step = float(max_step)
+        self.start_room_y = LAYOUTS[layout].get("start_room_y")
+
+    def in_start_room(self, xy):
+        """Whether positions [..., 2] lie in the start room (None: the layout defines none)."""
+        if self.start_room_y is None:
+            return None
+        return jnp.asarray(xy)[..., 1] < self.start_room_y
 
     def reset(self, key: jax.Array) -> EnvState:
         p = jnp.asarray(self.start)

@@ -18,8 +18,23 @@ import jax
 import jax.numpy as jnp
 import optax
 
+import flax.linen as nn
+
 from jaxskills.objectives.classifier import Classifier
 from jaxskills.rl.networks import MLP
+
+
+class PriorMLP(nn.Module):
+    """MLP whose output layer starts at zero, so p^C(Ω|s0) starts uniform for every s0."""
+
+    hidden: tuple
+    out: int
+
+    @nn.compact
+    def __call__(self, x):
+        for h in self.hidden:
+            x = nn.relu(nn.Dense(h)(x))
+        return nn.Dense(self.out, kernel_init=nn.initializers.zeros)(x)
 
 
 class FinalStateDiscriminator(Classifier):
@@ -33,15 +48,20 @@ class FinalStateDiscriminator(Classifier):
 
 
 class LearnedPrior(Classifier):
-    """p^C_θ(Ω|s0): an MLP on s0 → K logits; trained by `reinforce_loss`, not cross-entropy."""
+    """p^C_θ(Ω|s0): an MLP on s0 → K logits, uniform at init; trained by `reinforce_loss`."""
 
     def __init__(self, obs_size, num_options, hidden, lr):
-        super().__init__(MLP(tuple(hidden), num_options), (obs_size,), lr)
+        super().__init__(PriorMLP(tuple(hidden), num_options), (obs_size,), lr)
+        self._step = jax.jit(self._reinforce_step)
 
     def features(self, s0, s_f, memory):
         return s0
 
     def reinforce_step(self, st, s0, z, ret, weight, entropy_coef=0.0):
+        """One optimiser step on `reinforce_loss` (jitted; also fine inside a trace)."""
+        return self._step(st, s0, z, ret, weight, entropy_coef)
+
+    def _reinforce_step(self, st, s0, z, ret, weight, entropy_coef):
         (_, m), g = jax.value_and_grad(reinforce_loss, has_aux=True)(
             st.params, self, s0, z, ret, weight, entropy_coef)
         upd, opt = self.opt.update(g, st.opt, st.params)

@@ -74,6 +74,7 @@ class Config:
     reward_scale: float = 1.0  # algo=sac: multiplies the env's reward
     switch_every: int = 100  # algo=controller: the meta-policy picks a frozen skill every k steps
     meta_epsilon: float = 0.1  # algo=controller: ε of the ε-greedy meta-policy while training
+    skills_from: str = ""  # finetune / controller: the skill run whose SAC networks the run starts from
     # logging / evaluation
     log_every: int = 10_000  # env steps per compiled chunk (one host round-trip each)
     eval_episodes: int = 1  # deterministic rollouts per skill at evaluation
@@ -112,7 +113,28 @@ def _demo(env):
     return p
 
 
-PRESETS = {"paper": _paper, "fast": _fast, "demo": _demo}
+def _env_overrides(env):
+    """Per-env settings that every preset shares (the envs' own time limits and conventions)."""
+    if env == "mountain_car":  # gym's 999-step limit; the original DIAYN used add_p_z=False here
+        return dict(episode_length=999, add_log_p=False)
+    if env.startswith("maze_") or env == "point_maze":  # EDL: 50-step episodes, 10 skills
+        return dict(episode_length=50, num_skills=10)
+    if env.startswith("grid_") or env == "grid_world":
+        return dict(episode_length=50, num_skills=10)
+    return {}
+
+
+def _with_env(preset_fn):
+    def f(env):
+        p = preset_fn(env)
+        p.update(_env_overrides(env))
+        return p
+
+    f.__doc__ = preset_fn.__doc__
+    return f
+
+
+PRESETS = {"paper": _with_env(_paper), "fast": _with_env(_fast), "demo": _with_env(_demo)}
 
 
 def make_config(preset: str = "demo", env: str = "halfcheetah", **overrides) -> Config:
@@ -141,6 +163,13 @@ def validate(cfg: Config) -> None:
         if not cond:
             errs.append(msg)
 
+    _validate_types(cfg, need)
+    if errs:  # the range checks below assume the right types
+        raise ValueError("\n".join(errs))
+    need(cfg.preset in PRESETS, f"--preset: unknown preset '{cfg.preset}'; choose one of: {', '.join(PRESETS)}")
+    need(0 <= cfg.seed < 2**32, f"--seed must be in [0, 2^32), got {cfg.seed}")
+    need(0 <= cfg.fixed_skill < max(cfg.num_skills, 1),
+         f"--fixed-skill must be in [0, --num-skills ({cfg.num_skills})), got {cfg.fixed_skill}")
     try:
         check_env_name(cfg.env, cfg.backend)
     except ValueError as e:
@@ -210,3 +239,24 @@ def _validate_axes(cfg, need) -> None:
     if ax["disc_input"] != "state" or ax["prior"] == "learned":
         need(cfg.end_buffer_size >= cfg.num_envs,
              f"--end-buffer-size ({cfg.end_buffer_size}) must be >= --num-envs ({cfg.num_envs})")
+
+
+def _validate_types(cfg, need) -> None:
+    """Every field has its declared type (int, float, bool, str, layer widths) and floats are finite."""
+    import math
+    import typing
+
+    for f in dataclasses.fields(cfg):
+        v, t, flag = getattr(cfg, f.name), typing.get_type_hints(Config)[f.name], "--" + f.name.replace("_", "-")
+        if t is bool:
+            need(isinstance(v, bool), f"{flag} must be true or false, got {v!r}")
+        elif t is int:
+            need(isinstance(v, int) and not isinstance(v, bool), f"{flag} must be an integer, got {v!r}")
+        elif t is float:
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+            need(ok and math.isfinite(v), f"{flag} must be a finite number, got {v!r}")
+        elif t is str:
+            need(isinstance(v, str), f"{flag} must be a string, got {v!r}")
+        else:  # layer widths
+            need(isinstance(v, (tuple, list)) and all(isinstance(x, int) and not isinstance(x, bool) for x in v),
+                 f"{flag} must be layer widths like 256,256, got {v!r}")

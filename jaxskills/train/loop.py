@@ -49,9 +49,9 @@ class Interrupted(Exception):
 
     def __init__(self, signum: int, step: int, run_dir: str):
         self.signum, self.step, self.run_dir = signum, step, run_dir
-        where = f"checkpoint at env step {step:,}" if step else "no checkpoint needed yet"
-        super().__init__(f"stopped by {signal.Signals(signum).name} at env step {step:,} ({where}); "
-                         f"continue with --resume {run_dir}")
+        self.where = (f"stopped by {signal.Signals(signum).name} at env step {step:,} "
+                      f"({'checkpoint written' if step else 'nothing to checkpoint yet'})")
+        super().__init__(f"{self.where}; continue with --resume {run_dir}")
 
 
 def config_dict(cfg: Config) -> dict:

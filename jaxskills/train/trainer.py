@@ -215,7 +215,15 @@ class Trainer:
         length = jnp.sum(valid, 1)
         vel = jnp.sum(r["x_vel"] * valid, 1) / jnp.maximum(length, 1)
         per = lambda v: v.reshape(episodes, K).mean(0)
-        return {"return": per(ret), "disc_acc": per(acc), "length": per(length.astype(jnp.float32)),
+        env, extra = self.venv.env, {}
+        if env.has_position:  # LSD/METRA coverage: unique 1x1 x-y cells visited by all skills
+            from jaxskills.analysis.coverage import unique_cells
+
+            extra["coverage_cells"] = unique_cells(r["pos"], valid=valid)
+            room = getattr(env, "in_start_room", lambda xy: None)(r["pos"][:, -1])
+            if room is not None:  # EDL: fraction of skills that end outside the start room
+                extra["frac_outside_start_room"] = jnp.mean(~room)
+        return {**extra, "return": per(ret), "disc_acc": per(acc), "length": per(length.astype(jnp.float32)),
                 "x_velocity": per(vel), "final_pos": r["pos"][:K, -1], "pos": r["pos"][:K]}
 
 

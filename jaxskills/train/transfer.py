@@ -1,0 +1,229 @@
+"""Put learned skills to work (issue 8): finetune the best skill on the env's reward, or train a
+controller that switches between the frozen skills. Both are ordinary runs of the fused trainer
+(`train`: same run dir, checkpoints and resume), whose fresh state starts from the skill run's SAC
+networks (`WarmStart`); the run's config.json names that run in `skills_from`.
+
+- `finetune`: every skill is rolled out deterministically on the target env (the trainer's
+  vmapped `evaluate`), the best by the env's own return is fixed (`algo=sac`, `fixed_skill`), and
+  SAC goes on from that skill's policy, critics and target critics. Optimiser state and α start
+  fresh: the Adam moments belong to the intrinsic reward's losses, and a fresh Adam's bias-corrected
+  first steps are well scaled for the new one. The replay buffer starts empty (the skill run's rows
+  are mostly other skills'). With `baseline`, SAC from scratch with the same config, seed and budget
+  runs in `<run>/baseline/` and `comparison.json` / `comparison.png` compare the two.
+- `control`: `algo=controller` (jaxskills.objectives.controller): the skills frozen, a meta-policy
+  re-chooses one every `switch_every` steps; eval.json gains the greedy controller's return, a
+  uniformly random choice's and the best single skill's.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+import jax
+import numpy as np
+
+from jaxskills.train.checkpoint import Checkpointer
+from jaxskills.train.config import Config, resolve_axes
+from jaxskills.train.loop import ConfigError, RunError, load_config, train
+from jaxskills.train.trainer import Trainer
+
+
+class _ReadOnly(Checkpointer):
+    """Reads another run's checkpoints without cleaning or moving anything there."""
+
+    def _remove_partial(self):
+        pass
+
+    def _move_aside(self, steps):
+        pass
+
+
+def load_skills(run_dir: str, log=None):
+    """(config, SACState, env step) of the newest usable checkpoint of the skill run `run_dir`."""
+    if not os.path.exists(os.path.join(run_dir, "config.json")):
+        raise ConfigError(f"--from {run_dir}: no config.json there (not a run dir)")
+    with open(os.path.join(run_dir, "config.json")) as f:
+        raw = json.load(f)  # compared as written (not through today's Config defaults)
+    cfg = load_config(run_dir)
+    tr = Trainer(cfg)
+    ck = _ReadOnly(os.path.join(run_dir, "checkpoints"), log=log)
+    try:
+        got = ck.restore_latest(tr.init(), raw)
+    finally:
+        ck.close()
+    if got is None:
+        raise RunError(f"--from {run_dir}: no usable checkpoint in {run_dir}/checkpoints")
+    step, ts, _ = got
+    return cfg, ts.sac, step
+
+
+def skill_config(src: Config, **changes) -> Config:
+    """The source's config with its option switches made explicit (so the new objective feeds the
+    skills the input they were trained with), no random-action warm-up, then `changes`."""
+    return dataclasses.replace(src, **resolve_axes(src), random_steps=0, **changes)
+
+
+class WarmStart(Trainer):
+    """A Trainer whose fresh state (`init`) has the given SAC policy, critics and target critics."""
+
+    def __init__(self, cfg: Config, sac_src):
+        super().__init__(cfg)
+        self.sac_src = sac_src
+        want = jax.eval_shape(self.sac.init, jax.random.PRNGKey(0))
+        shape = lambda t: jax.tree.map(lambda x: (x.shape, x.dtype), t)
+        for part in ("policy", "q"):
+            if shape(getattr(want, part)) != shape(getattr(sac_src, part)):
+                raise ConfigError(
+                    f"the skill run's {part} network does not fit this run (policy input "
+                    f"{self.objective.policy_input_size}, --hidden {cfg.hidden}, --num-skills "
+                    f"{cfg.num_skills}): keep the skill run's sizes and option switches")
+
+    def init(self, seed=None):
+        ts = super().init(seed)
+        s = self.sac_src
+        return ts.replace(sac=ts.sac.replace(policy=s.policy, q=s.q, q_target=s.q_target))
+
+
+def _has_checkpoint(run_dir):
+    d = os.path.join(run_dir, "checkpoints")
+    return os.path.isdir(d) and any(n.isdigit() for n in os.listdir(d))
+
+
+def _trainer(cfg, run_dir, resume):
+    """WarmStart from cfg.skills_from, unless resuming a run that has a checkpoint of its own."""
+    if resume and _has_checkpoint(run_dir):
+        return Trainer(cfg)
+    return WarmStart(cfg, load_skills(cfg.skills_from)[1])
+
+
+def _resumed_config(run_dir, changes):
+    return dataclasses.replace(load_config(run_dir), **{k: v for k, v in changes.items() if v is not None})
+
+
+def _write_json(path, obj):
+    with open(path + ".tmp", "w") as f:
+        json.dump(obj, f, indent=1)
+    os.replace(path + ".tmp", path)
+
+
+def _np(x):
+    return np.asarray(jax.device_get(x)).tolist()
+
+
+# --- finetune ----------------------------------------------------------------------------------
+def select_skill(cfg: Config, sac_src):
+    """Deterministic return of every skill on cfg's env -> (best skill, per-skill returns)."""
+    tr = WarmStart(dataclasses.replace(cfg, fixed_skill=0), sac_src)
+    ret = np.asarray(tr.evaluate(tr.init())["return"])
+    return int(np.argmax(ret)), ret.tolist()
+
+
+def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = True, resume: bool = False,
+             **train_kw):
+    """New run (source, changes: Config fields) or `resume` (changes: total_steps/eval_episodes).
+    Returns {"finetune": (trainer, state, rows, eval), "baseline": ... or None, "selection": ...}."""
+    sel_path = os.path.join(run_dir, "finetune.json")
+    if resume:
+        cfg = _resumed_config(run_dir, changes)
+        sel = json.load(open(sel_path)) if os.path.exists(sel_path) else None
+    else:
+        src_cfg, sac, step = load_skills(source)
+        cfg = skill_config(src_cfg, algo="sac", skills_from=os.path.abspath(source), **changes)
+        best, rets = select_skill(cfg, sac)
+        cfg = dataclasses.replace(cfg, fixed_skill=best)
+        sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env, "best_skill": best,
+               "skill_returns": rets, "initial_return": rets[best]}
+    tr = WarmStart(cfg, sac) if not resume else _trainer(cfg, run_dir, resume)
+    try:
+        out = train(cfg, run_dir, resume=resume, trainer=tr, **train_kw)
+    finally:
+        if sel is not None and os.path.exists(os.path.join(run_dir, "config.json")):
+            _write_json(sel_path, sel)
+    res = {"finetune": out, "baseline": None, "selection": sel}
+    if not baseline or out[3] is None:
+        return res
+    b_dir = os.path.join(run_dir, "baseline")
+    b_resume = os.path.exists(os.path.join(b_dir, "config.json"))
+    b_cfg = dataclasses.replace(cfg, skills_from="")
+    b_tr = Trainer(b_cfg)
+    b_init = float(np.asarray(b_tr.evaluate(b_tr.init())["return"])[cfg.fixed_skill])
+    res["baseline"] = train(b_cfg, b_dir, resume=b_resume, trainer=b_tr, **train_kw)
+    if res["baseline"][3] is not None:
+        write_comparison(run_dir, cfg.fixed_skill, sel, b_init)
+    return res
+
+
+def write_comparison(run_dir, skill, sel, scratch_initial):
+    """comparison.json and comparison.png: training return curves and deterministic returns of the
+    finetuned skill and of SAC from scratch (same config, seed and budget)."""
+    from jaxskills.analysis.plots import plt
+    from jaxskills.train.logging import read_metrics
+
+    out = {"skill": skill}
+    for name, d, init in (("finetune", run_dir, (sel or {}).get("initial_return")),
+                          ("scratch", os.path.join(run_dir, "baseline"), scratch_initial)):
+        rows = read_metrics(d)
+        ev = json.load(open(os.path.join(d, "eval.json")))
+        out[name] = {"initial_return": init, "final_return": ev["return"][skill],
+                     "env_steps": [r["env_steps"] for r in rows],
+                     "train_ep_return": [r.get("ep_return") for r in rows]}
+    _write_json(os.path.join(run_dir, "comparison.json"), out)
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for name, c in (("finetune", "tab:blue"), ("scratch", "tab:orange")):
+        o = out[name]
+        ax.plot(o["env_steps"], [np.nan if v is None else v for v in o["train_ep_return"]], color=c,
+                label=f"{name} (train episodes)")
+        ax.axhline(o["final_return"], color=c, ls="--", lw=1, label=f"{name}: final deterministic")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("episode return")
+    ax.set_title(f"skill {skill} finetuned vs SAC from scratch", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(os.path.join(run_dir, "comparison.png"), dpi=100)
+    plt.close(fig)
+
+
+# --- controller -----------------------------------------------------------------------------------
+def controller_config(src: Config, source: str, **changes) -> Config:
+    """algo=controller over the skills of `src`. The replay buffer only feeds SAC, which is frozen:
+    keep it one batch small (the controller learns from its own segment buffer)."""
+    n = max(src.batch_size, src.num_envs)
+    base = dict(algo="controller", skills_from=os.path.abspath(source), buffer_size=n, min_replay=src.batch_size)
+    return skill_config(src, **{**base, **changes})
+
+
+def control(source: str | None, run_dir: str, changes: dict, resume: bool = False, **train_kw):
+    """Train the skill controller; returns (trainer, state, rows, eval) with the controller's numbers."""
+    if resume:
+        cfg = _resumed_config(run_dir, changes)
+        tr = _trainer(cfg, run_dir, True)
+    else:
+        src_cfg, sac, _ = load_skills(source)
+        cfg = controller_config(src_cfg, source, **changes)
+        tr = WarmStart(cfg, sac)
+    tr, ts, rows, ev = train(cfg, run_dir, resume=resume, trainer=tr, **train_kw)
+    if ev is None:
+        return tr, ts, rows, ev
+    ev.update(evaluate_controller(tr, ts, ev["return"]))
+    if run_dir:
+        _write_json(os.path.join(run_dir, "eval.json"), ev)
+    return tr, ts, rows, ev
+
+
+def evaluate_controller(tr, ts, per_skill=None, episodes: int | None = None) -> dict:
+    """Greedy controller vs a uniformly random choice of skills (both every k steps), deterministic
+    skills, `eval_episodes` x K episodes each; and the best single skill from `evaluate`."""
+    from jaxskills.objectives.controller import rollout
+
+    n = episodes or tr.cfg.eval_episodes * tr.cfg.num_skills
+    key = jax.random.PRNGKey(tr.cfg.seed + 2)
+    run = jax.jit(rollout, static_argnums=(0, 3, 4))
+    g, z, _ = run(tr, ts, key, n, "greedy")
+    u = run(tr, ts, key, n, "uniform")[0]
+    per_skill = np.asarray(tr.evaluate(ts)["return"] if per_skill is None else per_skill)
+    usage = np.bincount(np.asarray(z).ravel(), minlength=tr.cfg.num_skills) / np.asarray(z).size
+    return {"controller_return": float(np.mean(g)), "random_skills_return": float(np.mean(u)),
+            "best_skill": int(np.argmax(per_skill)), "best_skill_return": float(per_skill.max()),
+            "switch_every": tr.cfg.switch_every, "skill_usage": _np(usage)}
