@@ -1,10 +1,15 @@
 #!/usr/bin/env bash
-# Batch of GPU measurements for docs/PERFORMANCE.md (run via the device tool; logs under $OUT).
-set -x
-OUT=${OUT:-/tmp/out}; mkdir -p $OUT
-nvidia-smi --query-gpu=name,memory.total --format=csv | tee $OUT/gpu.txt
-python3 -m benchmarks.env_backends --env halfcheetah --backends spring,generalized,mjx --num-envs 1024,4096 --steps 100 2>&1 | grep -v -i warn | tee $OUT/backends.txt
-for be in generalized spring; do
-python3 -m benchmarks.steps_per_sec --env halfcheetah --backend $be --num-envs 256 --batch-size 256 --utd 0.25 --num-skills 50 --hidden 256,256 --iters-per-chunk 200 --unfused --json $OUT/sps_${be}_256.json 2>&1 | grep -v -i warn | tail -3
-done
-python3 -m benchmarks.steps_per_sec --env halfcheetah --backend generalized --num-envs 2048 --batch-size 512 --utd 0.03125 --num-skills 50 --hidden 256,256 --iters-per-chunk 100 --json $OUT/sps_gen_2048.json 2>&1 | grep -v -i warn | tail -2
+# One batch of GPU measurements for docs/PERFORMANCE.md (run through the device tool; logs under $OUT).
+# Each step has its own time limit so that one slow compile can't eat the whole call.
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }
+t() { local s=$1; shift; echo "### $*"; timeout "$s" "$@" 2>&1 | f; }
+nvidia-smi --query-gpu=name,memory.total --format=csv | tee "$OUT/gpu.txt"
+# backends: raw stepping, random actions (issue 2: the default backend)
+t 170 python3 -m benchmarks.env_backends --env halfcheetah --backends spring,generalized,mjx --num-envs 1024,4096 --steps 200
+# the peer config (REFERENCES §5): spring, 256 envs, batch 256, UTD 0.25, 256x256; ours vs brax SAC
+t 200 python3 -m benchmarks.peers --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --hidden 256,256 --num-skills 5 --json "$OUT/peers_spring_256.json"
+# 50 skills, fused vs unfused
+t 130 python3 -m benchmarks.steps_per_sec --env halfcheetah --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --num-skills 50 --hidden 256,256 --iters-per-chunk 200 --unfused --json "$OUT/sps_spring_256.json"
+# 8 seeds vmapped vs one
+t 150 python3 -m benchmarks.steps_per_sec --env halfcheetah --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --num-skills 50 --hidden 256,256 --iters-per-chunk 100 --num-seeds 8 --json "$OUT/sps_seeds8.json"

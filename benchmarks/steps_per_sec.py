@@ -14,7 +14,8 @@ import time
 import jax
 
 
-def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None):
+def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
+            num_seeds: int = 1):
     from jaxskills.train.trainer import Trainer
 
     tr = Trainer(cfg)
@@ -37,6 +38,20 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "iters_per_chunk": tr.iters_per_chunk, "compile_s": compile_s,
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
            "device": str(jax.devices()[0]), "finite": bool(m["finite"])}
+    if num_seeds > 1:
+        tss = tr.init_seeds(list(range(num_seeds)))
+        t0 = time.time()
+        tss, m = tr.chunk_seeds(tss)
+        jax.block_until_ready(m)
+        out["seeds_compile_s"] = time.time() - t0
+        t0 = time.time()
+        for _ in range(chunks):
+            tss, m = tr.chunk_seeds(tss)
+        jax.block_until_ready(tss)
+        dt = time.time() - t0
+        out["num_seeds"] = num_seeds
+        out["seeds_env_steps_per_sec"] = num_seeds * steps / dt
+        out["seeds_vs_sequential"] = out["seeds_env_steps_per_sec"] / out["env_steps_per_sec"]
     if unfused:
         n = unfused_iters or tr.iters_per_chunk
         t0 = time.time()
@@ -70,6 +85,7 @@ def main(argv=None):
     p.add_argument("--chunks", type=int, default=3, help="timed compiled calls")
     p.add_argument("--episode-length", type=int, default=1000)
     p.add_argument("--unfused", action="store_true", help="also time a Python loop over a jitted iteration")
+    p.add_argument("--num-seeds", type=int, default=1, help="also time S seeds vmapped in one step")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = tuple(int(x) for x in a.hidden.split(","))
@@ -80,11 +96,14 @@ def main(argv=None):
     if a.backend:
         kw["backend"] = a.backend
     cfg = make_config("paper", a.env, **kw)
-    r = measure(cfg, a.chunks, a.unfused)
+    r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds)
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
           f"(compile {r['compile_s']:.1f}s) on {r['device']}")
     if a.unfused:
         print(f"unfused: {r['unfused_env_steps_per_sec']:,.0f} env steps/s; fusion ratio {r['fusion_ratio']:.2f}x")
+    if a.num_seeds > 1:
+        print(f"{a.num_seeds} seeds vmapped: {r['seeds_env_steps_per_sec']:,.0f} env steps/s in all, "
+              f"{r['seeds_vs_sequential']:.2f}x one seed at a time")
     print(json.dumps(r))
     if a.json:
         with open(a.json, "w") as f:

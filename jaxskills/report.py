@@ -142,7 +142,7 @@ def _np(tree):
     return jax.tree.map(np.asarray, jax.device_get(tree))
 
 
-def _untrained_obs(tr, roller, o, key):
+def _untrained_obs(tr, roller, o, key, T):
     """Observations [N, D] of the untrained controllers' first --untrained-steps steps."""
     import jax
     import jax.numpy as jnp
@@ -156,10 +156,13 @@ def _untrained_obs(tr, roller, o, key):
         parts.append(classify.untrained_states(env, k1, int(o["untrained_episodes"]), k))
     if o["untrained"] in ("init", "both"):
         K = tr.objective.num_options
-        policy0 = tr.sac.init(k2).policy
+        # the policy SACState.init would draw from k2 (only the policy: no critics/optimisers)
+        policy0 = jax.jit(lambda k: tr.sac.policy_net.init(
+            jax.random.split(k)[0], jnp.zeros((1, tr.sac.obs_size))))(k2)
         z = jnp.arange(K, dtype=jnp.int32)
-        rec, _ = roller.skills(policy0, z, roller.reset_states(k3, K), k)
-        obs, valid = np.asarray(rec["obs"]), np.asarray(rec["state_valid"])
+        # run as long as the main rollout (T steps: the same compiled function), keep k steps
+        rec, _ = roller.skills(policy0, z, roller.reset_states(k3, K), T)
+        obs, valid = np.asarray(rec["obs"])[:, :k + 1], np.asarray(rec["state_valid"])[:, :k + 1]
         parts.append(obs[valid])
     return np.concatenate(parts, 0)
 
@@ -337,7 +340,7 @@ def make_report(run_dir, **opts):
     for k in range(K):
         st_step[k], st_dev[k] = classify.static_scores(obs[k, :settled_idx[k] + 1], o["static_frac"])
     static = (st_step < o["static_step"]) & (st_dev < o["static_dev"])
-    ref = _untrained_obs(tr, roller, o, k_untr)
+    ref = _untrained_obs(tr, roller, o, k_untr, T)
     reach, reach_d, reach_thr = classify.reachable_untrained(
         settled_obs, ref, o["untrained_threshold"], o["untrained_quantile"])
     tick("static+untrained", t0)
@@ -436,7 +439,7 @@ def make_report(run_dir, **opts):
         grid_sk = sorted(rng.choice(K, min(K, int(o["grid_skills"])), replace=False).tolist())
         gif_sk = list(range(min(K, int(o["gif_skills"]))))
         drawer = None if env.has_renderer else StateDrawer(env, H, W)
-        rows_f, final_f, colors = {}, {}, None
+        rows_f, rows_t, final_f = {}, {}, {}
         for k in sorted(set(row_sk) | set(grid_sk) | set(gif_sk)):
             n_valid = int(settled_idx[k]) + 1
             want = {"row": frame_indices(n_valid, int(o["row_frames"])) if k in row_sk else [],
@@ -446,16 +449,16 @@ def make_report(run_dir, **opts):
             fr = skill_frames(env, rec, k, idx, H, W, drawer, label=f"skill {k}")
             pick = lambda ii: fr[np.searchsorted(idx, ii)]  # noqa: E731
             if k in row_sk:
-                rows_f[k] = pick(want["row"])
+                rows_f[k], rows_t[k] = pick(want["row"]), want["row"]
             final_f[k] = pick(want["final"])[0]
             if k in gif_sk:
                 frame_files[k] = render.save_gif(pick(want["gif"]), P(f"skill_{k}.gif"),
                                                  int(o["gif_fps"]))
-        imgs["skills"] = render.skill_rows_figure([rows_f[k] for k in row_sk], P("skills.png"),
-                                                  int(o["row_frames"]),
-                                                  labels=[f"skill {k}" for k in row_sk])
+        imgs["skills"] = render.skill_rows_figure(
+            [rows_f[k] for k in row_sk], P("skills.png"), max(len(rows_t[k]) for k in row_sk),
+            labels=[f"skill {k}" for k in row_sk], times=[rows_t[k] for k in row_sk])
         imgs["final_poses"] = render.final_pose_grid(np.stack([final_f[k] for k in grid_sk]),
-                                                     P("final_poses.png"), 5,
+                                                     P("final_poses.png"), min(5, len(grid_sk)),
                                                      labels=[f"skill {k}" for k in grid_sk])
         summary_frames = {"row_skills": row_sk, "grid_skills": grid_sk, "gif_skills": gif_sk}
     else:

@@ -117,7 +117,8 @@ def test_trainer_transitions_resample_z_at_every_reset_and_mask_bootstrap():
 
 # --- learning -----------------------------------------------------------------------------
 def _eval_return(tr, ts):
-    return float(np.mean(np.asarray(tr.evaluate(ts)["return"])))
+    """Deterministic return of the skill SAC trains (--fixed-skill); the others are never used."""
+    return float(np.asarray(tr.evaluate(ts)["return"])[tr.cfg.fixed_skill])
 
 
 def test_sac_alone_learns_extrinsic_reward():
@@ -134,7 +135,7 @@ def test_sac_alone_learns_extrinsic_reward():
         vs, out = venv.step(vs, a, jax.random.PRNGKey(i))
         tot += float(out.reward.mean())
     _, ts, rows, ev = train(cfg, quiet=True, trainer=tr)
-    learned = float(np.mean(ev["return"]))
+    learned = float(ev["return"][cfg.fixed_skill])
     # optimum ≈ −13 (reach (1,1) in ~14 steps); random ≈ −42
     assert learned > max(random_return, tot) + 15, (learned, random_return, tot)
 

@@ -93,7 +93,8 @@ def test_sigkill_at_random_moment_then_resume_is_exact(env, reference, tmp_path)
     rng = random.Random()
     k, delay = rng.randint(1, N_CHUNKS - 2), rng.uniform(0, 0.15)
     d = str(tmp_path / "run")
-    p = cli(env, *TINY, "--run-dir", d, "--quiet", wait=False)
+    paced = {**env, "JAXSKILLS_PACE_S": "0.1"}  # so that it can't finish before the kill
+    p = cli(paced, *TINY, "--run-dir", d, "--quiet", wait=False)
     wait_rows(p, d, k)
     time.sleep(delay)
     p.kill()
@@ -110,7 +111,8 @@ def test_sigkill_at_random_moment_then_resume_is_exact(env, reference, tmp_path)
 
 def test_sigterm_writes_checkpoint_and_resume_continues(env, reference, tmp_path):
     d = str(tmp_path / "run")
-    p = cli(env, *TINY, "--run-dir", d, "--checkpoint-every", "0", wait=False)  # no periodic ones
+    paced = {**env, "JAXSKILLS_PACE_S": "0.25"}  # a fast CPU would finish before the signal lands
+    p = cli(paced, *TINY, "--run-dir", d, "--checkpoint-every", "0", wait=False)  # no periodic ones
     wait_rows(p, d, 2)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)

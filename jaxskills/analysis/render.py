@@ -120,11 +120,12 @@ def _plt():
     return plt
 
 
-def skill_rows_figure(frames_per_skill, path, n_cols: int = 8, labels=None) -> str:
+def skill_rows_figure(frames_per_skill, path, n_cols: int = 8, labels=None, times=None) -> str:
     """The paper's Fig. 1: one row per skill, `n_cols` frames evenly spaced over its episode.
 
     `frames_per_skill`: sequence of [T_k, H, W, 3] arrays. `labels`: row titles (default
-    'skill k').
+    'skill k'). `times`: optional per-skill step numbers of the given frames (when the frames
+    are already a selection); shown over the top row, or over every cell where skills differ.
     """
     plt = _plt()
     n = len(frames_per_skill)
@@ -135,14 +136,17 @@ def skill_rows_figure(frames_per_skill, path, n_cols: int = 8, labels=None) -> s
     for k, frames in enumerate(frames_per_skill):
         frames = np.asarray(frames)
         idx = np.linspace(0, len(frames) - 1, n_cols).round().astype(int)
+        steps = idx if times is None else np.asarray(times[k])[idx]
+        same = times is None or all(np.array_equal(np.asarray(t), np.asarray(times[0]))
+                                    for t in times)
         for j, t in enumerate(idx):
             ax = axes[k, j]
             ax.imshow(frames[t])
             ax.set_xticks([]), ax.set_yticks([])
             if j == 0:
                 ax.set_ylabel(labels[k], fontsize=8)
-            if k == 0:
-                ax.set_title(f"t={t}", fontsize=7)
+            if k == 0 or not same:
+                ax.set_title(f"t={steps[j]}", fontsize=7)
     fig.tight_layout(pad=0.2)
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -27,13 +27,21 @@ def init(example_row, capacity: int) -> ReplayState:
 
 
 def insert(buf: ReplayState, rows) -> ReplayState:
-    """Write a batch of rows (leading dim n <= capacity) at the ring index."""
+    """Write a batch of rows (leading dim n <= capacity) at the ring index.
+
+    When the capacity is a multiple of n (the trainer rounds it so) every insert is one
+    contiguous `dynamic_update_slice`, done in place on a donated buffer, also under vmap over
+    seeds; otherwise a scatter at (pos + arange(n)) % capacity."""
     n = jax.tree.leaves(rows)[0].shape[0]
     cap = buf.capacity
     if n > cap:
         raise ValueError(f"insert of {n} rows into a buffer of {cap}")
-    idx = (buf.pos + jnp.arange(n)) % cap
-    data = jax.tree.map(lambda d, r: d.at[idx].set(r.astype(d.dtype)), buf.data, rows)
+    if cap % n == 0:
+        put = lambda d, r: jax.lax.dynamic_update_slice_in_dim(d, r.astype(d.dtype), buf.pos, 0)
+    else:
+        idx = (buf.pos + jnp.arange(n)) % cap
+        put = lambda d, r: d.at[idx].set(r.astype(d.dtype))
+    data = jax.tree.map(put, buf.data, rows)
     return ReplayState(data, (buf.pos + n) % cap, jnp.minimum(buf.size + n, cap))
 
 

@@ -109,7 +109,9 @@ def read_tensorboard(tb_dir: str) -> dict:
         i = 0
         while i < len(buf):
             header = buf[i:i + 8]
-            (n,) = struct.unpack("<Q", header)
+            (n,) = struct.unpack("<Q", header) if len(header) == 8 else (len(buf),)
+            if i + 16 + n > len(buf):
+                raise ValueError(f"{path}: truncated record at byte {i}")
             (hcrc,) = struct.unpack("<I", buf[i + 8:i + 12])
             data = buf[i + 12:i + 12 + n]
             (dcrc,) = struct.unpack("<I", buf[i + 12 + n:i + 16 + n])

@@ -190,12 +190,12 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             got = ckpt.restore_latest(ts, cdict)
             if got is None and had:
                 raise RunError(f"--resume {run_dir}: none of the checkpoints {had} is usable "
-                                   f"(see above); nothing was changed in checkpoints/")
+                               f"(see above); nothing was changed in checkpoints/")
             if got is not None:
                 step, ts, _ = got
                 if step % spc:
                     raise RunError(f"--resume: checkpoint step {step} is not a multiple of the "
-                                       f"logging interval ({spc} env steps)")
+                                   f"logging interval ({spc} env steps)")
                 start_chunk = step // spc
                 prog.message(f"resumed {run_dir} at env step {step:,}")
             else:
@@ -225,6 +225,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         if run_dir and threading.current_thread() is threading.main_thread() else {}
     rows = []
     done = saved = start_chunk
+    pace = float(os.environ.get("JAXSKILLS_PACE_S", "0") or 0)
     try:
         prog.update(start_chunk * spc, {})
         for c in range(start_chunk, tr.num_chunks):
@@ -236,7 +237,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             dt = time.time() - t0
             steps = (c + 1) * spc
             if not m["finite"]:
-                good = f"newest checkpoint: env step {saved * spc:,}" if ckpt and ckpt.steps() \
+                good = f"newest checkpoint: env step {max(ckpt.steps()):,}" if ckpt and ckpt.steps() \
                     else "no checkpoint was written yet"
                 msg = (f"non-finite {', '.join(_non_finite(m))} in env steps {c * spc + 1:,}-{steps:,} "
                        f"(interval ending at env step {steps:,}); stopped, {good}")
@@ -252,6 +253,8 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             if ckpt and (done == tr.num_chunks or (every and done % every == 0)):
                 ckpt.save(steps, ts, cdict)
                 saved = done
+            if pace:  # JAXSKILLS_PACE_S: a pause per interval, so tests can signal mid-run
+                time.sleep(pace)
         if done < tr.num_chunks:
             if ckpt and saved < done:
                 ckpt.save(done * spc, ts, cdict)
@@ -270,6 +273,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         if ckpt:
             ckpt.close()
     if not evaluate:
+        end_session("finished", end_step=done * spc, evaluated=False)
         return tr, ts, rows, None
     ev = tr.evaluate(ts)
     ev.pop("pos", None)

@@ -57,6 +57,8 @@ class Trainer:
         self.chunk = jax.jit(self._chunk, donate_argnums=0)
         self.iterate = jax.jit(self._iteration, donate_argnums=0)  # unfused (benchmarks)
         self._eval_envs = {cfg.num_envs: self.venv}
+        # a multiple of num_envs, so every insert is one contiguous in-place slice
+        self.buffer_capacity = max(cfg.num_envs, cfg.buffer_size // cfg.num_envs * cfg.num_envs)
 
     @property
     def steps_per_chunk(self) -> int:
@@ -76,7 +78,7 @@ class Trainer:
         n = self.cfg.num_envs
         opt = OptionState(z, s0, jnp.zeros(n, jnp.int32), jax.vmap(self.objective.init_memory)(s0))
         row = jax.tree.map(lambda x: x[0], self._transition_example(env, opt))
-        buf = replay.init(row, self.cfg.buffer_size)
+        buf = replay.init(row, self.buffer_capacity)
         return TrainState(self.sac.init(k_sac), obj, env, opt, buf, key, jnp.zeros((), jnp.int32))
 
     def _transition_example(self, env, opt):
@@ -84,6 +86,29 @@ class Trainer:
         f = jnp.zeros(n, bool)
         return Transition(env.env.obs, jnp.zeros((n, self.sac.action_size)), env.env.obs, opt.z, opt.s0,
                           opt.t, jnp.zeros(n), f, f, f, opt.memory)
+
+    # --- many seeds in one compiled step (vmap over a leading seed axis) -----------------
+    def init_seeds(self, seeds) -> TrainState:
+        """S independent TrainStates stacked on a leading axis (the iteration counter shared)."""
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds, jnp.uint32))
+        ts = jax.jit(jax.vmap(self._init))(keys)
+        buf = ts.buffer.replace(pos=ts.buffer.pos[0], size=ts.buffer.size[0])
+        return ts.replace(iteration=ts.iteration[0], buffer=buf)
+
+    def _seed_axes(self, ts):
+        # everything per seed but the counter: `ready`/`update_every` conds stay real conds
+        axes = jax.tree.map(lambda _: 0, ts)
+        # ...and the ring index: all seeds insert alike, so the insert stays an in-place slice
+        buf = axes.buffer.replace(pos=None, size=None)
+        return axes.replace(iteration=None, buffer=buf)
+
+    def chunk_seeds(self, ts: TrainState):
+        """`chunk` for all seeds at once; metrics get a leading seed axis."""
+        if not hasattr(self, "_chunk_seeds"):
+            axes = self._seed_axes(ts)
+            f = jax.vmap(self._chunk, in_axes=(axes,), out_axes=(axes, 0))
+            self._chunk_seeds = jax.jit(f, donate_argnums=0)
+        return self._chunk_seeds(ts)
 
     # --- acting in the env ---------------------------------------------------------------
     def _env_step(self, ts: TrainState, key, explore=True):

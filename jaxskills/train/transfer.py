@@ -21,10 +21,11 @@ import json
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxskills.train.checkpoint import Checkpointer
-from jaxskills.train.config import Config, resolve_axes
+from jaxskills.train.config import Config, resolve_axes, validate
 from jaxskills.train.loop import ConfigError, RunError, load_config, train
 from jaxskills.train.trainer import Trainer
 
@@ -47,9 +48,10 @@ def load_skills(run_dir: str, log=None):
         raw = json.load(f)  # compared as written (not through today's Config defaults)
     cfg = load_config(run_dir)
     tr = Trainer(cfg)
+    template = jax.eval_shape(tr._init, jax.random.PRNGKey(0))  # shapes only: nothing allocated
     ck = _ReadOnly(os.path.join(run_dir, "checkpoints"), log=log)
     try:
-        got = ck.restore_latest(tr.init(), raw)
+        got = ck.restore_latest(template, raw)
     finally:
         ck.close()
     if got is None:
@@ -61,13 +63,17 @@ def load_skills(run_dir: str, log=None):
 def skill_config(src: Config, **changes) -> Config:
     """The source's config with its option switches made explicit (so the new objective feeds the
     skills the input they were trained with), no random-action warm-up, then `changes`."""
-    return dataclasses.replace(src, **resolve_axes(src), random_steps=0, **changes)
+    return dataclasses.replace(src, **{**resolve_axes(src), "random_steps": 0, **changes})
 
 
 class WarmStart(Trainer):
     """A Trainer whose fresh state (`init`) has the given SAC policy, critics and target critics."""
 
     def __init__(self, cfg: Config, sac_src):
+        try:
+            validate(cfg)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
         super().__init__(cfg)
         self.sac_src = sac_src
         want = jax.eval_shape(self.sac.init, jax.random.PRNGKey(0))
@@ -81,7 +87,7 @@ class WarmStart(Trainer):
 
     def init(self, seed=None):
         ts = super().init(seed)
-        s = self.sac_src
+        s = jax.tree.map(jnp.copy, self.sac_src)  # own copies: training donates its state
         return ts.replace(sac=ts.sac.replace(policy=s.policy, q=s.q, q_target=s.q_target))
 
 
@@ -113,9 +119,17 @@ def _np(x):
 
 # --- finetune ----------------------------------------------------------------------------------
 def select_skill(cfg: Config, sac_src):
-    """Deterministic return of every skill on cfg's env -> (best skill, per-skill returns)."""
+    """Deterministic return of every skill on cfg's env -> (best skill, per-skill returns): the
+    rollouts of `Trainer.evaluate` (same key and episodes, so they equal the run's first evaluation)."""
     tr = WarmStart(dataclasses.replace(cfg, fixed_skill=0), sac_src)
-    ret = np.asarray(tr.evaluate(tr.init())["return"])
+    K, E = cfg.num_skills, cfg.eval_episodes
+
+    @jax.jit
+    def returns(policy):
+        r = tr.rollout_options(policy, (), jax.random.PRNGKey(cfg.seed + 1), jnp.tile(jnp.arange(K), E))
+        return jnp.sum(r["reward"] * r["valid"], 1).reshape(E, K).mean(0)
+
+    ret = np.asarray(returns(sac_src.policy))
     return int(np.argmax(ret)), ret.tolist()
 
 
@@ -146,15 +160,13 @@ def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = T
     b_dir = os.path.join(run_dir, "baseline")
     b_resume = os.path.exists(os.path.join(b_dir, "config.json"))
     b_cfg = dataclasses.replace(cfg, skills_from="")
-    b_tr = Trainer(b_cfg)
-    b_init = float(np.asarray(b_tr.evaluate(b_tr.init())["return"])[cfg.fixed_skill])
-    res["baseline"] = train(b_cfg, b_dir, resume=b_resume, trainer=b_tr, **train_kw)
+    res["baseline"] = train(b_cfg, b_dir, resume=b_resume, **train_kw)
     if res["baseline"][3] is not None:
-        write_comparison(run_dir, cfg.fixed_skill, sel, b_init)
+        write_comparison(run_dir, cfg.fixed_skill, sel)
     return res
 
 
-def write_comparison(run_dir, skill, sel, scratch_initial):
+def write_comparison(run_dir, skill, sel):
     """comparison.json and comparison.png: training return curves and deterministic returns of the
     finetuned skill and of SAC from scratch (same config, seed and budget)."""
     from jaxskills.analysis.plots import plt
@@ -162,7 +174,7 @@ def write_comparison(run_dir, skill, sel, scratch_initial):
 
     out = {"skill": skill}
     for name, d, init in (("finetune", run_dir, (sel or {}).get("initial_return")),
-                          ("scratch", os.path.join(run_dir, "baseline"), scratch_initial)):
+                          ("scratch", os.path.join(run_dir, "baseline"), None)):
         rows = read_metrics(d)
         ev = json.load(open(os.path.join(d, "eval.json")))
         out[name] = {"initial_return": init, "final_return": ev["return"][skill],
@@ -189,8 +201,9 @@ def write_comparison(run_dir, skill, sel, scratch_initial):
 def controller_config(src: Config, source: str, **changes) -> Config:
     """algo=controller over the skills of `src`. The replay buffer only feeds SAC, which is frozen:
     keep it one batch small (the controller learns from its own segment buffer)."""
-    n = max(src.batch_size, src.num_envs)
-    base = dict(algo="controller", skills_from=os.path.abspath(source), buffer_size=n, min_replay=src.batch_size)
+    b = changes.get("batch_size") or src.batch_size
+    n = max(b, changes.get("num_envs") or src.num_envs)
+    base = dict(algo="controller", skills_from=os.path.abspath(source), buffer_size=n, min_replay=b)
     return skill_config(src, **{**base, **changes})
 
 

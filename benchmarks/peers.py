@@ -1,0 +1,124 @@
+"""jaxskills vs peers at one identical config, side by side in one process, one table of ratios.
+
+    python -m benchmarks.peers --env halfcheetah --backend spring --num-envs 256 --batch-size 256 \
+        --utd 0.25 --hidden 256,256 --num-skills 5 [--peers brax_sac,qdax_diayn] [--json PATH]
+
+Peers (installed apart from the package: benchmarks/requirements-peers.txt):
+- brax_sac: brax 0.14.2's own SAC trainer. It calls `jax.device_put_replicated`, removed in
+  jax 0.10; `_shim_device_put_replicated` restores that one function (stack the PyTree once per
+  device), nothing else of brax is touched. Throughput is brax's own `training/sps` (env steps per
+  second of training, evaluation and compile excluded), the median over epochs after the first.
+- qdax_diayn: QDax's DIAYN (only if `qdax` imports; it pins its own jax, so use a separate venv).
+Ours: benchmarks.steps_per_sec.measure (fused step, compile excluded) with DIAYN and the same
+backend, num_envs, batch, updates per env step and network sizes (DIAYN also trains its
+discriminator, brax's SAC does not).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+
+
+def _shim_device_put_replicated():
+    if hasattr(jax, "device_put_replicated"):
+        return False
+
+    def device_put_replicated(x, devices):
+        return jax.tree.map(lambda a: jnp.stack([jnp.asarray(a)] * len(devices)), x)
+
+    jax.device_put_replicated = device_put_replicated
+    return True
+
+
+def brax_sac(a, hidden):
+    from brax import envs
+    from brax.training.agents.sac import networks as sac_networks
+    from brax.training.agents.sac import train as sac
+    import functools
+
+    shim = _shim_device_put_replicated()
+    env = envs.get_environment(a.env, backend=a.backend)
+    sps, t0 = [], time.time()
+    stamps = []
+
+    def progress(step, m):
+        stamps.append((step, time.time() - t0))
+        if "training/sps" in m:
+            sps.append(float(m["training/sps"]))
+
+    upd = int(round(a.utd * a.num_envs))
+    steps = a.peer_steps
+    sac.train(environment=env, num_timesteps=steps, episode_length=a.episode_length, num_envs=a.num_envs,
+              num_eval_envs=16, batch_size=a.batch_size, grad_updates_per_step=upd, num_evals=a.peer_epochs + 1,
+              min_replay_size=max(a.batch_size, 8192), max_replay_size=100_000, learning_rate=3e-4,
+              discounting=0.99, tau=0.01,
+              network_factory=functools.partial(sac_networks.make_sac_networks, hidden_layer_sizes=hidden),
+              progress_fn=progress, seed=0)
+    later = sps[1:] or sps
+    return {"env_steps_per_sec": statistics.median(later) if later else float("nan"),
+            "sps_per_epoch": sps, "shim_device_put_replicated": shim, "grad_updates_per_step": upd,
+            "progress": stamps}
+
+
+def qdax_diayn(a, hidden):
+    import qdax  # noqa: F401  (separate venv: benchmarks/requirements-peers.txt)
+    raise NotImplementedError("qdax_diayn: qdax imports here, but its runner is not written yet")
+
+
+PEERS = {"brax_sac": brax_sac, "qdax_diayn": qdax_diayn}
+
+
+def main(argv=None):
+    from benchmarks.steps_per_sec import measure
+    from jaxskills.train.config import make_config
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", default="halfcheetah")
+    p.add_argument("--backend", default="spring")
+    p.add_argument("--num-envs", type=int, default=256)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--utd", type=float, default=0.25)
+    p.add_argument("--hidden", default="256,256")
+    p.add_argument("--num-skills", type=int, default=5)
+    p.add_argument("--episode-length", type=int, default=1000)
+    p.add_argument("--iters-per-chunk", type=int, default=200)
+    p.add_argument("--peers", default="brax_sac")
+    p.add_argument("--peer-steps", type=int, default=600_000, help="env steps of each peer run")
+    p.add_argument("--peer-epochs", type=int, default=4)
+    p.add_argument("--json", default=None)
+    a = p.parse_args(argv)
+    h = tuple(int(x) for x in a.hidden.split(","))
+    cfg = make_config("paper", a.env, algo="diayn", backend=a.backend, num_envs=a.num_envs,
+                      num_skills=a.num_skills, batch_size=a.batch_size, utd=a.utd, hidden=h, disc_hidden=h,
+                      episode_length=a.episode_length, log_every=a.iters_per_chunk * a.num_envs,
+                      buffer_size=100_000, min_replay=max(a.batch_size, 8192), total_steps=10_000_000)
+    ours = measure(cfg, chunks=3)
+    rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
+    out = {"config": vars(a), "device": str(jax.devices()[0]), "ours": ours, "peers": {}}
+    for name in [x for x in a.peers.split(",") if x]:
+        try:
+            r = PEERS[name](a, h)
+        except Exception as e:  # a peer that can't run is reported, not fatal
+            r = {"error": f"{type(e).__name__}: {e}"}
+        out["peers"][name] = r
+        if "env_steps_per_sec" in r:
+            rows[name] = r["env_steps_per_sec"]
+    print(f"{'who':18s} {'env steps/s':>12s} {'ours / who':>10s}   ({out['device']})")
+    for k, v in rows.items():
+        print(f"{k:18s} {v:12,.0f} {rows['jaxskills_diayn'] / v:10.2f}")
+    for k, r in out["peers"].items():
+        if "error" in r:
+            print(f"{k:18s} not measured: {r['error']}")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(out, f, indent=1)
+    return out
+
+
+if __name__ == "__main__":
+    main()

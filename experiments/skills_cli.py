@@ -1,0 +1,89 @@
+"""Command line of `experiments.finetune` and `experiments.controller` (issue 8: put learned skills
+to work). Every Config field is a flag, its default taken from the skill run given by --from (not
+from a preset); --resume RUN_DIR continues such a run like any other (experiments.common)."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+from experiments.common import RESUME_FLAGS, _given, build_parser
+from jaxskills.train.config import Config
+
+FIXED = ("algo", "skills_from", "fixed_skill", "preset")  # set by the command, not flags
+
+
+def _defaults(kind, source):
+    from jaxskills.train import transfer
+    from jaxskills.train.loop import load_config
+
+    src = load_config(source)
+    if kind == "finetune":
+        return transfer.skill_config(src, algo="sac", skills_from=os.path.abspath(source))
+    return transfer.controller_config(src, source)
+
+
+def main(argv=None, *, kind: str, description: str):
+    from jaxskills.train import transfer
+    from jaxskills.train.loop import ConfigError, Interrupted, RunError, load_config
+
+    argv = sys.argv[1:] if argv is None else argv
+    pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    pre.add_argument("--from", dest="source")
+    pre.add_argument("--resume")
+    known, _ = pre.parse_known_args(argv)
+    try:
+        for flag, d in (("--resume", known.resume), ("--from", known.source)):
+            if d and not os.path.exists(os.path.join(d, "config.json")):
+                raise ConfigError(f"{flag} {d}: no config.json there (not a run dir)")
+        defaults = load_config(known.resume) if known.resume else \
+            _defaults(kind, known.source) if known.source else Config(algo="sac" if kind == "finetune" else kind)
+        parser = build_parser(defaults, description, FIXED)
+        parser.add_argument("--from", dest="source", metavar="RUN_DIR", default=None,
+                            help="the skill run (its newest checkpoint) whose skills are used")
+        if kind == "finetune":
+            parser.add_argument("--baseline", action=argparse.BooleanOptionalAction, default=True,
+                                help="also train SAC from scratch (same config, seed, budget) in RUN_DIR/baseline "
+                                     "and write comparison.json / comparison.png")
+        args = parser.parse_args(argv)
+        given = _given(parser, argv)
+        fields = {f.name for f in dataclasses.fields(Config)} - set(FIXED)
+        changes = {k: getattr(args, k) for k in given & fields}
+        if args.resume:
+            bad = sorted(given - set(RESUME_FLAGS) - {"run_dir", "baseline"})
+            if bad:
+                raise ConfigError("\n".join(f"--{k.replace('_', '-')}: cannot be changed on --resume (the run's "
+                                            f"config is {os.path.join(args.resume, 'config.json')})" for k in bad))
+            run_dir = args.resume
+        elif not args.source:
+            raise ConfigError("--from RUN_DIR (a skill run) is required, or --resume RUN_DIR")
+        else:
+            cfg = dataclasses.replace(defaults, **changes)
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            run_dir = args.run_dir or os.path.join("runs", f"{kind}_{cfg.env}_s{cfg.seed}_{stamp}")
+        kw = dict(resume=bool(args.resume), quiet=args.quiet, keep_checkpoints=args.keep_checkpoints,
+                  checkpoint_buffer=args.checkpoint_buffer,
+                  checkpoint_every=args.checkpoint_every if args.checkpoint_every is not None
+                  else (defaults if args.resume else cfg).log_every)
+        if not args.resume:
+            kw["overwrite"] = args.overwrite
+        if kind == "finetune":
+            transfer.finetune(args.source, run_dir, changes, baseline=args.baseline, **kw)
+        else:
+            transfer.control(args.source, run_dir, changes, **kw)
+    except ConfigError as e:
+        for line in str(e).splitlines():
+            print(f"error: {line}", file=sys.stderr)
+        return 2
+    except RunError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    except Interrupted as e:
+        print(f"interrupted: {e}\nresume with: python -m experiments.{kind} --resume {e.run_dir}", file=sys.stderr)
+        return 128 + e.signum
+    except KeyboardInterrupt:
+        print("interrupted before training started (no checkpoint); start again", file=sys.stderr)
+        return 130
+    return 0

@@ -1,0 +1,115 @@
+"""Putting skills to work (issue 8): finetuning the best skill, and a controller over frozen skills.
+
+The skill run is made by hand: 4 DIAYN skills on test_point_goal (goal (1, 1)) whose policies
+move at full speed in the four diagonal directions, skill 0 toward the goal (≈ −28 per episode:
+it overshoots), the others away from it (≈ −75 to −100); a uniformly random skill every 5 steps
+scores ≈ −45, the optimum ≈ −13.
+"""
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxskills.train import transfer
+from jaxskills.train.checkpoint import Checkpointer
+from jaxskills.train.loop import config_dict
+from jaxskills.train.trainer import Trainer
+from tests.conftest import tiny
+
+DIRS = np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]], np.float32)  # skill z moves along DIRS[z]
+BUDGET = dict(total_steps=3840, log_every=960, utd=0.5, batch_size=128, min_replay=128, alpha=0.02)
+
+
+def hand_set_policy(params, K, obs_size):
+    """Hidden unit z of both layers carries one-hot(z); the output's mean is 3·DIRS[z], log-std −1.
+    Units ≥ K keep their random weights (output weights 0), so SAC can still learn through them."""
+    p = jax.tree.map(np.array, params)
+    d0, d1, d2 = (p["params"]["MLP_0"][f"Dense_{i}"] for i in range(3))
+    d0["kernel"][:, :K] = 0
+    d0["kernel"][obs_size + np.arange(K), np.arange(K)] = 1
+    d1["kernel"][:, :K] = 0
+    d1["kernel"][:K, :] = 0
+    d1["kernel"][np.arange(K), np.arange(K)] = 1
+    d2["kernel"][:] = 0
+    d2["kernel"][:K, :2] = 3 * DIRS
+    d2["bias"][:] = np.array([0, 0, -1, -1], np.float32)
+    return jax.tree.map(jnp.asarray, p)
+
+
+@pytest.fixture(scope="module")
+def skill_run(tmp_path_factory):
+    """A DIAYN run dir (config.json + one checkpoint) holding the hand-set skills."""
+    d = str(tmp_path_factory.mktemp("skills"))
+    cfg = tiny(num_envs=16, num_skills=4, hidden=(32, 32), total_steps=800, log_every=400)
+    tr = Trainer(cfg)
+    ts = tr.init()
+    ts = ts.replace(sac=ts.sac.replace(policy=hand_set_policy(ts.sac.policy, 4, tr.obs_size)))
+    with open(os.path.join(d, "config.json"), "w") as f:
+        json.dump(config_dict(cfg), f)
+    ck = Checkpointer(os.path.join(d, "checkpoints"))
+    ck.save(800, ts, config_dict(cfg))
+    ck.close()
+    ev = tr.evaluate(ts)
+    ret = np.asarray(ev["return"])
+    assert int(np.argmax(ret)) == 0 and ret[0] > ret[1:].max() + 20, ret  # the task is as designed
+    return d, ret
+
+
+def test_finetune_starts_from_the_best_skill_and_improves(skill_run, tmp_path):
+    src, src_ret = skill_run
+    run = str(tmp_path / "ft")
+    res = transfer.finetune(src, run, dict(BUDGET), baseline=True, quiet=True)
+    sel = res["selection"]
+    assert sel["best_skill"] == 0
+    np.testing.assert_allclose(sel["skill_returns"], src_ret, rtol=1e-5)
+    # the finetune run's own first evaluation: its trainer's evaluate of its initial state
+    tr, ts, rows, ev = res["finetune"]
+    assert tr.cfg.algo == "sac" and tr.cfg.fixed_skill == 0 and tr.cfg.skills_from == os.path.abspath(src)
+    first = float(np.asarray(tr.evaluate(tr.init())["return"])[0])
+    np.testing.assert_allclose(first, src_ret[0], rtol=1e-5)
+    # a fresh SAC init is a different policy: the warm start is what makes them equal
+    cold = Trainer(tr.cfg)
+    assert abs(float(np.asarray(cold.evaluate(cold.init())["return"])[0]) - src_ret[0]) > 1.0
+    final = ev["return"][0]
+    assert final > first + 7, (first, final, [r["ep_return"] for r in rows])
+    for f in ("config.json", "metrics.jsonl", "eval.json", "finetune.json", "comparison.json",
+              "comparison.png", "baseline/config.json", "baseline/eval.json"):
+        assert os.path.exists(os.path.join(run, f)), f
+    comp = json.load(open(os.path.join(run, "comparison.json")))
+    assert comp["finetune"]["final_return"] == pytest.approx(final)
+    assert len(comp["scratch"]["train_ep_return"]) == len(rows) == 4
+
+
+def test_controller_switches_every_k_and_beats_random_skills(skill_run, tmp_path):
+    src, src_ret = skill_run
+    k = 5  # episode_length 30: six segments per episode
+    run = str(tmp_path / "ctl")
+    tr, ts, rows, ev = transfer.control(src, run, dict(switch_every=k, total_steps=4800, log_every=1600,
+                                                       utd=0.25, batch_size=64, min_replay=64), quiet=True)
+    # frozen skills: the SAC networks are still the skill run's
+    src_pol = transfer.load_skills(src)[1].policy
+    assert all(bool(jnp.all(a == b)) for a, b in zip(jax.tree.leaves(src_pol), jax.tree.leaves(ts.sac.policy)))
+    # in training: every stored segment lasted exactly k steps, and options end every k steps
+    segs = ts.obj.segs
+    n = int(segs.size)
+    assert n > 500 and np.all(np.asarray(segs.data.length[:n]) == k)
+    assert all(r["mean_option_length"] == k for r in rows) and int(jnp.max(ts.opt.t)) < k
+    # in evaluation: the skill changes only at multiples of k (and does change for random choices)
+    from jaxskills.objectives.controller import rollout
+
+    for mode in ("greedy", "uniform"):
+        _, z, _ = rollout(tr, ts, jax.random.PRNGKey(0), 8, mode)
+        z = np.asarray(z)
+        change = np.any(z[:, 1:] != z[:, :-1], 0)  # between step t and t+1
+        assert not change[np.arange(1, z.shape[1]) % k != 0].any()
+        if mode == "uniform":
+            assert change.any()
+    # the controller beats a uniformly random choice of skills and is at least the best single skill
+    assert ev["controller_return"] > ev["random_skills_return"] + 10, ev
+    assert ev["controller_return"] >= ev["best_skill_return"] - 1, ev
+    assert ev["best_skill"] == 0
+    on_disk = json.load(open(os.path.join(run, "eval.json")))
+    assert on_disk["controller_return"] == pytest.approx(ev["controller_return"])
