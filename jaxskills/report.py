@@ -50,7 +50,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 DEFAULTS = dict(
-    seed=0, steps=None, out=None, frame_height=240, frame_width=320, row_frames=8, row_skills=0,
+    seed=0, seed_index=0, steps=None, out=None, frame_height=240, frame_width=320, row_frames=8, row_skills=0,
     grid_skills=20, gif_skills=10, gif_frames=100, gif_fps=20, no_frames=False,
     static_frac=0.5, static_step=0.05, static_dev=0.1,
     untrained="both", untrained_episodes=32, untrained_steps=100, untrained_quantile=0.95,
@@ -84,7 +84,7 @@ def load_run(run_dir, log=print):
     if not os.path.isdir(ck_dir) or not os.listdir(ck_dir):
         raise FileNotFoundError(f"{run_dir}: no checkpoints/")
     ck = Checkpointer(ck_dir, keep=10 ** 6, log=lambda m: notes.append(m))
-    template = jax.eval_shape(tr._init, jax.random.PRNGKey(0))  # shapes only, no buffer memory
+    template = tr.state_template()  # shapes only, no buffer memory (stacked for --num-seeds)
     want = config_dict(cfg)
     try:
         for step in reversed(ck.steps()):
@@ -306,6 +306,10 @@ def make_report(run_dir, **opts):
     os.makedirs(out_dir, exist_ok=True)
     t0 = time.time()
     cfg, tr, step, ts, notes = load_run(run_dir, log)
+    if cfg.num_seeds > 1:  # a --num-seeds run: report one of its seeds
+        ts = tr.seed_state(ts, int(o["seed_index"]))
+        notes.append(f"--num-seeds {cfg.num_seeds} run: reporting seed index {o['seed_index']} "
+                     f"(seed {tr.seeds[int(o['seed_index'])]})")
     tick("load", t0)
     env = tr.venv.env
     K = int(tr.objective.num_options)
@@ -601,6 +605,8 @@ def build_parser():
     a("--seed", type=int, default=d["seed"], help="PRNG seed of the rollouts (default: %(default)s)")
     a("--steps", type=int, default=None, help="rollout length (default: the run's --episode-length)")
     a("--out", default=None, help="figure folder (default: RUN_DIR/report)")
+    a("--seed-index", type=int, default=d["seed_index"],
+      help="which seed of a --num-seeds run to report (default: %(default)s)")
     g = p.add_argument_group("frames")
     g.add_argument("--frame-height", type=int, default=d["frame_height"], help="(default: %(default)s)")
     g.add_argument("--frame-width", type=int, default=d["frame_width"], help="(default: %(default)s)")

@@ -36,6 +36,8 @@ class Config:
     backend: str = "generalized"  # brax pipeline: mjx | generalized | positional | spring
     episode_length: int = 1000  # max path length (DIAYN: 1000)
     seed: int = 0
+    num_seeds: int = 1  # train seeds seed .. seed+S-1 at once, vmapped inside one compiled step
+    devices: int = 1  # split envs and batches over this many local devices (SPMD; 0: all of them)
     # sizes
     num_envs: int = 1
     num_skills: int = 50
@@ -168,6 +170,18 @@ def validate(cfg: Config) -> None:
         raise ValueError("\n".join(errs))
     need(cfg.preset in PRESETS, f"--preset: unknown preset '{cfg.preset}'; choose one of: {', '.join(PRESETS)}")
     need(0 <= cfg.seed < 2**32, f"--seed must be in [0, 2^32), got {cfg.seed}")
+    need(1 <= cfg.num_seeds <= 1024, f"--num-seeds must be in [1, 1024], got {cfg.num_seeds}")
+    need(cfg.devices >= 0, f"--devices must be >= 0 (0: all local devices), got {cfg.devices}")
+    if cfg.devices != 1:
+        import jax
+
+        nd = jax.local_device_count() if cfg.devices == 0 else cfg.devices
+        need(nd <= jax.local_device_count(), f"--devices {cfg.devices}: only {jax.local_device_count()} local device(s)")
+        need(cfg.num_envs % nd == 0 and cfg.batch_size % nd == 0,
+             f"--devices {nd}: --num-envs ({cfg.num_envs}) and --batch-size ({cfg.batch_size}) must be multiples of it")
+        need(cfg.num_seeds == 1, f"--devices {cfg.devices} with --num-seeds {cfg.num_seeds}: use one of them")
+    need(cfg.num_seeds == 1 or not cfg.skills_from,
+         f"--num-seeds {cfg.num_seeds}: finetune / controller runs start from one skill run's networks; use --num-seeds 1")
     need(0 <= cfg.fixed_skill < max(cfg.num_skills, 1),
          f"--fixed-skill must be in [0, --num-skills ({cfg.num_skills})), got {cfg.fixed_skill}")
     try:

@@ -23,6 +23,8 @@ def _clean(v):
         return v
     if isinstance(v, int):
         return v
+    if isinstance(v, (list, tuple)):  # per-seed columns (--num-seeds)
+        return [_clean(x) for x in v]
     v = float(v)
     return None if math.isnan(v) or math.isinf(v) else v
 

@@ -146,6 +146,29 @@ def _non_finite(m):
     return sorted(bad, key=lambda k: ("loss" not in k, k)) or ["the network parameters"]
 
 
+def _interval_metrics(m: dict, num_seeds: int):
+    """Host floats of one interval's metrics. With --num-seeds S > 1 each value is the mean over
+    the seeds (finite: all of them) and `<name>_seeds` lists the S values."""
+    if num_seeds == 1:
+        return {k: v.item() for k, v in m.items()}, {}
+    out = {k: (bool(np.all(v)) if k == "finite" else float(np.mean(v))) for k, v in m.items()}
+    return out, {f"{k}_seeds": [float(x) for x in np.asarray(v)] for k, v in m.items() if k != "finite"}
+
+
+def evaluate_seeds(tr, ts) -> dict:
+    """eval.json: `Trainer.evaluate`; with --num-seeds S > 1, seed 0's numbers at the top level
+    (what `jaxskills.report` shows by default) and every seed's under "per_seed"."""
+    def one(t, seed=None):
+        ev = tr.evaluate(t, key=None if seed is None else jax.random.PRNGKey(seed + 1))  # as a lone run
+        ev.pop("pos", None)
+        return _to_py(ev)
+
+    if tr.cfg.num_seeds == 1:
+        return one(ts)
+    per = [one(tr.seed_state(ts, i), seed) for i, seed in enumerate(tr.seeds)]
+    return {**per[0], "seeds": tr.seeds, "per_seed": per}
+
+
 def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwrite: bool = False,
           quiet: bool = False, checkpoint_every: int = 0, keep_checkpoints: int = 3,
           checkpoint_buffer: bool = True, stop_after_chunks: int | None = None, trainer=None,
@@ -181,7 +204,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     tr = trainer or Trainer(cfg)
     spc = tr.steps_per_chunk
     prog = Progress(tr.num_chunks * spc, quiet)
-    ts = tr.init(cfg.seed)
+    ts = tr.init_state()  # --num-seeds > 1: the seeds stacked on a leading axis
     start_chunk = 0
     if run_dir:
         ckpt = Checkpointer(os.path.join(run_dir, "checkpoints"), keep_checkpoints, checkpoint_buffer)
@@ -207,7 +230,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     sess.update(start_step=start_chunk * spc)
 
     t_compile = time.time()
-    chunk = tr.chunk.lower(ts).compile()
+    chunk = tr.train_chunk_fn().lower(ts).compile()
     t_compile = time.time() - t_compile
     sess["compile_seconds"] = round(t_compile, 2)
     prog.message(f"compiled the training step in {t_compile:.1f}s "
@@ -233,7 +256,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                 break
             t0 = time.time()
             ts, m = chunk(ts)
-            m = {k: v.item() for k, v in jax.device_get(m).items()}
+            m, per_seed = _interval_metrics(jax.device_get(m), cfg.num_seeds)
             dt = time.time() - t0
             steps = (c + 1) * spc
             if not m["finite"]:
@@ -245,6 +268,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                 raise NonFiniteError(msg)
             row = {"env_steps": steps, **{k: (bool(v) if k == "finite" else float(v)) for k, v in m.items()},
                    "steps_per_sec": spc / dt, "updates_per_sec": m["updates"] / dt, "time": time.time()}
+            row.update(per_seed)
             rows.append(row)
             if logger:
                 logger.log(row)
@@ -275,9 +299,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     if not evaluate:
         end_session("finished", end_step=done * spc, evaluated=False)
         return tr, ts, rows, None
-    ev = tr.evaluate(ts)
-    ev.pop("pos", None)
-    ev = _to_py(ev)
+    ev = evaluate_seeds(tr, ts)
     if run_dir:
         _write_json(os.path.join(run_dir, "eval.json"), ev)
         end_session("finished", end_step=done * spc)

@@ -35,6 +35,19 @@ class TrainState:
     iteration: jax.Array  # [] int32 training iterations done (env steps = iteration * num_envs)
 
 
+def data_mesh(devices: int):
+    """A 1-D mesh ("data") over the first `devices` local devices (0: all), or None for one."""
+    n = jax.local_device_count() if devices == 0 else devices
+    if n <= 1:
+        return None
+    import numpy as np
+    from jax.sharding import Mesh
+
+    if n > jax.local_device_count():
+        raise ValueError(f"--devices {devices}: only {jax.local_device_count()} local devices")
+    return Mesh(np.array(jax.local_devices()[:n]), ("data",))
+
+
 class Trainer:
     """Static description of a run (env, learner, objective); state lives in `TrainState`."""
 
@@ -59,6 +72,7 @@ class Trainer:
         self._eval_envs = {cfg.num_envs: self.venv}
         # a multiple of num_envs, so every insert is one contiguous in-place slice
         self.buffer_capacity = max(cfg.num_envs, cfg.buffer_size // cfg.num_envs * cfg.num_envs)
+        self.mesh = data_mesh(cfg.devices)
 
     @property
     def steps_per_chunk(self) -> int:
@@ -104,11 +118,85 @@ class Trainer:
 
     def chunk_seeds(self, ts: TrainState):
         """`chunk` for all seeds at once; metrics get a leading seed axis."""
+        return self.seeds_chunk_fn()(ts)
+
+    def seeds_chunk_fn(self):
+        """The jitted (donating) `chunk` vmapped over a leading seed axis."""
         if not hasattr(self, "_chunk_seeds"):
-            axes = self._seed_axes(ts)
+            axes = self._seed_axes(jax.eval_shape(self._init, jax.random.PRNGKey(0)))
             f = jax.vmap(self._chunk, in_axes=(axes,), out_axes=(axes, 0))
             self._chunk_seeds = jax.jit(f, donate_argnums=0)
-        return self._chunk_seeds(ts)
+        return self._chunk_seeds
+
+    # --- what the host loop, the report and finetuning use: --num-seeds aware -------------
+    @property
+    def seeds(self) -> list:
+        """The seeds this run trains: --seed, --seed + 1, ..., --seed + --num-seeds − 1."""
+        return [self.cfg.seed + i for i in range(self.cfg.num_seeds)]
+
+    def init_state(self) -> TrainState:
+        """The run's fresh state: one seed, or `seeds` stacked (--num-seeds > 1), placed on the
+        devices (--devices > 1: envs split across them, see `place`)."""
+        ts = self.init(self.cfg.seed) if self.cfg.num_seeds == 1 else self.init_seeds(self.seeds)
+        return self.place(ts)
+
+    # --- several devices: SPMD through jax.sharding (GSPMD partitions the one compiled step) ---
+    def place(self, ts: TrainState) -> TrainState:
+        """--devices D > 1: env and option states split along num_envs over a 1-D mesh ("data"),
+        everything else (networks, optimisers, replay buffer, keys) replicated. In the step,
+        each sampled batch is split along its rows (`_update`), so each device computes the
+        losses of its rows and XLA all-reduces the gradients; the buffer stays replicated so
+        the insert is one all-gather of num_envs rows and sampling needs no communication."""
+        if self.mesh is None:
+            return ts
+        return jax.device_put(ts, self.shardings(ts))
+
+    def shardings(self, ts):
+        from jax.sharding import NamedSharding, PartitionSpec as P
+
+        rep, split = NamedSharding(self.mesh, P()), NamedSharding(self.mesh, P("data"))
+        n = self.cfg.num_envs
+        per_env = lambda x: split if getattr(x, "ndim", 0) >= 1 and x.shape[0] == n else rep
+        sh = jax.tree.map(lambda _: rep, ts)
+        return sh.replace(env=jax.tree.map(per_env, ts.env), opt=jax.tree.map(per_env, ts.opt))
+
+    def _split_rows(self, tree):
+        if self.mesh is None:
+            return tree
+        from jax.sharding import NamedSharding, PartitionSpec as P
+
+        return jax.lax.with_sharding_constraint(tree, NamedSharding(self.mesh, P("data")))
+
+    def state_template(self):
+        """Shapes and dtypes of `init_state()` (for restoring a checkpoint; nothing allocated)."""
+        if self.cfg.num_seeds == 1:
+            return jax.eval_shape(self._init, jax.random.PRNGKey(0))
+        return jax.eval_shape(self.init_seeds, self.seeds)
+
+    def train_chunk_fn(self):
+        """The jitted chunk for `init_state()`'s layout (stacked seeds, or sharded over devices)."""
+        if self.cfg.num_seeds > 1:
+            return self.seeds_chunk_fn()
+        if self.mesh is None:
+            return self.chunk
+        if not hasattr(self, "_chunk_sharded"):
+            from jax.sharding import NamedSharding, PartitionSpec as P
+
+            sh = self.shardings(self.state_template())
+            self._chunk_sharded = jax.jit(self._chunk, donate_argnums=0, in_shardings=(sh,),
+                                          out_shardings=(sh, NamedSharding(self.mesh, P())))
+        return self._chunk_sharded
+
+    def seed_state(self, ts: TrainState, i: int = 0) -> TrainState:
+        """Seed i's own TrainState out of a stacked one (identity for a single-seed run)."""
+        if self.cfg.num_seeds == 1:
+            if i != 0:
+                raise ValueError(f"seed index {i}: this run trained one seed (--num-seeds 1)")
+            return ts
+        if not 0 <= i < self.cfg.num_seeds:
+            raise ValueError(f"seed index {i}: must be in [0, --num-seeds ({self.cfg.num_seeds}))")
+        axes = self._seed_axes(ts)
+        return jax.tree.map(lambda a, x: x if a is None else x[i], axes, ts, is_leaf=lambda v: v is None)
 
     # --- acting in the env ---------------------------------------------------------------
     def _env_step(self, ts: TrainState, key, explore=True):
@@ -142,7 +230,7 @@ class Trainer:
         """One gradient step of SAC and of the objective on one sampled batch."""
         sac, obj, buf = carry
         k_s, k_sac, k_obj = jax.random.split(key, 3)
-        b = replay.sample(buf, k_s, self.cfg.batch_size)
+        b = self._split_rows(replay.sample(buf, k_s, self.cfg.batch_size))
         o = self.objective
         r = jax.lax.stop_gradient(o.reward(obj, b))
         sb = Batch(o.policy_input(b.obs, b.z, b.t - 1), b.action, r, o.bootstrap_mask(b),

@@ -48,7 +48,7 @@ def load_skills(run_dir: str, log=None):
         raw = json.load(f)  # compared as written (not through today's Config defaults)
     cfg = load_config(run_dir)
     tr = Trainer(cfg)
-    template = jax.eval_shape(tr._init, jax.random.PRNGKey(0))  # shapes only: nothing allocated
+    template = tr.state_template()  # shapes only: nothing allocated
     ck = _ReadOnly(os.path.join(run_dir, "checkpoints"), log=log)
     try:
         got = ck.restore_latest(template, raw)
@@ -57,13 +57,15 @@ def load_skills(run_dir: str, log=None):
     if got is None:
         raise RunError(f"--from {run_dir}: no usable checkpoint in {run_dir}/checkpoints")
     step, ts, _ = got
+    if cfg.num_seeds > 1:  # a --num-seeds skill run: its first seed's skills
+        ts = tr.seed_state(ts, 0)
     return cfg, ts.sac, step
 
 
 def skill_config(src: Config, **changes) -> Config:
     """The source's config with its option switches made explicit (so the new objective feeds the
     skills the input they were trained with), no random-action warm-up, then `changes`."""
-    return dataclasses.replace(src, **{**resolve_axes(src), "random_steps": 0, **changes})
+    return dataclasses.replace(src, **{**resolve_axes(src), "random_steps": 0, "num_seeds": 1, **changes})
 
 
 class WarmStart(Trainer):

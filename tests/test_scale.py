@@ -1,0 +1,83 @@
+"""Many seeds in one compiled step (--num-seeds) and SPMD over several devices (--devices)."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from tests.conftest import tiny
+from jaxskills.train.loop import train
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CFG = dict(num_envs=8, num_skills=4, total_steps=1600, log_every=400, batch_size=32, utd=0.25)
+
+
+def test_num_seeds_equal_single_seed_runs(tmp_path):
+    """Each vmapped seed's metrics and evaluation match a single-seed run with that seed."""
+    _, _, rows, ev = train(tiny(num_seeds=2, seed=3, **CFG), str(tmp_path / "two"), quiet=True)
+    assert ev["seeds"] == [3, 4] and len(ev["per_seed"]) == 2
+    saved = [json.loads(l) for l in open(tmp_path / "two" / "metrics.jsonl")]
+    assert saved[-1]["disc_loss_seeds"] == pytest.approx(rows[-1]["disc_loss_seeds"])
+    for i, seed in enumerate((3, 4)):
+        _, _, r1, e1 = train(tiny(seed=seed, **CFG), quiet=True)
+        for key in ("disc_loss", "q_loss", "pi_loss", "disc_acc"):
+            got = [r[key + "_seeds"][i] for r in rows]
+            np.testing.assert_allclose(got, [r[key] for r in r1], rtol=2e-4, atol=1e-5, err_msg=key)
+        np.testing.assert_allclose(ev["per_seed"][i]["return"], e1["return"], rtol=2e-4, atol=1e-4)
+    # the two seeds are different runs, and the top level of eval.json is seed index 0
+    assert rows[-1]["q_loss_seeds"][0] != rows[-1]["q_loss_seeds"][1]
+    assert ev["return"] == ev["per_seed"][0]["return"]
+
+
+def test_bad_scale_flags_fail_in_one_line():
+    from jaxskills.train.config import validate
+
+    for kw, msg in ((dict(num_seeds=0), "--num-seeds must be in [1, 1024]"),
+                    (dict(devices=64), "--devices 64: only"),
+                    (dict(num_seeds=2, skills_from="x"), "--num-seeds 2: finetune")):
+        with pytest.raises(ValueError, match=msg.replace("[", r"\[").replace("]", r"\]")):
+            validate(tiny(**kw))
+
+
+SPMD = textwrap.dedent('''
+    import json, sys
+    import jax, numpy as np
+    sys.path.insert(0, "tests")
+    from conftest import tiny
+    from jaxskills.train.trainer import Trainer
+    out = {"devices": jax.local_device_count()}
+    for d in (1, 2):
+        tr = Trainer(tiny(devices=d, num_envs=8, num_skills=4, total_steps=1200, log_every=400,
+                          batch_size=32, utd=0.25))
+        ts = tr.init_state()
+        f = tr.train_chunk_fn()
+        hlo = f.lower(ts).compile().as_text()
+        rows = []
+        for _ in range(tr.num_chunks):
+            ts, m = f(ts)
+            rows.append({k: float(v) for k, v in m.items()})
+        out[d] = {"rows": rows, "all_reduce": "all-reduce" in hlo,
+                  "env_devices": len(ts.env.env.obs.sharding.device_set),
+                  "param_devices": len(jax.tree.leaves(ts.sac.policy)[0].sharding.device_set)}
+    print("RESULT" + json.dumps(out))
+''')
+
+
+def test_spmd_two_devices_matches_one():
+    """--devices 2 on 2 host CPU devices: envs split, gradients all-reduced, same learning."""
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    r = subprocess.run([sys.executable, "-c", SPMD], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
+    assert line, r.stderr[-3000:]
+    out = json.loads(line[0][6:])
+    assert out["devices"] == 2
+    one, two = out["1"], out["2"]
+    assert two["env_devices"] == 2 and two["param_devices"] == 2 and one["env_devices"] == 1
+    assert two["all_reduce"]  # the gradients of the split batch are summed across devices
+    for a, b in zip(one["rows"], two["rows"]):
+        assert b["finite"] == 1.0
+        for key in ("disc_loss", "q_loss", "pi_loss"):
+            np.testing.assert_allclose(b[key], a[key], rtol=2e-3, atol=1e-4, err_msg=key)
