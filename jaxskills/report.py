@@ -253,23 +253,23 @@ def classify_escapes(esc, o, torso: bool):
 
 
 # --- the report -------------------------------------------------------------------------------
-def _word(n):
-    words = ("no", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine",
+def _word(n, zero="no"):
+    words = (zero, "one", "two", "three", "four", "five", "six", "seven", "eight", "nine",
              "ten", "eleven", "twelve")
     return words[n] if 0 <= n < len(words) else str(n)
 
 
 def paper_text(counts, K, o, torso, has_esc):
-    s = [f"Out of {K} options, {_word(counts['static'])} hold a static state over the last "
+    s = [f"Out of {K} options, {_word(counts['static'], 'none')} hold a static state over the last "
          f"{o['static_frac']:.0%} of the episode."]
-    s.append(f"{_word(counts['reachable_untrained']).capitalize()} of the settled states are "
+    s.append(f"{_word(counts['reachable_untrained'], 'none').capitalize()} of the settled states are "
              f"easily reached with no training whatsoever (an untrained controller gets as close "
              f"within its first {o['untrained_steps']} steps).")
     if has_esc:
         if torso:
             s.append(f"Furthermore, {_word(counts['unrecoverable'])} options end up in states that "
-                     f"are completely unrecoverable, {_word(counts['semi-recoverable'])} in "
-                     f"semi-recoverable states, and {_word(counts['recoverable'])} in recoverable "
+                     f"are completely unrecoverable, {_word(counts['semi-recoverable'], 'none')} in "
+                     f"semi-recoverable states, and {_word(counts['recoverable'], 'none')} in recoverable "
                      f"states (from which some skill of the agent or a random policy changes the "
                      f"torso's position by more than {o['thr_position']} and its height by more "
                      f"than {o['thr_height']} or orientation by more than {o['thr_orientation']} rad "

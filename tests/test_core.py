@@ -57,18 +57,25 @@ def test_critic_target_cuts_bootstrap_only_where_masked():
 
 
 # --- ring buffer --------------------------------------------------------------------------
-def test_ring_buffer_wraps_keeping_newest_and_samples_written_rows():
-    buf = replay.init({"x": jnp.zeros(()), "y": jnp.zeros(2)}, capacity=10)
-    rows = lambda a, b: {"x": jnp.arange(a, b, dtype=jnp.float32), "y": jnp.zeros((b - a, 2))}
+@pytest.mark.parametrize("flat", [False, True])
+def test_ring_buffer_wraps_keeping_newest_and_samples_written_rows(flat):
+    buf = replay.init({"x": jnp.zeros(()), "y": jnp.zeros(2), "k": jnp.zeros((), jnp.int32)}, 10, flat=flat)
+    rows = lambda a, b: {"x": jnp.arange(a, b, dtype=jnp.float32), "y": jnp.zeros((b - a, 2)),
+                         "k": jnp.arange(a, b, dtype=jnp.int32) * 3}
     buf = replay.insert(buf, rows(0, 4))
     s = replay.sample(buf, jax.random.PRNGKey(0), 500)["x"]
     assert set(np.unique(s).tolist()) == {0.0, 1.0, 2.0, 3.0}  # only written rows
     for a in range(4, 24, 4):
         buf = replay.insert(buf, rows(a, a + 4))
     assert int(buf.size) == 10 and int(buf.pos) == 24 % 10
-    assert sorted(np.asarray(buf.data["x"]).tolist()) == list(range(14, 24))  # the newest 10
-    s = replay.sample(buf, jax.random.PRNGKey(1), 2000)["x"]
+    stored = np.asarray(replay._unpack(buf.layout, buf.data)["x"] if flat else buf.data["x"])
+    assert sorted(stored.tolist()) == list(range(14, 24))  # the newest 10
+    smp = replay.sample(buf, jax.random.PRNGKey(1), 2000)
+    s = smp["x"]
     assert set(np.unique(s).tolist()) == set(float(v) for v in range(14, 24))
+    # every field comes back with its own shape and dtype, rows intact
+    assert smp["k"].dtype == jnp.int32 and smp["y"].shape == (2000, 2)
+    np.testing.assert_array_equal(np.asarray(smp["k"]), np.asarray(s).astype(np.int32) * 3)
 
 
 # --- episode boundaries -------------------------------------------------------------------

@@ -26,7 +26,9 @@ def test_num_seeds_equal_single_seed_runs(tmp_path):
         for key in ("disc_loss", "q_loss", "pi_loss", "disc_acc"):
             got = [r[key + "_seeds"][i] for r in rows]
             np.testing.assert_allclose(got, [r[key] for r in r1], rtol=2e-4, atol=1e-5, err_msg=key)
-        np.testing.assert_allclose(ev["per_seed"][i]["return"], e1["return"], rtol=2e-4, atol=1e-4)
+        # vmapped matmuls sum in another order (~1e-5 relative in the losses): after training,
+        # a 30-step deterministic rollout drifts by up to ~1% of its return
+        np.testing.assert_allclose(ev["per_seed"][i]["return"], e1["return"], rtol=2e-2, atol=1e-2)
     # the two seeds are different runs, and the top level of eval.json is seed index 0
     assert rows[-1]["q_loss_seeds"][0] != rows[-1]["q_loss_seeds"][1]
     assert ev["return"] == ev["per_seed"][0]["return"]

@@ -22,7 +22,6 @@ import zlib
 import jax
 import orbax.checkpoint as ocp
 
-from jaxskills.rl import replay
 
 MANIFEST = "jaxskills_files.json"
 TMP_MARK = ".orbax-checkpoint-tmp"
@@ -111,7 +110,7 @@ class Checkpointer:
     def _strip(self, ts):
         if self.save_buffer:
             return ts
-        return ts.replace(buffer=replay.ReplayState((), ts.buffer.pos, ts.buffer.size * 0))
+        return ts.replace(buffer=ts.buffer.replace(data=(), size=ts.buffer.size * 0))
 
     def step_dir(self, step: int) -> str:
         return os.path.join(self.directory, str(int(step)))
@@ -136,7 +135,7 @@ class Checkpointer:
             raise ValueError(f"written with another config (differs in: {', '.join(diff)})")
         has_buf = meta.get("has_buffer", True)
         tmpl = template if has_buf else template.replace(
-            buffer=replay.ReplayState((), template.buffer.pos, template.buffer.size))
+            buffer=template.buffer.replace(data=()))
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, tmpl)
         st = self.mngr.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(abstract)))["state"]

@@ -204,7 +204,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     tr = trainer or Trainer(cfg)
     spc = tr.steps_per_chunk
     prog = Progress(tr.num_chunks * spc, quiet)
-    ts = tr.init_state()  # --num-seeds > 1: the seeds stacked on a leading axis
+    ts = tr.init_state(cfg.seed)  # --num-seeds > 1: the seeds stacked on a leading axis
     start_chunk = 0
     if run_dir:
         ckpt = Checkpointer(os.path.join(run_dir, "checkpoints"), keep_checkpoints, checkpoint_buffer)

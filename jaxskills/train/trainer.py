@@ -92,7 +92,7 @@ class Trainer:
         n = self.cfg.num_envs
         opt = OptionState(z, s0, jnp.zeros(n, jnp.int32), jax.vmap(self.objective.init_memory)(s0))
         row = jax.tree.map(lambda x: x[0], self._transition_example(env, opt))
-        buf = replay.init(row, self.buffer_capacity)
+        buf = replay.init(row, self.buffer_capacity, flat=True)  # one gather per sample
         return TrainState(self.sac.init(k_sac), obj, env, opt, buf, key, jnp.zeros((), jnp.int32))
 
     def _transition_example(self, env, opt):
@@ -134,10 +134,12 @@ class Trainer:
         """The seeds this run trains: --seed, --seed + 1, ..., --seed + --num-seeds − 1."""
         return [self.cfg.seed + i for i in range(self.cfg.num_seeds)]
 
-    def init_state(self) -> TrainState:
+    def init_state(self, seed: int | None = None) -> TrainState:
         """The run's fresh state: one seed, or `seeds` stacked (--num-seeds > 1), placed on the
-        devices (--devices > 1: envs split across them, see `place`)."""
-        ts = self.init(self.cfg.seed) if self.cfg.num_seeds == 1 else self.init_seeds(self.seeds)
+        devices (--devices > 1: envs split across them, see `place`). `seed` replaces --seed."""
+        seed = self.cfg.seed if seed is None else seed
+        n = self.cfg.num_seeds
+        ts = self.init(seed) if n == 1 else self.init_seeds([seed + i for i in range(n)])
         return self.place(ts)
 
     # --- several devices: SPMD through jax.sharding (GSPMD partitions the one compiled step) ---
