@@ -176,3 +176,25 @@ def test_short_run_discriminator_beats_chance(algo):
     assert m["disc_acc"] > chance + 0.08, (m, chance)
     if algo == "valor":
         assert m["valor_k"] >= 4
+
+
+@pytest.mark.parametrize("kw,msg", [
+    (dict(algo="valor", duration="fixed", option_length=10), "--disc-input trajectory needs --duration episode"),
+    (dict(algo="vic", curriculum="valor", option_length=10), "--curriculum valor needs --prior uniform"),
+    (dict(algo="vic", option_length=500), "--duration fixed needs --option-length in [1, --episode-length (30)]"),
+    (dict(algo="diayn", prior_entropy_coef=0.1), "--prior-entropy-coef (0.1) needs --prior learned"),
+    (dict(algo="diayn", prior="sometimes"), "--prior: unknown value 'sometimes'"),
+])
+def test_invalid_switch_combinations_fail_in_one_line(kw, msg):
+    with pytest.raises(ValueError) as e:
+        validate(tiny(**kw))
+    lines = str(e.value).splitlines()
+    assert len(lines) == 1 and msg in lines[0], lines
+
+
+def test_switches_compose_diayn_with_learned_prior_and_chained_options():
+    """One switch at a time along the paper's axes: DIAYN + learned prior + fixed-length options
+    is the proposal's objective (the same OptionObjective, not a copy)."""
+    a = Trainer(tiny(algo="diayn", prior="learned", duration="fixed", option_length=10)).objective
+    b = Trainer(tiny(algo="proposal", option_length=10)).objective
+    assert a.spec == b.spec and a.prior_net is not None and not a.at_end and a.horizon == 10
