@@ -23,8 +23,8 @@ import typing
 from jaxskills.train.config import PRESETS, Config, make_config
 
 # flags that may be given with --resume (everything else comes from the run's config.json)
-RESUME_FLAGS = ("total_steps", "eval_episodes", "quiet", "checkpoint_every", "keep_checkpoints",
-                "checkpoint_buffer", "resume")
+RESUME_FLAGS = ("total_steps", "eval_episodes", "quiet", "checkpoint_every", "checkpoint_minutes",
+                "keep_checkpoints", "checkpoint_buffer", "resume")
 
 _HELP = {"algo": "skill-discovery objective", "env": "environment", "seed": "PRNG seed",
          "num_envs": "parallel environments", "num_skills": "number of skills (options)",
@@ -76,7 +76,11 @@ def build_parser(defaults: Config, description: str, fixed=()) -> argparse.Argum
     p.add_argument("--quiet", action="store_true", help="no progress line (logs, CI)")
     p.add_argument("--checkpoint-every", type=int, default=None,
                    help="env steps between checkpoints, rounded up to whole logging intervals; 0: only at "
-                        "the end (default: None = every --log-every)")
+                        "the end (default: None = every --log-every interval while the training state is "
+                        "<= 256 MB, else every 5 minutes)")
+    p.add_argument("--checkpoint-minutes", type=float, default=0.0,
+                   help="also checkpoint after the first interval ending this many minutes after the "
+                        "previous checkpoint (default: %(default)s = only as --checkpoint-every says)")
     p.add_argument("--keep-checkpoints", type=int, default=3, help="how many recent checkpoints to keep")
     p.add_argument("--checkpoint-buffer", action=argparse.BooleanOptionalAction, default=True,
                    help="include the replay buffer in checkpoints (without it, resume is not exact)")
@@ -165,9 +169,9 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         if run_dir is None:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = os.path.join("runs", f"{cfg.algo}_{cfg.env}_{cfg.preset}_s{cfg.seed}_{stamp}")
-        ce = args.checkpoint_every if args.checkpoint_every is not None else cfg.log_every
         train(cfg, run_dir, resume=bool(args.resume), overwrite=args.overwrite, quiet=args.quiet,
-              checkpoint_every=ce, keep_checkpoints=args.keep_checkpoints,
+              checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes,
+              keep_checkpoints=args.keep_checkpoints,
               checkpoint_buffer=args.checkpoint_buffer)
     except ConfigError as e:
         for line in str(e).splitlines():

@@ -65,8 +65,7 @@ def main(argv=None, *, kind: str, description: str):
             run_dir = args.run_dir or os.path.join("runs", f"{kind}_{cfg.env}_s{cfg.seed}_{stamp}")
         kw = dict(resume=bool(args.resume), quiet=args.quiet, keep_checkpoints=args.keep_checkpoints,
                   checkpoint_buffer=args.checkpoint_buffer,
-                  checkpoint_every=args.checkpoint_every if args.checkpoint_every is not None
-                  else (defaults if args.resume else cfg).log_every)
+                  checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes)
         if not args.resume:
             kw["overwrite"] = args.overwrite
         if kind == "finetune":

@@ -293,3 +293,21 @@ def test_every_flag_in_help_has_a_default():
             assert f"--{f.name.replace('_', '-')}" in text, f.name
     blocks = r.stdout.split("\n  --")[1:]
     assert blocks and all("(default:" in " ".join(b.split()) for b in blocks), [b for b in blocks if "(default:" not in b]
+
+
+def test_checkpoint_policy_auto_and_by_time(tmp_path, monkeypatch):
+    """Default (None): every interval for a small state; a big state (threshold patched to 0)
+    checkpoints by wall time instead (5 min: here only at the end); --checkpoint-minutes applies."""
+    from jaxskills.train import loop
+    from tests.conftest import tiny
+
+    cfg = tiny(total_steps=1600, log_every=400)
+    steps = lambda d: sorted(int(n) for n in os.listdir(os.path.join(d, "checkpoints")) if n.isdigit())
+    loop.train(cfg, str(tmp_path / "a"), quiet=True, checkpoint_every=None, keep_checkpoints=10, evaluate=False)
+    assert steps(tmp_path / "a") == [400, 800, 1200, 1600]
+    monkeypatch.setattr(loop, "AUTO_EVERY_INTERVAL_BYTES", 0)
+    loop.train(cfg, str(tmp_path / "b"), quiet=True, checkpoint_every=None, keep_checkpoints=10, evaluate=False)
+    assert steps(tmp_path / "b") == [1600]
+    loop.train(cfg, str(tmp_path / "c"), quiet=True, checkpoint_every=0, checkpoint_minutes=1e-9,
+               keep_checkpoints=10, evaluate=False)
+    assert steps(tmp_path / "c") == [400, 800, 1200, 1600]

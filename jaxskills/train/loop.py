@@ -127,14 +127,25 @@ def _to_py(tree):
     return jax.tree.map(lambda x: np.asarray(x).tolist(), jax.device_get(tree))
 
 
-def _check_loop_args(cfg, checkpoint_every, keep_checkpoints):
+AUTO_EVERY_INTERVAL_BYTES = 256e6  # checkpoint_every=None: every interval up to this state size
+AUTO_CHECKPOINT_MINUTES = 5.0  # ... and beyond it every this many minutes of wall time
+
+
+def _state_bytes(ts, with_buffer=True) -> int:
+    parts = ts if with_buffer else ts.replace(buffer=ts.buffer.replace(data=()))
+    return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(parts)))
+
+
+def _check_loop_args(cfg, checkpoint_every, keep_checkpoints, checkpoint_minutes=0.0):
     errs = []
     try:
         validate(cfg)
     except ValueError as e:
         errs += str(e).splitlines()
-    if not (isinstance(checkpoint_every, int) and checkpoint_every >= 0):
+    if not (checkpoint_every is None or (isinstance(checkpoint_every, int) and checkpoint_every >= 0)):
         errs.append(f"--checkpoint-every must be >= 0 env steps (0: only at the end), got {checkpoint_every}")
+    if not (isinstance(checkpoint_minutes, (int, float)) and checkpoint_minutes >= 0):
+        errs.append(f"--checkpoint-minutes must be >= 0 (0: no time-based checkpoints), got {checkpoint_minutes}")
     if not (isinstance(keep_checkpoints, int) and keep_checkpoints >= 1):
         errs.append(f"--keep-checkpoints must be >= 1, got {keep_checkpoints}")
     if errs:
@@ -170,18 +181,21 @@ def evaluate_seeds(tr, ts) -> dict:
 
 
 def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwrite: bool = False,
-          quiet: bool = False, checkpoint_every: int = 0, keep_checkpoints: int = 3,
+          quiet: bool = False, checkpoint_every: int | None = 0, keep_checkpoints: int = 3,
           checkpoint_buffer: bool = True, stop_after_chunks: int | None = None, trainer=None,
-          evaluate: bool = True):
+          evaluate: bool = True, checkpoint_minutes: float = 0.0):
     """Train; returns (trainer, final TrainState, this session's metric rows, eval dict or None).
 
     checkpoint_every: env steps between checkpoints (0: only at the end; rounded up to whole
-    logging intervals); one is always written at the end and on SIGINT/SIGTERM (which then raise
+    logging intervals; None: every interval while the state is <= 256 MB, else every
+    `checkpoint_minutes` or 5 minutes of wall time); checkpoint_minutes > 0 also writes one after the
+    first interval ending that long after the previous one. One is always written at the end and
+    on SIGINT/SIGTERM (which then raise
     `Interrupted`). A non-finite loss or parameter raises `NonFiniteError` before anything of
     that interval is logged or saved. stop_after_chunks: test hook, stop (with a checkpoint)."""
     from jaxskills.train.trainer import Trainer
 
-    _check_loop_args(cfg, checkpoint_every, keep_checkpoints)
+    _check_loop_args(cfg, checkpoint_every, keep_checkpoints, checkpoint_minutes)
     cdict = config_dict(cfg)
     logger = ckpt = info = None
     if run_dir:
@@ -226,7 +240,18 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             if start_chunk < tr.num_chunks and os.path.exists(os.path.join(run_dir, "eval.json")):
                 os.remove(os.path.join(run_dir, "eval.json"))  # it described an earlier end
         logger = MetricsLogger(run_dir, resume_step=start_chunk * spc if resume else None)
+    if checkpoint_every is None:  # auto: every interval while checkpoints are small, else by time
+        nbytes = _state_bytes(ts, checkpoint_buffer)
+        if nbytes <= AUTO_EVERY_INTERVAL_BYTES:
+            checkpoint_every = spc
+        elif not checkpoint_minutes:
+            checkpoint_minutes = AUTO_CHECKPOINT_MINUTES
+        if ckpt:
+            prog.message(f"checkpoints ({nbytes / 1e6:,.0f} MB): " + (
+                "every logging interval" if checkpoint_every else f"every {checkpoint_minutes:g} min")
+                + ", at the end and on SIGINT/SIGTERM")
     every = max(1, -(-checkpoint_every // spc)) if checkpoint_every else None
+    last_save = [time.time()]
     sess.update(start_step=start_chunk * spc)
 
     t_compile = time.time()
@@ -274,7 +299,10 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                 logger.log(row)
             prog.update(steps, row)
             done = c + 1
-            if ckpt and (done == tr.num_chunks or (every and done % every == 0)):
+            due = (every and done % every == 0) or \
+                (checkpoint_minutes and time.time() - last_save[0] >= 60 * checkpoint_minutes)
+            if ckpt and (done == tr.num_chunks or due):
+                last_save[0] = time.time()
                 ckpt.save(steps, ts, cdict)
                 saved = done
             if pace:  # JAXSKILLS_PACE_S: a pause per interval, so tests can signal mid-run
