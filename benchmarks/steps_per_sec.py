@@ -23,7 +23,13 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
     t0 = time.time()
     chunk = tr.chunk.lower(ts).compile()
     compile_s = time.time() - t0
-    ts, m = chunk(ts)  # warm-up chunk: fills the buffer past min_replay
+    # warm-up chunks: fill the buffer past min_replay, so every timed iteration updates
+    warm = 0
+    while True:
+        ts, m = chunk(ts)
+        warm += tr.steps_per_chunk
+        if warm >= cfg.min_replay + tr.steps_per_chunk:
+            break
     jax.block_until_ready(m)
     t0 = time.time()
     ups = 0.0
