@@ -9,7 +9,6 @@ import json
 import time
 
 import jax
-import jax.numpy as jnp
 
 
 def bench(env_name, backend, num_envs, steps):

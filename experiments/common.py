@@ -138,15 +138,17 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         return 2
     parser = build_parser(defaults, description or f"Train {algo} on {env or 'an env'}", fixed)
     args = parser.parse_args(argv)
-    from jaxskills.train.loop import ConfigError, Interrupted, RunError, load_config, train
+    from jaxskills.train.loop import ConfigError, load_config, train
 
     vals = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if f.name not in fixed}
     vals = {k: (_tuple(v) if isinstance(v, str) and isinstance(getattr(defaults, k), tuple) else v)
             for k, v in vals.items()}
     if env is not None:
         vals["env"] = env
-    run_dir = args.resume or args.run_dir
-    try:
+    state = {"run_dir": args.resume or args.run_dir}
+
+    def body():
+        run_dir = state["run_dir"]
         if args.resume:
             errs = [f"{_flag(k)}: cannot be changed on --resume (the run's config is "
                     f"{os.path.join(args.resume, 'config.json')}); start a new run instead"
@@ -169,10 +171,22 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         if run_dir is None:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = os.path.join("runs", f"{cfg.algo}_{cfg.env}_{cfg.preset}_s{cfg.seed}_{stamp}")
+        state["run_dir"] = run_dir
         train(cfg, run_dir, resume=bool(args.resume), overwrite=args.overwrite, quiet=args.quiet,
               checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes,
               keep_checkpoints=args.keep_checkpoints,
               checkpoint_buffer=args.checkpoint_buffer)
+
+    return guarded(body, state, _resume_command)
+
+
+def guarded(body, state, resume_command):
+    """Run `body()`; turn a run's failures into one-line messages and exit codes (docs/RUNS.md):
+    2 bad flags / refused run dir, 3 non-finite or no usable checkpoint, 128 + signal when stopped."""
+    from jaxskills.train.loop import ConfigError, Interrupted, RunError
+
+    try:
+        body()
     except ConfigError as e:
         for line in str(e).splitlines():
             print(f"error: {line}", file=sys.stderr)
@@ -181,11 +195,13 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         print(f"error: {e}", file=sys.stderr)
         return 3
     except Interrupted as e:
-        print(f"{e.where}; resume with: {_resume_command(e.run_dir)}", file=sys.stderr)
+        print(f"{e.where}; resume with: {resume_command(e.run_dir)}", file=sys.stderr)
         return 128 + e.signum
     except KeyboardInterrupt:
-        print(f"interrupted before training started (no checkpoint yet); resume with: "
-              f"{_resume_command(run_dir)}", file=sys.stderr)
+        rd = state.get("run_dir")
+        hint = f"resume with: {resume_command(rd)}" if rd and os.path.exists(os.path.join(rd, "config.json")) \
+            else "start again"
+        print(f"interrupted before training started (no checkpoint yet); {hint}", file=sys.stderr)
         return 130
     return 0
 

@@ -9,7 +9,7 @@ import os
 import sys
 import time
 
-from experiments.common import RESUME_FLAGS, _given, build_parser
+from experiments.common import RESUME_FLAGS, _given, build_parser, guarded
 from jaxskills.train.config import Config
 
 FIXED = ("algo", "skills_from", "fixed_skill", "preset")  # set by the command, not flags
@@ -27,14 +27,16 @@ def _defaults(kind, source):
 
 def main(argv=None, *, kind: str, description: str):
     from jaxskills.train import transfer
-    from jaxskills.train.loop import ConfigError, Interrupted, RunError, load_config
+    from jaxskills.train.loop import ConfigError, load_config
 
     argv = sys.argv[1:] if argv is None else argv
     pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     pre.add_argument("--from", dest="source")
     pre.add_argument("--resume")
     known, _ = pre.parse_known_args(argv)
-    try:
+    state = {}
+
+    def body():
         for flag, d in (("--resume", known.resume), ("--from", known.source)):
             if d and not os.path.exists(os.path.join(d, "config.json")):
                 raise ConfigError(f"{flag} {d}: no config.json there (not a run dir)")
@@ -56,13 +58,13 @@ def main(argv=None, *, kind: str, description: str):
             if bad:
                 raise ConfigError("\n".join(f"--{k.replace('_', '-')}: cannot be changed on --resume (the run's "
                                             f"config is {os.path.join(args.resume, 'config.json')})" for k in bad))
-            run_dir = args.resume
+            run_dir = state["run_dir"] = args.resume
         elif not args.source:
             raise ConfigError("--from RUN_DIR (a skill run) is required, or --resume RUN_DIR")
         else:
             cfg = dataclasses.replace(defaults, **changes)
             stamp = time.strftime("%Y%m%d-%H%M%S")
-            run_dir = args.run_dir or os.path.join("runs", f"{kind}_{cfg.env}_s{cfg.seed}_{stamp}")
+            run_dir = state["run_dir"] = args.run_dir or os.path.join("runs", f"{kind}_{cfg.env}_s{cfg.seed}_{stamp}")
         kw = dict(resume=bool(args.resume), quiet=args.quiet, keep_checkpoints=args.keep_checkpoints,
                   checkpoint_buffer=args.checkpoint_buffer,
                   checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes)
@@ -72,17 +74,5 @@ def main(argv=None, *, kind: str, description: str):
             transfer.finetune(args.source, run_dir, changes, baseline=args.baseline, **kw)
         else:
             transfer.control(args.source, run_dir, changes, **kw)
-    except ConfigError as e:
-        for line in str(e).splitlines():
-            print(f"error: {line}", file=sys.stderr)
-        return 2
-    except RunError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 3
-    except Interrupted as e:
-        print(f"interrupted: {e}\nresume with: python -m experiments.{kind} --resume {e.run_dir}", file=sys.stderr)
-        return 128 + e.signum
-    except KeyboardInterrupt:
-        print("interrupted before training started (no checkpoint); start again", file=sys.stderr)
-        return 130
-    return 0
+
+    return guarded(body, state, lambda d: f"python -m experiments.{kind} --resume {d}")

@@ -68,7 +68,6 @@ def load_run(run_dir, log=print):
     The checkpoint is restored against its own saved config (so config fields added to the code
     after the run was written do not refuse it); config.json fills the rest with defaults.
     """
-    import jax
     import orbax.checkpoint as ocp
 
     from jaxskills.train.checkpoint import Checkpointer

@@ -1,7 +1,6 @@
 """`python -m jaxskills.report RUN_DIR` on tiny runs: files, images, the page in Chromium."""
 import json
 import os
-import re
 import subprocess
 import sys
 

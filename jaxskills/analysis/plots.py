@@ -60,12 +60,7 @@ def plot_per_skill_bars(values, ylabel, path, labels=None, title=None) -> str:
     ax.set_xlabel("skill")
     ax.set_ylabel(ylabel)
     ax.axhline(0, color="k", lw=0.5)
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return str(path)
+    return _finish(fig, ax, title, path)
 
 
 def plot_xy_traces(traces, path, segments=None, layout=None, extent=None, labels=None,
@@ -99,6 +94,11 @@ def plot_xy_traces(traces, path, segments=None, layout=None, extent=None, labels
         ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
+    return _finish(fig, ax, title, path)
+
+
+def _finish(fig, ax, title, path):
+    """Title, layout, write the PNG, free the figure; returns the path."""
     if title:
         ax.set_title(title)
     fig.tight_layout()

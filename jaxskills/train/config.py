@@ -5,7 +5,7 @@ Every field is a command-line flag of every experiment (`--num-envs`, `--total-s
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Tuple
 
 ALGOS = ("diayn", "vic", "valor", "proposal")  # more register in jaxskills.objectives.registry
