@@ -483,6 +483,7 @@ def make_report(run_dir, **opts):
                            "has_torso": torso},
         "coverage": coverage, "per_skill": per_skill, "frames": summary_frames,
         "eval_json": _read_json(os.path.join(run_dir, "eval.json")),
+        "comparison": _read_json(os.path.join(run_dir, "comparison.json")),  # finetune runs
         "files": {k: os.path.relpath(v, run_dir) for k, v in imgs.items()}
         | {f"gif_{k}": os.path.relpath(v, run_dir) for k, v in frame_files.items()},
         "timings_s": timings,
@@ -585,6 +586,21 @@ def _sections(s, imgs, gifs, cfg, rows):
             f"({c['untrained_reference_states']} reference states, {o['untrained']}); escape: "
             f"position > {o['thr_position']}, height > {o['thr_height']}, orientation > "
             f"{o['thr_orientation']} rad within {o['escape_steps']} steps.")
+    comp = s.get("comparison")
+    if comp:  # experiments.finetune: the finetuned skill against SAC from scratch, same budget
+        fig = os.path.join(s["run_dir"], "comparison.png")
+        tab = {f"{who} {k}": v for who in ("finetune", "scratch") for k, v in comp.get(who, {}).items()
+               if not isinstance(v, list)}
+        out.append({"title": f"Finetuning skill {comp.get('skill')} vs SAC from scratch",
+                    "table": tab, "images": [("training return, finetuned skill vs SAC from scratch "
+                                              "(same config, seed and budget)", fig)]
+                    if os.path.exists(fig) else []})
+    ev = s.get("eval_json") or {}
+    if "controller_return" in ev:  # experiments.controller
+        out.append({"title": "Skill controller", "table": {k: ev[k] for k in (
+            "switch_every", "controller_return", "random_skills_return", "best_skill", "best_skill_return")
+            if k in ev}, "text": "greedy meta-policy vs a uniformly random skill every k steps vs the "
+                                 "best single skill held for the whole episode"})
     out.append({"title": "Classification", "text": txt, "table": counts,
                 "images": img("escape")})
     cols = [k for k in s["per_skill"][0] if k not in ("static_dev",)]
