@@ -83,3 +83,17 @@ def test_spmd_two_devices_matches_one():
         assert b["finite"] == 1.0
         for key in ("disc_loss", "q_loss", "pi_loss"):
             np.testing.assert_allclose(b[key], a[key], rtol=2e-3, atol=1e-4, err_msg=key)
+
+
+def test_benchmark_sweep_writes_json_and_plot(tmp_path):
+    """benchmarks.sweep (GPU scaling sweeps) runs end to end on a cheap env; an impossible point
+    is recorded with its error instead of ending the sweep."""
+    from benchmarks.sweep import main
+
+    out = str(tmp_path / "sw")
+    rows = main(["--axis", "num_envs", "--values", "4,0", "--env", "maze_open", "--backend", "generalized",
+                 "--num-skills", "4", "--hidden", "16", "--batch-size", "32", "--steps-per-chunk", "400",
+                 "--chunks", "1", "--out", out])
+    assert rows[0]["env_steps_per_sec"] > 0 and rows[0]["updates_per_sec"] > 0 and "error" in rows[1]
+    assert json.load(open(out + ".json"))[0]["swept"] == {"num_envs": 4}
+    assert os.path.getsize(out + ".png") > 1000

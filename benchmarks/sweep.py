@@ -1,0 +1,96 @@
+"""Scaling sweeps of the fused training step: throughput vs num_envs, num_skills, batch, UTD, seeds.
+
+    python -m benchmarks.sweep --axis num_envs --values 1,4,16,64,256,1024,4096,8192 --out sweep_envs
+    python -m benchmarks.sweep --axis num_skills --values 5,10,25,50,100 --num-envs 256 --out sweep_skills
+
+Everything not swept is the peer config (halfcheetah, `spring`, batch 256, UTD 0.25, 256×256).
+Each point is `benchmarks.steps_per_sec.measure` (its own compile, reported apart). Writes
+OUT.json (one row per point) and OUT.png (env steps/s and updates/s against the swept value,
+log-log). A point that fails (e.g. out of memory) is recorded with its error and the sweep goes on.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+
+AXES = ("num_envs", "num_skills", "batch_size", "utd", "num_seeds")
+
+
+def point(a, value):
+    from benchmarks.steps_per_sec import measure
+    from jaxskills.train.config import make_config
+
+    kw = dict(num_envs=a.num_envs, num_skills=a.num_skills, batch_size=a.batch_size, utd=a.utd)
+    seeds = 1
+    if a.axis == "num_seeds":
+        seeds = int(value)
+    else:
+        kw[a.axis] = type(kw[a.axis])(value)
+    n = kw["num_envs"]
+    upd = kw["utd"] * n
+    if upd < 1:  # keep the updates per iteration whole: 1/k with k whole
+        kw["utd"] = 1.0 / max(1, round(1 / upd)) / n
+    else:
+        kw["utd"] = round(upd) / n
+    h = tuple(int(x) for x in a.hidden.split(","))
+    iters = max(1, a.steps_per_chunk // n)
+    cfg = make_config("paper", a.env, algo="diayn", backend=a.backend, hidden=h, disc_hidden=h,
+                      episode_length=1000, log_every=iters * n, buffer_size=max(100_000, 2 * kw["batch_size"], n),
+                      min_replay=max(kw["batch_size"], n), total_steps=10_000_000, **kw)
+    r = measure(cfg, chunks=a.chunks, num_seeds=seeds)
+    r["swept"] = {a.axis: value}
+    return r
+
+
+def plot(rows, axis, path):
+    from jaxskills.analysis.plots import plt
+
+    ok = [r for r in rows if "error" not in r]
+    x = [r["swept"][axis] for r in ok]
+    key = "seeds_env_steps_per_sec" if axis == "num_seeds" else "env_steps_per_sec"
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.loglog(x, [r[key] for r in ok], "o-", label="env steps/s")
+    ax.loglog(x, [r["updates_per_sec"] for r in ok], "s--", label="updates/s (one seed)")
+    ax.set_xlabel(axis)
+    ax.set_title(f"{ok[0]['env']} {ok[0]['backend']} on {ok[0]['device']}" if ok else axis, fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--axis", choices=AXES, required=True)
+    p.add_argument("--values", required=True, help="comma-separated values of --axis")
+    p.add_argument("--env", default="halfcheetah")
+    p.add_argument("--backend", default="spring")
+    p.add_argument("--num-envs", type=int, default=256)
+    p.add_argument("--num-skills", type=int, default=50)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--utd", type=float, default=0.25)
+    p.add_argument("--hidden", default="256,256")
+    p.add_argument("--steps-per-chunk", type=int, default=25_600, help="env steps per timed compiled call")
+    p.add_argument("--chunks", type=int, default=2)
+    p.add_argument("--out", default="sweep")
+    a = p.parse_args(argv)
+    rows = []
+    for v in a.values.split(","):
+        v = float(v) if a.axis == "utd" else int(v)
+        try:
+            r = point(a, v)
+        except Exception as e:  # noqa: BLE001 - record and go on (OOM at the big end)
+            r = {"swept": {a.axis: v}, "error": f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"}
+        rows.append(r)
+        msg = r.get("error") or (f"{r.get('seeds_env_steps_per_sec', r['env_steps_per_sec']):,.0f} env steps/s, "
+                                 f"{r['updates_per_sec']:,.0f} updates/s, compile {r['compile_s']:.1f}s")
+        print(f"{a.axis}={v}: {msg}", flush=True)
+        with open(a.out + ".json", "w") as f:
+            json.dump(rows, f, indent=1)
+    plot(rows, a.axis, a.out + ".png")
+    print(f"wrote {a.out}.json and {a.out}.png")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
