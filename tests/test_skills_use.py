@@ -120,3 +120,20 @@ def test_controller_switches_every_k_and_beats_random_skills(skill_run, tmp_path
     assert ev["best_skill"] == 0
     on_disk = json.load(open(os.path.join(run, "eval.json")))
     assert on_disk["controller_return"] == pytest.approx(ev["controller_return"])
+
+
+def test_controller_run_resumes_exactly(skill_run, tmp_path):
+    """A controller run stopped after one interval and resumed (--resume path: the run's own
+    checkpoint, not the skill run) ends with the same metrics and eval as an uninterrupted one."""
+    from jaxskills.train.logging import TIMING_KEYS, read_metrics
+
+    src, _ = skill_run
+    ch = dict(switch_every=5, total_steps=1600, log_every=800, utd=0.25, batch_size=64, min_replay=64)
+    full = str(tmp_path / "full")
+    ev_full = transfer.control(src, full, dict(ch), quiet=True)[3]
+    cut = str(tmp_path / "cut")
+    assert transfer.control(src, cut, dict(ch), quiet=True, stop_after_chunks=1)[3] is None
+    ev_cut = transfer.control(None, cut, {}, resume=True, quiet=True)[3]
+    strip = lambda d: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in read_metrics(d)]
+    assert len(strip(cut)) == 2 and strip(cut) == strip(full)
+    assert ev_cut["controller_return"] == ev_full["controller_return"]
