@@ -259,9 +259,11 @@ def _word(n, zero="no"):
 
 
 def paper_text(counts, K, o, torso, has_esc):
-    s = [f"Out of {K} options, {_word(counts['static'], 'none')} hold a static state over the last "
+    s = [f"Out of {K} options, {_word(counts['static'], 'none')} "
+         f"{'holds' if counts['static'] == 1 else 'hold'} a static state over the last "
          f"{o['static_frac']:.0%} of the episode."]
-    s.append(f"{_word(counts['reachable_untrained'], 'none').capitalize()} of the settled states are "
+    s.append(f"{_word(counts['reachable_untrained'], 'none').capitalize()} of the settled states "
+             f"{'is' if counts['reachable_untrained'] == 1 else 'are'} "
              f"easily reached with no training whatsoever (an untrained controller gets as close "
              f"within its first {o['untrained_steps']} steps).")
     if has_esc:
