@@ -66,8 +66,38 @@ def brax_sac(a, hidden):
 
 
 def qdax_diayn(a, hidden):
-    import qdax  # noqa: F401  (separate venv: benchmarks/requirements-peers.txt)
-    raise NotImplementedError("qdax_diayn: qdax imports here, but its runner is not written yet")
+    """QDax 0.5.0's DIAYN via benchmarks/qdax_diayn.py, in a subprocess under $QDAX_PYTHON (QDax pins
+    its own jax, so it lives in its own venv). QDax assigns one fixed skill per env, so num_envs is
+    rounded to a multiple of num_skills; updates per iteration = round(utd * num_envs)."""
+    import os
+    import subprocess
+
+    py = os.environ.get("QDAX_PYTHON", "/tmp/qdaxenv/bin/python")
+    script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "qdax_diayn.py")
+    k = a.num_skills
+    n = max(k, int(round(a.num_envs / k)) * k)
+    upd = int(round(a.utd * n))
+    cmd = [py, script, "--env", a.env, "--backend", a.backend, "--num-envs", str(n), "--num-skills", str(k),
+           "--batch-size", str(a.batch_size), "--grad-updates-per-step", str(upd),
+           "--hidden", ",".join(str(x) for x in hidden), "--episode-length", str(a.episode_length),
+           "--steps", str(a.peer_steps), "--warmup-steps", str(max(a.batch_size, 8192)),
+           "--buffer-size", "100000", "--iters-per-call", str(a.iters_per_chunk)]
+    env = {k_: v for k_, v in os.environ.items() if k_ != "PYTHONPATH"}  # keep jaxskills' venv out
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    lines = [x for x in p.stdout.strip().splitlines() if x.strip()]
+    if p.returncode != 0 or not lines:
+        err = [x for x in p.stderr.strip().splitlines() if x.strip()]
+        raise RuntimeError(f"qdax_diayn.py exited {p.returncode}: {err[-1] if err else '(no stderr)'}")
+    try:
+        r = json.loads(lines[-1])
+    except json.JSONDecodeError:
+        err = [x for x in p.stderr.strip().splitlines() if x.strip()]
+        raise RuntimeError(f"qdax_diayn.py printed no JSON: {err[-1] if err else lines[-1]}")
+    if "env_steps_per_sec" not in r:
+        raise RuntimeError(f"qdax_diayn.py JSON lacks env_steps_per_sec: {lines[-1][:200]}")
+    r["cmd"] = cmd
+    r["python"] = py
+    return r
 
 
 PEERS = {"brax_sac": brax_sac, "qdax_diayn": qdax_diayn}

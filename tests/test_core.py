@@ -40,6 +40,29 @@ def test_diayn_reward_is_log_q_minus_log_p():
     np.testing.assert_allclose(d2.reward(st, B), want - np.log(K), rtol=1e-5, atol=1e-5)
 
 
+def test_diayn_shared_forward_pass_equals_reward_then_update():
+    """The trainer's fused `reward_and_update` (one discriminator forward) gives the same r_I,
+    new parameters and metrics as `reward` followed by `update`."""
+    from jaxskills.objectives.base import Objective, Transition
+
+    K, obs, n = 4, 3, 16
+    d = DIAYN(DIAYNConfig(num_skills=K, hidden=(8,)), obs)
+    st = d.init(jax.random.PRNGKey(0))
+    x = jax.random.normal(jax.random.PRNGKey(1), (n, obs))
+    f = jnp.zeros(n, bool)
+    b = Transition(x * 0, jnp.zeros((n, 2)), x, jnp.arange(n) % K, x * 0, jnp.ones(n, jnp.int32),
+                   jnp.zeros(n), f, f, f, ())
+    r1, s1, m1 = d.reward_and_update(st, b, jax.random.PRNGKey(2))
+    r2, s2, m2 = Objective.reward_and_update(d, st, b, jax.random.PRNGKey(2))
+    np.testing.assert_allclose(r1, r2, rtol=1e-6, atol=1e-6)
+    for a, c in zip(jax.tree.leaves(s1), jax.tree.leaves(s2)):
+        np.testing.assert_allclose(a, c, rtol=1e-6, atol=1e-6)
+    assert set(m1) == set(m2)
+    for k in m1:
+        np.testing.assert_allclose(m1[k], m2[k], rtol=1e-5, atol=1e-6, err_msg=k)
+    assert not all(bool(jnp.all(a == c)) for a, c in zip(jax.tree.leaves(s1), jax.tree.leaves(st)))  # it stepped
+
+
 def test_critic_target_cuts_bootstrap_only_where_masked():
     sac = SAC(SACConfig(hidden=(8,), gamma=0.9), 3, 2)
     st = sac.init(jax.random.PRNGKey(0))

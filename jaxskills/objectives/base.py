@@ -102,6 +102,14 @@ class Objective:
     def update(self, state, batch: Transition, key) -> tuple[Any, dict]:
         raise NotImplementedError
 
+    def reward_and_update(self, state, batch: Transition, key) -> tuple[jax.Array, Any, dict]:
+        """What the trainer calls on each sampled batch: r_I with the current (pre-update)
+        networks, then the objective's update. An objective may override it to share the
+        forward pass of its discriminator between the two (same numbers, less work)."""
+        r = self.reward(state, batch)
+        new, m = self.update(state, batch, key)
+        return r, new, m
+
     # --- evaluation ---------------------------------------------------------------------
     def eval_accuracy(self, state, obs: jax.Array, z: jax.Array, valid: jax.Array) -> jax.Array:
         """Per-option accuracy of the discriminator on the states of evaluation rollouts.

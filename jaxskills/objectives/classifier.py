@@ -44,15 +44,24 @@ class Classifier:
         return jnp.take_along_axis(self.log_probs(params, x), z[..., None], -1)[..., 0]
 
     def loss(self, params, x, z, weight=None):
+        loss, (m, _) = self._loss_log_q(params, x, z, weight)
+        return loss, m
+
+    def _loss_log_q(self, params, x, z, weight=None):
         lp = self.log_probs(params, x)
-        nll = -jnp.take_along_axis(lp, z[..., None], -1)[..., 0]
+        log_q = jnp.take_along_axis(lp, z[..., None], -1)[..., 0]
         acc = (jnp.argmax(lp, -1) == z).astype(jnp.float32)
-        w = jnp.ones_like(nll) if weight is None else weight
+        w = jnp.ones_like(log_q) if weight is None else weight
         n = jnp.maximum(jnp.sum(w), 1.0)
-        loss = jnp.sum(w * nll) / n
-        return loss, {"disc_loss": loss, "disc_acc": jnp.sum(w * acc) / n}
+        loss = -jnp.sum(w * log_q) / n
+        return loss, ({"disc_loss": loss, "disc_acc": jnp.sum(w * acc) / n}, log_q)
 
     def step(self, st: ClassifierState, x, z, weight=None):
-        (_, m), g = jax.value_and_grad(self.loss, has_aux=True)(st.params, x, z, weight)
+        return self.step_with_log_q(st, x, z, weight)[:2]
+
+    def step_with_log_q(self, st: ClassifierState, x, z, weight=None):
+        """One Adam step on the cross-entropy; also log q(z|x) under the params before the step
+        (from the same forward pass)."""
+        (_, (m, log_q)), g = jax.value_and_grad(self._loss_log_q, has_aux=True)(st.params, x, z, weight)
         upd, opt = self.opt.update(g, st.opt, st.params)
-        return ClassifierState(optax.apply_updates(st.params, upd), opt), m
+        return ClassifierState(optax.apply_updates(st.params, upd), opt), m, jax.lax.stop_gradient(log_q)

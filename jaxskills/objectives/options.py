@@ -231,6 +231,21 @@ class OptionObjective(Objective):
             m["valor_k"] = state.k.astype(jnp.float32)
         return state.replace(disc=disc, prior=prior), m
 
+    def reward_and_update(self, state, b, key):
+        """DIAYN's case (per-state q(Ω|s'), fixed prior): r_I and the discriminator's step from
+        one forward pass (`Classifier.step_with_log_q`); every other case: reward, then update."""
+        if self.uses_ends:
+            return super().reward_and_update(state, b, key)
+        disc, m, log_q = self.disc.step_with_log_q(state.disc, b.next_obs, b.z)
+        log_p = self.log_prior(state, None, b.z)
+        r = log_q - log_p if self.spec.add_log_p else log_q
+        ent = jnp.log(state.k.astype(jnp.float32))
+        m = {**m, "mi_bits": jnp.mean(log_q - log_p) / np.log(2.0), "log_q_mean": jnp.mean(log_q),
+             "prior_entropy": ent, "effective_options": jnp.exp(ent)}
+        if self.spec.curriculum == "valor":
+            m["valor_k"] = state.k.astype(jnp.float32)
+        return r, state.replace(disc=disc), m
+
     def curriculum_step(self, state, metrics):
         """VALOR: K ← min(int(1.5K + 1), K_max) when the interval's E[log P_D(c|τ)] ≥ log 0.86."""
         if self.spec.curriculum != "valor":

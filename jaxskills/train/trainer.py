@@ -234,11 +234,12 @@ class Trainer:
         k_s, k_sac, k_obj = jax.random.split(key, 3)
         b = self._split_rows(replay.sample(buf, k_s, self.cfg.batch_size))
         o = self.objective
-        r = jax.lax.stop_gradient(o.reward(obj, b))
+        # r_I with the objective's networks before this step's update (recomputed at sample time)
+        r, obj, m_obj = o.reward_and_update(obj, b, k_obj)
+        r = jax.lax.stop_gradient(r)
         sb = Batch(o.policy_input(b.obs, b.z, b.t - 1), b.action, r, o.bootstrap_mask(b),
                    o.policy_input(b.next_obs, b.z, b.t))
         sac, m_sac = self.sac.update(sac, sb, k_sac) if o.trains_policy else (sac, {})
-        obj, m_obj = o.update(obj, b, k_obj)
         return (sac, obj, buf), {**m_sac, **m_obj, "reward_intrinsic": jnp.mean(r)}
 
     def _iteration(self, ts: TrainState):
