@@ -97,3 +97,16 @@ def test_benchmark_sweep_writes_json_and_plot(tmp_path):
     assert rows[0]["env_steps_per_sec"] > 0 and rows[0]["updates_per_sec"] > 0 and "error" in rows[1]
     assert json.load(open(out + ".json"))[0]["swept"] == {"num_envs": 4}
     assert os.path.getsize(out + ".png") > 1000
+
+
+def test_num_seeds_run_stops_and_resumes_exactly(tmp_path):
+    """A --num-seeds run stopped after one interval and resumed from its (stacked) checkpoint
+    ends with the same per-seed metrics as the uninterrupted run."""
+    from jaxskills.train.logging import TIMING_KEYS, read_metrics
+
+    cfg = tiny(num_seeds=2, **CFG)
+    train(cfg, str(tmp_path / "full"), quiet=True, evaluate=False)
+    train(cfg, str(tmp_path / "cut"), quiet=True, evaluate=False, stop_after_chunks=1)
+    train(cfg, str(tmp_path / "cut"), resume=True, quiet=True, evaluate=False)
+    strip = lambda d: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in read_metrics(d)]
+    assert len(strip(tmp_path / "cut")) == 4 and strip(tmp_path / "cut") == strip(tmp_path / "full")
