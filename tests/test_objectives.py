@@ -198,3 +198,29 @@ def test_switches_compose_diayn_with_learned_prior_and_chained_options():
     a = Trainer(tiny(algo="diayn", prior="learned", duration="fixed", option_length=10)).objective
     b = Trainer(tiny(algo="proposal", option_length=10)).objective
     assert a.spec == b.spec and a.prior_net is not None and not a.at_end and a.horizon == 10
+
+
+@pytest.mark.parametrize("disc_input", ["trajectory", "s0_sf"])
+def test_end_paid_reward_on_compacted_rows_equals_all_rows(disc_input):
+    """The end-paid reward evaluates q only on the batch's ending rows; it equals evaluating every
+    row and masking, with few ends (compact path) and with many (plain path)."""
+    dur = "episode" if disc_input == "trajectory" else "fixed"
+    o = OptionObjective(OptionSpec(4, duration=dur, disc_input=disc_input, option_length=20,
+                                   episode_length=100, traj_points=5, hidden=(16,), lstm_hidden=8), 3)
+    st = o.init(jax.random.PRNGKey(0))
+    B = 64
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    obs = jax.random.normal(k[0], (B, 3))
+    mem = jax.vmap(o.init_memory)(obs)
+    mem = jax.tree.map(lambda m: m + jax.random.normal(k[1], m.shape), mem)
+    for n_end in (3, 40):  # 3 <= slots (compact), 40 > slots (all rows)
+        end = jnp.arange(B) % (B // n_end) == 0 if n_end < B // 2 else jnp.arange(B) < n_end
+        from jaxskills.objectives.base import Transition
+        f = jnp.zeros(B, bool)
+        b = Transition(obs, jnp.zeros((B, 2)), obs * 2.0, jnp.arange(B) % 4, obs - 1.0, jnp.ones(B, jnp.int32),
+                       jnp.zeros(B), f, f, end, mem)
+        got = jax.jit(o.reward)(st, b)
+        want = jnp.where(end, o._reward_rows(st, b), 0.0)
+        assert (int(jnp.sum(end)) <= o._compact_rows(B)) == (n_end == 3)
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+        assert bool(jnp.all((got != 0) == end))

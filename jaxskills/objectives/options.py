@@ -181,14 +181,37 @@ class OptionObjective(Objective):
     def _x(self, b):
         return b.next_obs if not self.at_end else self.disc.features(b.s0, b.next_obs, b.memory)
 
-    def reward(self, state, batch: Transition):
-        """r_I = log q(Ω|x) − log p(Ω|s0); end-paid kinds: only where the option ends, else 0."""
+    def _reward_rows(self, state, batch: Transition):
         r = self.disc.log_q(state.disc.params, self._x(batch), batch.z)
         if self.spec.add_log_p:
             r = r - self.log_prior(state, batch.s0 if self.prior_net else None, batch.z)
-        if self.at_end:
-            r = jnp.where(batch.option_end | batch.terminated, r, 0.0)
         return r
+
+    def reward(self, state, batch: Transition):
+        """r_I = log q(Ω|x) − log p(Ω|s0); end-paid kinds: only where the option ends, else 0.
+
+        End-paid kinds evaluate the discriminator only on the batch's ending rows (about one in
+        the horizon: one in T for VALOR), gathered into `_compact_rows(B)` slots; a batch with
+        more ending rows than that takes the plain path over all rows. Same numbers either way."""
+        if not self.at_end:
+            return self._reward_rows(state, batch)
+        end = batch.option_end | batch.terminated
+        B = end.shape[0]
+        M = self._compact_rows(B)
+        full = lambda _: jnp.where(end, self._reward_rows(state, batch), 0.0)
+        if M >= B or end.ndim != 1:  # (rows stacked over time: the plain path)
+            return full(None)
+
+        def compact(_):
+            idx = jnp.nonzero(end, size=M, fill_value=B)[0]  # B: an empty slot
+            sub = jax.tree.map(lambda x: x[jnp.minimum(idx, B - 1)], batch)
+            return jnp.zeros(B, jnp.float32).at[idx].set(self._reward_rows(state, sub), mode="drop")
+
+        return jax.lax.cond(jnp.sum(end) <= M, compact, full, None)
+
+    def _compact_rows(self, B: int) -> int:
+        """Slots for the ending rows of a batch of B: 4× the expected B / horizon, plus 8."""
+        return min(B, max(8, 4 * B // max(self.horizon, 1) + 8))
 
     def observe(self, state, tr: Transition):
         """Keep the option-end rows (own end or termination; not truncation) of this step."""
@@ -208,12 +231,12 @@ class OptionObjective(Objective):
             x, z, wd, s0 = self.disc.features(e.s0, e.s_f, e.memory), e.z, w, e.s0
         else:
             x, z, wd, s0 = b.next_obs, b.z, jnp.ones(b.z.shape), b.s0
-        log_q = self.disc.log_q(state.disc.params, x, z)
+        # log q before the step, from the step's own forward pass
+        disc, dm, log_q = self.disc.step_with_log_q(state.disc, x, z, None if not self.at_end else wd)
         log_p = self.log_prior(state, s0, z)
         n = jnp.maximum(jnp.sum(wd), 1.0)
         m["mi_bits"] = jnp.sum(wd * (log_q - log_p)) / n / np.log(2.0)
         m["log_q_mean"] = jnp.sum(wd * log_q) / n
-        disc, dm = self.disc.step(state.disc, x, z, None if not self.at_end else wd)
         m.update(dm)
         prior = state.prior
         if self.prior_net:

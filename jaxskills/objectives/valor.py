@@ -30,13 +30,14 @@ class BiLSTM(nn.Module):
 
     hidden: int
     out: int
+    unroll: int = 1  # steps of the time loop unrolled (N is small: unrolling it all lets XLA fuse)
 
     @nn.compact
     def __call__(self, x):
         lead = x.shape[:-2]
         x = x.reshape((-1,) + x.shape[-2:])
-        h = nn.Bidirectional(nn.RNN(nn.OptimizedLSTMCell(self.hidden)),
-                             nn.RNN(nn.OptimizedLSTMCell(self.hidden)))(x)
+        h = nn.Bidirectional(nn.RNN(nn.OptimizedLSTMCell(self.hidden), unroll=self.unroll),
+                             nn.RNN(nn.OptimizedLSTMCell(self.hidden), unroll=self.unroll))(x)
         return nn.Dense(self.out)(jnp.mean(h, 1)).reshape(lead + (self.out,))
 
 
@@ -44,7 +45,7 @@ class TrajectoryDecoder(Classifier):
     """P_D(c|τ) on the N differences of the sampled points (memory [N+1, obs])."""
 
     def __init__(self, obs_size, num_options, episode_length, num_points, hidden, lr):
-        super().__init__(BiLSTM(hidden, num_options), (num_points, obs_size), lr)
+        super().__init__(BiLSTM(hidden, num_options, unroll=num_points), (num_points, obs_size), lr)
         self.N, self.k = num_points, max(1, episode_length // num_points)
 
     def features(self, s0, s_f, memory):
