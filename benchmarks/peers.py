@@ -104,8 +104,7 @@ PEERS = {"brax_sac": brax_sac, "qdax_diayn": qdax_diayn}
 
 
 def main(argv=None):
-    from benchmarks.steps_per_sec import measure
-    from jaxskills.train.config import make_config
+    from benchmarks.steps_per_sec import bench_config, measure
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="halfcheetah")
@@ -123,10 +122,8 @@ def main(argv=None):
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
     h = tuple(int(x) for x in a.hidden.split(","))
-    cfg = make_config("paper", a.env, algo="diayn", backend=a.backend, num_envs=a.num_envs,
-                      num_skills=a.num_skills, batch_size=a.batch_size, utd=a.utd, hidden=h, disc_hidden=h,
-                      episode_length=a.episode_length, log_every=a.iters_per_chunk * a.num_envs,
-                      buffer_size=100_000, min_replay=max(a.batch_size, 8192), total_steps=10_000_000)
+    cfg = bench_config(a.env, a.backend, "diayn", a.num_envs, a.num_skills, a.batch_size, a.utd, h,
+                       a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
     ours = measure(cfg, chunks=3)
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
     out = {"config": vars(a), "device": str(jax.devices()[0]), "ours": ours, "peers": {}}

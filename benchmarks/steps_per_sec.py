@@ -75,8 +75,23 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
     return out
 
 
-def main(argv=None):
+def bench_config(env, backend=None, algo="diayn", num_envs=64, num_skills=50, batch_size=256, utd=0.25,
+                 hidden=(256, 256), episode_length=1000, iters_per_chunk=100, buffer_size=100_000,
+                 min_replay=None):
+    """The `paper` preset with a benchmark's sizes: one logging interval = `iters_per_chunk`
+    iterations (one compiled call), discriminator as wide as the policy, 10M steps (never reached)."""
     from jaxskills.train.config import make_config
+
+    kw = dict(algo=algo, num_envs=num_envs, num_skills=num_skills, batch_size=batch_size, utd=utd,
+              hidden=tuple(hidden), disc_hidden=tuple(hidden), episode_length=episode_length,
+              log_every=iters_per_chunk * num_envs, buffer_size=max(buffer_size, batch_size, num_envs),
+              min_replay=min_replay or batch_size, total_steps=10_000_000)
+    if backend:
+        kw["backend"] = backend
+    return make_config("paper", env, **kw)
+
+
+def main(argv=None):
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="halfcheetah")
@@ -95,13 +110,8 @@ def main(argv=None):
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = tuple(int(x) for x in a.hidden.split(","))
-    kw = dict(algo=a.algo, num_envs=a.num_envs, num_skills=a.num_skills, batch_size=a.batch_size,
-              utd=a.utd, hidden=h, disc_hidden=h, episode_length=a.episode_length,
-              log_every=a.iters_per_chunk * a.num_envs, buffer_size=max(100_000, a.batch_size),
-              min_replay=max(a.batch_size, 1), total_steps=10_000_000)
-    if a.backend:
-        kw["backend"] = a.backend
-    cfg = make_config("paper", a.env, **kw)
+    cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, h,
+                       a.episode_length, a.iters_per_chunk)
     r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds)
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
           f"(compile {r['compile_s']:.1f}s) on {r['device']}")

@@ -17,8 +17,7 @@ AXES = ("num_envs", "num_skills", "batch_size", "utd", "num_seeds")
 
 
 def point(a, value):
-    from benchmarks.steps_per_sec import measure
-    from jaxskills.train.config import make_config
+    from benchmarks.steps_per_sec import bench_config, measure
 
     kw = dict(num_envs=a.num_envs, num_skills=a.num_skills, batch_size=a.batch_size, utd=a.utd)
     seeds = 1
@@ -34,9 +33,9 @@ def point(a, value):
         kw["utd"] = round(upd) / n
     h = tuple(int(x) for x in a.hidden.split(","))
     iters = max(1, a.steps_per_chunk // n)
-    cfg = make_config("paper", a.env, algo="diayn", backend=a.backend, hidden=h, disc_hidden=h,
-                      episode_length=1000, log_every=iters * n, buffer_size=max(100_000, 2 * kw["batch_size"], n),
-                      min_replay=max(kw["batch_size"], n), total_steps=10_000_000, **kw)
+    cfg = bench_config(a.env, a.backend, "diayn", n, kw["num_skills"], kw["batch_size"], kw["utd"], h,
+                       1000, iters, buffer_size=max(100_000, 2 * kw["batch_size"], n),
+                       min_replay=max(kw["batch_size"], n))
     r = measure(cfg, chunks=a.chunks, num_seeds=seeds)
     r["swept"] = {a.axis: value}
     return r

@@ -40,18 +40,21 @@ def test_diayn_reward_is_log_q_minus_log_p():
     np.testing.assert_allclose(d2.reward(st, B), want - np.log(K), rtol=1e-5, atol=1e-5)
 
 
-def test_diayn_shared_forward_pass_equals_reward_then_update():
+@pytest.mark.parametrize("prior", ["uniform", "learned"])
+def test_diayn_shared_forward_pass_equals_reward_then_update(prior):
     """The trainer's fused `reward_and_update` (one discriminator forward) gives the same r_I,
-    new parameters and metrics as `reward` followed by `update`."""
+    new parameters and metrics as `reward` followed by `update` (DIAYN; the proposal's learned prior)."""
     from jaxskills.objectives.base import Objective, Transition
+    from jaxskills.objectives.options import OptionObjective, OptionSpec
 
     K, obs, n = 4, 3, 16
-    d = DIAYN(DIAYNConfig(num_skills=K, hidden=(8,)), obs)
+    d = OptionObjective(OptionSpec(K, prior=prior, hidden=(8,), batch_size=8, end_buffer_size=32), obs)
     st = d.init(jax.random.PRNGKey(0))
     x = jax.random.normal(jax.random.PRNGKey(1), (n, obs))
     f = jnp.zeros(n, bool)
-    b = Transition(x * 0, jnp.zeros((n, 2)), x, jnp.arange(n) % K, x * 0, jnp.ones(n, jnp.int32),
-                   jnp.zeros(n), f, f, f, ())
+    b = Transition(x * 0, jnp.zeros((n, 2)), x, jnp.arange(n) % K, x * 0.5, jnp.ones(n, jnp.int32),
+                   jnp.zeros(n), f, f, jnp.arange(n) % 3 == 0, ())
+    st = d.observe(st, b)  # option-end rows for the learned prior
     r1, s1, m1 = d.reward_and_update(st, b, jax.random.PRNGKey(2))
     r2, s2, m2 = Objective.reward_and_update(d, st, b, jax.random.PRNGKey(2))
     np.testing.assert_allclose(r1, r2, rtol=1e-6, atol=1e-6)

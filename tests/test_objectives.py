@@ -214,7 +214,8 @@ def test_end_paid_reward_on_compacted_rows_equals_all_rows(disc_input):
     mem = jax.vmap(o.init_memory)(obs)
     mem = jax.tree.map(lambda m: m + jax.random.normal(k[1], m.shape), mem)
     for n_end in (3, 40):  # 3 <= slots (compact), 40 > slots (all rows)
-        end = jnp.arange(B) % (B // n_end) == 0 if n_end < B // 2 else jnp.arange(B) < n_end
+        # few ends away from row 0 (an empty slot must not write anywhere), or many
+        end = jnp.arange(B) % (B // n_end) == 5 if n_end < B // 2 else jnp.arange(B) < n_end
         from jaxskills.objectives.base import Transition
         f = jnp.zeros(B, bool)
         b = Transition(obs, jnp.zeros((B, 2)), obs * 2.0, jnp.arange(B) % 4, obs - 1.0, jnp.ones(B, jnp.int32),

@@ -222,6 +222,11 @@ class OptionObjective(Objective):
         return state.replace(ends=replay.insert_masked(state.ends, rows, end))
 
     def update(self, state, b, key):
+        return self._update(state, b, key)[:2]
+
+    def _update(self, state, b, key):
+        """(new state, metrics, log q(Ω|s') of the SAC batch `b` before the step, or None where
+        the discriminator trains on option-end rows instead)."""
         s, m = self.spec, {}
         if self.uses_ends:
             e = replay.sample(state.ends, key, s.batch_size)
@@ -252,22 +257,17 @@ class OptionObjective(Objective):
         m["prior_entropy"], m["effective_options"] = ent, jnp.exp(ent)
         if s.curriculum == "valor":
             m["valor_k"] = state.k.astype(jnp.float32)
-        return state.replace(disc=disc, prior=prior), m
+        return state.replace(disc=disc, prior=prior), m, (None if self.at_end else log_q)
 
     def reward_and_update(self, state, b, key):
-        """DIAYN's case (per-state q(Ω|s'), fixed prior): r_I and the discriminator's step from
-        one forward pass (`Classifier.step_with_log_q`); every other case: reward, then update."""
-        if self.uses_ends:
+        """Per-state q(Ω|s') (DIAYN, proposal): r_I from the discriminator step's own forward
+        pass on the batch (`Classifier.step_with_log_q`); end-paid kinds: reward, then update."""
+        if self.at_end:
             return super().reward_and_update(state, b, key)
-        disc, m, log_q = self.disc.step_with_log_q(state.disc, b.next_obs, b.z)
-        log_p = self.log_prior(state, None, b.z)
-        r = log_q - log_p if self.spec.add_log_p else log_q
-        ent = jnp.log(state.k.astype(jnp.float32))
-        m = {**m, "mi_bits": jnp.mean(log_q - log_p) / np.log(2.0), "log_q_mean": jnp.mean(log_q),
-             "prior_entropy": ent, "effective_options": jnp.exp(ent)}
-        if self.spec.curriculum == "valor":
-            m["valor_k"] = state.k.astype(jnp.float32)
-        return r, state.replace(disc=disc), m
+        new, m, log_q = self._update(state, b, key)
+        if self.spec.add_log_p:  # the prior before this step's update, as in `reward`
+            log_q = log_q - self.log_prior(state, b.s0 if self.prior_net else None, b.z)
+        return log_q, new, m
 
     def curriculum_step(self, state, metrics):
         """VALOR: K ← min(int(1.5K + 1), K_max) when the interval's E[log P_D(c|τ)] ≥ log 0.86."""

@@ -26,7 +26,7 @@ import numpy as np
 
 from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.config import Config, resolve_axes, validate
-from jaxskills.train.loop import ConfigError, RunError, load_config, train
+from jaxskills.train.loop import ConfigError, RunError, _write_json, load_config, train
 from jaxskills.train.trainer import Trainer
 
 
@@ -107,12 +107,6 @@ def _trainer(cfg, run_dir, resume):
 
 def _resumed_config(run_dir, changes):
     return dataclasses.replace(load_config(run_dir), **{k: v for k, v in changes.items() if v is not None})
-
-
-def _write_json(path, obj):
-    with open(path + ".tmp", "w") as f:
-        json.dump(obj, f, indent=1)
-    os.replace(path + ".tmp", path)
 
 
 def _np(x):
