@@ -80,6 +80,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p)
     p.add_argument("--sac-pass", choices=("auto", "one", "separate"), default="auto")
+    p.add_argument("--flat-params", action="store_true", help="one parameter vector per network")
     p.add_argument("--top", type=int, default=4, help="loops to list, the most kernels first")
     p.add_argument("--dump", default=None, help="also write the optimised HLO text here")
     p.add_argument("--json", default=None)
@@ -90,12 +91,14 @@ def main(argv=None):
     tr = Trainer(cfg)
     if a.sac_pass != "auto":
         tr.sac.one_pass = a.sac_pass == "one"
+    tr.set_flat_params(a.flat_params)
     hlo = tr.chunk.lower(tr.init()).compile().as_text()
     if a.dump:
         with open(a.dump, "w") as f:
             f.write(hlo)
     bodies = loop_bodies(computations(hlo))
-    out = {"device": str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass, "loops": []}
+    out = {"device": str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
+           "flat_params": a.flat_params, "loops": []}
     # the update loop: the scan over an iteration's updates after the first (U − 1 trips)
     U = tr.updates_per_iter
     bodies.sort(key=lambda b: (b[2] not in (U - 1, U), -sum(b[1].values())))

@@ -16,13 +16,14 @@ from benchmarks.common import add_config_args, emit, hidden_of
 
 
 def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
-            num_seeds: int = 1, sac_pass: str = "auto", unroll: int = 1):
+            num_seeds: int = 1, sac_pass: str = "auto", unroll: int = 1, flat_params: bool = False):
     from jaxskills.train.trainer import Trainer
 
     tr = Trainer(cfg)
     if sac_pass != "auto":  # A/B of SAC's one-pass update (the GPU default) vs the separate losses
         tr.sac.one_pass = sac_pass == "one"
     tr.update_unroll = unroll
+    tr.set_flat_params(flat_params)
     ts = tr.init()
     t0 = time.time()
     chunk = tr.chunk.lower(ts).compile()
@@ -48,7 +49,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "iters_per_chunk": tr.iters_per_chunk, "compile_s": compile_s,
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
            "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
-           "update_unroll": unroll}
+           "update_unroll": unroll, "flat_params": flat_params}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()
@@ -107,13 +108,15 @@ def main(argv=None):
     p.add_argument("--sac-pass", choices=("auto", "one", "separate"), default="auto",
                    help="SAC's losses in one forward/backward pass or one by one (auto: one off the CPU)")
     p.add_argument("--unroll", type=int, default=1, help="updates per trip of the update loop")
+    p.add_argument("--flat-params", action="store_true",
+                   help="each network's parameters as one vector (one Adam kernel per network)")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = hidden_of(a)
     cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk)
     r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass,
-                unroll=a.unroll)
+                unroll=a.unroll, flat_params=a.flat_params)
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
           f"(compile {r['compile_s']:.1f}s) on {r['device']}")
     if a.unfused:

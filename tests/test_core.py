@@ -293,3 +293,28 @@ def test_unrolled_update_loop_matches():
         out.append(ts.sac)
     for a, c in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
         np.testing.assert_allclose(a, c, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("one_pass", [True, False])
+def test_flat_parameters_train_like_the_per_leaf_layout(one_pass):
+    """`Trainer.set_flat_params` stores the policy, the twin critic (and its target) and the
+    discriminator as one vector each: the state holds vectors, and a chunk (2 vmapped seeds)
+    ends with the same networks as the per-leaf layout, unravelled."""
+    cfg = tiny(env="test_point_goal", num_seeds=2)
+    out = {}
+    for flat in (True, False):
+        tr = Trainer(cfg)
+        tr.sac.one_pass = one_pass
+        tr.set_flat_params(flat)
+        ts = tr.init_state()
+        assert (ts.sac.policy.__class__.__name__ != "dict") == flat
+        ts, m = tr.train_chunk_fn()(ts)
+        assert bool(jnp.all(m["finite"])) and float(m["updates"][0]) > 0
+        if flat:
+            assert ts.sac.q.ndim == ts.obj.disc.params.ndim == 2  # [seeds, size]
+        d = tr.objective.disc
+        out[flat] = (jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
+                     jax.vmap(tr.sac.qp)(ts.sac.q_target), jax.vmap(d.tree)(ts.obj.disc.params))
+    assert jax.tree.structure(out[True]) == jax.tree.structure(out[False])
+    for a, c in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False])):
+        np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)

@@ -11,6 +11,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxskills.rl.networks import FlatLayout
+
 
 @struct.dataclass
 class ClassifierState:
@@ -23,6 +25,8 @@ class Classifier:
 
     def __init__(self, net, in_shape, lr):
         self.net, self.in_shape, self.opt = net, tuple(in_shape), optax.adam(lr)
+        self.flat = False  # `init` stores the parameters as one vector (one Adam kernel)
+        self._layout = None
 
     def features(self, s0, s_f, memory):
         raise NotImplementedError
@@ -35,10 +39,22 @@ class Classifier:
 
     def init(self, key) -> ClassifierState:
         p = self.net.init(key, jnp.zeros((1,) + self.in_shape))
+        if self.flat:
+            self._layout = FlatLayout(p)
+            p = self._layout.ravel(p)
         return ClassifierState(p, self.opt.init(p))
 
+    def tree(self, params):
+        """The parameter PyTree (unravelled if stored flat)."""
+        if not hasattr(params, "shape"):
+            return params
+        if self._layout is None:
+            self._layout = FlatLayout(jax.eval_shape(self.net.init, jax.random.PRNGKey(0),
+                                                     jnp.zeros((1,) + self.in_shape)))
+        return self._layout.unravel(params)
+
     def log_probs(self, params, x):
-        return jax.nn.log_softmax(self.net.apply(params, x), -1)
+        return jax.nn.log_softmax(self.net.apply(self.tree(params), x), -1)
 
     def log_q(self, params, x, z):
         return _pick(self.log_probs(params, x), z)

@@ -6,6 +6,7 @@ from typing import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as in haarnoja/sac
 
@@ -89,3 +90,27 @@ def tanh_gaussian(noise, mean, log_std):
     # log |d tanh(u)/du| = 2 (log 2 - u - softplus(-2u)), numerically stable
     logp -= jnp.sum(2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u)), -1)
     return jnp.tanh(u), logp
+
+
+class FlatLayout:
+    """A PyTree of float32 arrays kept as one vector (static offsets): `ravel` / `unravel`.
+
+    With the parameters stored flat, Adam and the Polyak average are one elementwise kernel per
+    network instead of one per leaf (on a GPU a small update is bound by its number of kernels);
+    the matmuls read their weights as slices of the vector."""
+
+    def __init__(self, template):
+        leaves, self.treedef = jax.tree.flatten(template)
+        self.shapes = [tuple(x.shape) for x in leaves]
+        sizes = [int(np.prod(s)) for s in self.shapes]
+        self.offsets = [0] + list(np.cumsum(sizes))
+        self.size = self.offsets[-1]
+
+    def ravel(self, tree):
+        return jnp.concatenate([jnp.ravel(x) for x in jax.tree.leaves(tree)])
+
+    def unravel(self, vec):
+        """vec [..., size] (leading axes, e.g. vmapped seeds, kept) → the PyTree."""
+        lead = vec.shape[:-1]
+        parts = [vec[..., a:b].reshape(lead + s) for a, b, s in zip(self.offsets, self.offsets[1:], self.shapes)]
+        return jax.tree.unflatten(self.treedef, parts)

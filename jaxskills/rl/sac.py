@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxskills.rl.networks import Policy, TwinQ, tanh_gaussian, tanh_gaussian_sample
+from jaxskills.rl.networks import FlatLayout, Policy, TwinQ, tanh_gaussian, tanh_gaussian_sample
 
 
 @dataclass(frozen=True)
@@ -52,8 +52,12 @@ class Batch:
 class SAC:
     """Static description (networks, optimisers); all state lives in `SACState`."""
 
-    def __init__(self, cfg: SACConfig, obs_size: int, action_size: int, one_pass: bool | None = None):
+    def __init__(self, cfg: SACConfig, obs_size: int, action_size: int, one_pass: bool | None = None,
+                 flat: bool = False):
         self.cfg = cfg
+        # flat: `init` stores each network's parameters as one vector (`FlatLayout`), so Adam and
+        # the Polyak average are one kernel per network; every method reads either layout.
+        self.flat = flat
         # GPU: one forward/backward pass for all losses (fewer, bigger kernels: launch-bound);
         # CPU: the separate losses (FLOP-bound: the one pass's batched backward also runs the
         # frozen and target members' zero cotangents). Same numbers (tests/test_core.py).
@@ -66,6 +70,18 @@ class SAC:
         self.alpha_opt = optax.adam(cfg.lr)
         self.target_entropy = (
             -float(action_size) if cfg.target_entropy is None else float(cfg.target_entropy))
+        o, a = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
+        k0 = jax.random.PRNGKey(0)
+        self._pi_layout = FlatLayout(jax.eval_shape(self.policy_net.init, k0, o))
+        self._q_layout = FlatLayout(jax.eval_shape(self.q_net.init, k0, o, a))
+
+    def pi(self, p):
+        """The policy's parameter PyTree (unravelled if stored flat)."""
+        return self._pi_layout.unravel(p) if hasattr(p, "shape") else p
+
+    def qp(self, p):
+        """The twin critic's parameter PyTree (unravelled if stored flat)."""
+        return self._q_layout.unravel(p) if hasattr(p, "shape") else p
 
     def init(self, key) -> SACState:
         k1, k2 = jax.random.split(key)
@@ -73,12 +89,14 @@ class SAC:
         a = jnp.zeros((1, self.action_size))
         pp = self.policy_net.init(k1, o)
         qp = self.q_net.init(k2, o, a)
+        if self.flat:
+            pp, qp = self._pi_layout.ravel(pp), self._q_layout.ravel(qp)
         la = jnp.log(jnp.asarray(self.cfg.alpha, jnp.float32))
         return SACState(pp, qp, qp, la, self.opt.init(pp), self.opt.init(qp), self.alpha_opt.init(la))
 
     # --- acting -------------------------------------------------------------------------
     def act(self, policy_params, obs, key, deterministic=False):
-        mean, log_std = self.policy_net.apply(policy_params, obs)
+        mean, log_std = self.policy_net.apply(self.pi(policy_params), obs)
         if deterministic:
             return jnp.tanh(mean)
         return tanh_gaussian_sample(key, mean, log_std)[0]
@@ -88,19 +106,19 @@ class SAC:
         """½ Σ_i E (Q_i(s,a) − y)², y = r + γ m (min_j Q̄_j(s',a') − α log π(a'|s')), a' ~ π(·|s')
         (noise2: its standard-normal draw [B, act])."""
         alpha = jnp.exp(st.log_alpha)
-        a2, logp2 = tanh_gaussian(noise2, *self.policy_net.apply(st.policy, b.next_obs))
-        tq1, tq2 = self.q_net.apply(st.q_target, b.next_obs, a2)
+        a2, logp2 = tanh_gaussian(noise2, *self.policy_net.apply(self.pi(st.policy), b.next_obs))
+        tq1, tq2 = self.q_net.apply(self.qp(st.q_target), b.next_obs, a2)
         v2 = jnp.minimum(tq1, tq2) - alpha * logp2
         target = jax.lax.stop_gradient(b.reward + self.cfg.gamma * b.mask * v2)
-        q1, q2 = self.q_net.apply(q_params, b.obs, b.action)
+        q1, q2 = self.q_net.apply(self.qp(q_params), b.obs, b.action)
         loss = 0.5 * (jnp.mean((q1 - target) ** 2) + jnp.mean((q2 - target) ** 2))
         return loss, {"q_loss": loss, "q_mean": jnp.mean(q1)}
 
     def actor_loss(self, policy_params, st: SACState, b: Batch, noise):
         """E[α log π(a|s) − min_j Q_j(s,a)], a ~ π(·|s) reparameterised (noise [B, act])."""
         alpha = jnp.exp(st.log_alpha)
-        a, logp = tanh_gaussian(noise, *self.policy_net.apply(policy_params, b.obs))
-        q1, q2 = self.q_net.apply(st.q, b.obs, a)
+        a, logp = tanh_gaussian(noise, *self.policy_net.apply(self.pi(policy_params), b.obs))
+        q1, q2 = self.q_net.apply(self.qp(st.q), b.obs, a)
         loss = jnp.mean(alpha * logp - jnp.minimum(q1, q2))
         return loss, {"pi_loss": loss, "entropy": -jnp.mean(logp), "logp": jnp.mean(logp)}
 
@@ -112,13 +130,13 @@ class SAC:
         the policy runs once on [s; s'] (a ~ π(·|s) for the actor, a' ~ π(·|s') for the target),
         and the twin critic (critic loss), its gradient-stopped copy (actor loss: moves only π)
         and the target twin run as one 6-member ensemble, one batched matmul per layer."""
-        pol, q = params
+        pol, q = self.pi(params[0]), self.qp(params[1])
         B = b.obs.shape[0]
         alpha = jnp.exp(st.log_alpha)
         a_all, logp_all = tanh_gaussian(noise, *self.policy_net.apply(pol, jnp.concatenate([b.obs, b.next_obs])))
         a_pi, a2, logp_pi, logp2 = a_all[:B], a_all[B:], logp_all[:B], logp_all[B:]
         sg = jax.lax.stop_gradient
-        members = jax.tree.map(lambda c, t: jnp.concatenate([c, sg(c), t]), q, st.q_target)
+        members = jax.tree.map(lambda c, t: jnp.concatenate([c, sg(c), t]), q, self.qp(st.q_target))
         x_sa = jnp.concatenate([b.obs, b.action], -1)
         x_pi = jnp.concatenate([b.obs, a_pi], -1)
         x_t = jnp.concatenate([b.next_obs, a2], -1)

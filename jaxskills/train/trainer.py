@@ -76,6 +76,14 @@ class Trainer:
         self.update_unroll = 1  # updates per loop trip of the update scan (benchmarks try more)
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
 
+    def set_flat_params(self, on: bool):
+        """Store SAC's networks and the discriminator each as one parameter vector (`FlatLayout`:
+        one Adam kernel per network); call before `init`. Same numbers as the per-leaf layout."""
+        self.sac.flat = on
+        disc = getattr(self.objective, "disc", None)
+        if disc is not None:
+            disc.flat = on
+
     @property
     def steps_per_chunk(self) -> int:
         return self.iters_per_chunk * self.cfg.num_envs
