@@ -81,6 +81,7 @@ def main(argv=None):
     add_config_args(p)
     p.add_argument("--sac-pass", choices=("auto", "one", "separate"), default="auto")
     p.add_argument("--flat-params", action="store_true", help="one parameter vector per network")
+    p.add_argument("--no-join-disc", action="store_true", help="the discriminator's own step")
     p.add_argument("--top", type=int, default=4, help="loops to list, the most kernels first")
     p.add_argument("--dump", default=None, help="also write the optimised HLO text here")
     p.add_argument("--json", default=None)
@@ -92,16 +93,18 @@ def main(argv=None):
     if a.sac_pass != "auto":
         tr.sac.one_pass = a.sac_pass == "one"
     tr.set_flat_params(a.flat_params)
+    tr.join_disc = not a.no_join_disc
     hlo = tr.chunk.lower(tr.init()).compile().as_text()
     if a.dump:
         with open(a.dump, "w") as f:
             f.write(hlo)
     bodies = loop_bodies(computations(hlo))
     out = {"device": str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
-           "flat_params": a.flat_params, "loops": []}
+           "flat_params": a.flat_params, "join_disc": tr.join_disc, "loops": []}
     # the update loop: the scan over an iteration's updates after the first (U − 1 trips)
     U = tr.updates_per_iter
-    bodies.sort(key=lambda b: (b[2] not in (U - 1, U), -sum(b[1].values())))
+    # (U − 1 first: a physics loop may also take U trips, e.g. spring's substeps)
+    bodies.sort(key=lambda b: (b[2] != U - 1, b[2] != U, -sum(b[1].values())))
     for name, c, n in bodies[:a.top]:
         upd = n in (U - 1, U)
         out["loops"].append({"body": name, "update_loop": upd, "trips": n, "kernels": sum(c.values()),

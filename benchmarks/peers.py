@@ -145,12 +145,13 @@ def main(argv=None):
     p.add_argument("--peers", default="brax_sac")
     p.add_argument("--peer-steps", type=int, default=600_000, help="env steps of each peer run")
     p.add_argument("--peer-epochs", type=int, default=4)
+    p.add_argument("--flat-params", action="store_true", help="ours with one parameter vector per network")
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
     h = hidden_of(a)
     cfg = bench_config(a.env, a.backend, "diayn", a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
-    ours = measure(cfg, chunks=3)
+    ours = measure(cfg, chunks=3, flat_params=a.flat_params or None)
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
     out = {"config": vars(a), "device": str(jax.devices()[0]), "ours": ours, "peers": {}}
     for name in [x for x in a.peers.split(",") if x]:

@@ -16,14 +16,17 @@ from benchmarks.common import add_config_args, emit, hidden_of
 
 
 def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
-            num_seeds: int = 1, sac_pass: str = "auto", unroll: int = 1, flat_params: bool = False):
+            num_seeds: int = 1, sac_pass: str = "auto", unroll: int = 1, flat_params: bool | None = None,
+            join_disc: bool = True):
     from jaxskills.train.trainer import Trainer
 
     tr = Trainer(cfg)
     if sac_pass != "auto":  # A/B of SAC's one-pass update (the GPU default) vs the separate losses
         tr.sac.one_pass = sac_pass == "one"
     tr.update_unroll = unroll
-    tr.set_flat_params(flat_params)
+    if flat_params is not None:  # else the config's (--flat-params)
+        tr.set_flat_params(flat_params)
+    tr.join_disc = join_disc
     ts = tr.init()
     t0 = time.time()
     chunk = tr.chunk.lower(ts).compile()
@@ -49,7 +52,8 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "iters_per_chunk": tr.iters_per_chunk, "compile_s": compile_s,
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
            "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
-           "update_unroll": unroll, "flat_params": flat_params}
+           "update_unroll": unroll, "flat_params": tr.sac.flat,
+           "join_disc": join_disc}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()
@@ -81,6 +85,10 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
     return out
 
 
+VARIANTS = {"own": dict(join_disc=False), "join": dict(join_disc=True), "flat": dict(join_disc=False, flat_params=True),
+            "join_flat": dict(join_disc=True, flat_params=True)}
+
+
 def bench_config(env, backend=None, algo="diayn", num_envs=64, num_skills=50, batch_size=256, utd=0.25,
                  hidden=(256, 256), episode_length=1000, iters_per_chunk=100, buffer_size=100_000,
                  min_replay=None):
@@ -110,13 +118,30 @@ def main(argv=None):
     p.add_argument("--unroll", type=int, default=1, help="updates per trip of the update loop")
     p.add_argument("--flat-params", action="store_true",
                    help="each network's parameters as one vector (one Adam kernel per network)")
+    p.add_argument("--no-join-disc", action="store_true",
+                   help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
+    p.add_argument("--variants", default=None,
+                   help="A/B in one process, comma-separated: own (the discriminator's own step), "
+                        "join (in SAC's critic ensemble), flat (+ one parameter vector per network), "
+                        "join_flat; replaces --no-join-disc/--flat-params")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = hidden_of(a)
     cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk)
+    if a.variants:
+        rows = {}
+        for v in a.variants.split(","):
+            if v not in VARIANTS:
+                p.error(f"--variants: unknown {v!r} (choose from {', '.join(VARIANTS)})")
+            r = measure(cfg, a.chunks, sac_pass=a.sac_pass, unroll=a.unroll, **VARIANTS[v])
+            print(f"{v:10s} {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
+                  f"(compile {r['compile_s']:.1f}s) on {r['device']}")
+            rows[v] = r
+        return emit({"variants": rows}, a.json)
     r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass,
-                unroll=a.unroll, flat_params=a.flat_params)
+                unroll=a.unroll, flat_params=a.flat_params or None,
+                join_disc=not a.no_join_disc)
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
           f"(compile {r['compile_s']:.1f}s) on {r['device']}")
     if a.unfused:

@@ -318,3 +318,34 @@ def test_flat_parameters_train_like_the_per_leaf_layout(one_pass):
     assert jax.tree.structure(out[True]) == jax.tree.structure(out[False])
     for a, c in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False])):
         np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
+
+
+def test_discriminator_in_the_critic_ensemble_trains_like_its_own_step():
+    """SAC's one pass with DIAYN's discriminator as a 7th critic-ensemble member (`join_disc`,
+    the GPU path) ends a chunk (2 vmapped seeds, flat and per-leaf layouts) with the networks and
+    metrics of the discriminator's own step; the joined program has no separate q(z|s) matmul."""
+    cfg = tiny(env="test_point_goal", num_seeds=2)
+    out = {}
+    for join, flat in ((True, False), (False, False), (True, True)):
+        tr = Trainer(cfg)
+        tr.sac.one_pass, tr.join_disc = True, join
+        tr.set_flat_params(flat)
+        b = replay.sample(tr.init().buffer, jax.random.PRNGKey(0), cfg.batch_size)
+        assert (tr.objective.critic_head(tr.init().obj, b, cfg.hidden) is not None)
+        ts = tr.init_state()
+        ts, m = tr.train_chunk_fn()(ts)
+        assert bool(jnp.all(m["finite"])) and float(m["updates"][0]) > 0
+        d = tr.objective.disc
+        out[join, flat] = ((jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
+                            jax.vmap(d.tree)(ts.obj.disc.params)), m)
+    ref = out[False, False]
+    for key in ((True, False), (True, True)):
+        for a, c in zip(jax.tree.leaves(out[key][0]), jax.tree.leaves(ref[0])):
+            np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
+        for k in ("disc_loss", "disc_acc", "mi_bits", "reward_intrinsic", "q_loss", "pi_loss"):
+            np.testing.assert_allclose(out[key][1][k], ref[1][k], rtol=1e-3, atol=1e-4, err_msg=k)
+    tr = Trainer(tiny(env="test_point_goal"))
+    tr.sac.one_pass = True
+    jaxpr = str(jax.make_jaxpr(tr._update)((tr.init().sac, tr.init().obj, tr.init().buffer),
+                                           (jax.random.PRNGKey(0), None, (None, None), None)))
+    assert "7,32,32" in jaxpr.replace(" ", "")  # the joined 7-member hidden layer

@@ -64,7 +64,12 @@ class Classifier:
         return loss, m
 
     def _loss_log_q(self, params, x, z, weight=None):
-        lp = self.log_probs(params, x)
+        return self.loss_from_logits(self.net.apply(self.tree(params), x), z, weight)
+
+    @staticmethod
+    def loss_from_logits(logits, z, weight=None):
+        """Cross-entropy −Σ w log q(z|x) / Σ w from the logits; ((loss, metrics), log q(z|x))."""
+        lp = jax.nn.log_softmax(logits, -1)
         log_q = _pick(lp, z)
         acc = (jnp.argmax(lp, -1) == z).astype(jnp.float32)
         w = jnp.ones_like(log_q) if weight is None else weight
@@ -79,8 +84,12 @@ class Classifier:
         """One Adam step on the cross-entropy; also log q(z|x) under the params before the step
         (from the same forward pass)."""
         (_, (m, log_q)), g = jax.value_and_grad(self._loss_log_q, has_aux=True)(st.params, x, z, weight)
+        return self.apply_grad(st, g), m, jax.lax.stop_gradient(log_q)
+
+    def apply_grad(self, st: ClassifierState, g) -> ClassifierState:
+        """One Adam step along the loss gradient g."""
         upd, opt = self.opt.update(g, st.opt, st.params)
-        return ClassifierState(optax.apply_updates(st.params, upd), opt), m, jax.lax.stop_gradient(log_q)
+        return ClassifierState(optax.apply_updates(st.params, upd), opt)
 
 
 def _pick(log_probs, z):

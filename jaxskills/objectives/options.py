@@ -60,6 +60,7 @@ from jaxskills.objectives.diayn import StateDiscriminator
 from jaxskills.objectives.valor import TrajectoryDecoder, next_k
 from jaxskills.objectives.vic import FinalStateDiscriminator, LearnedPrior
 from jaxskills.rl import replay
+from jaxskills.rl.sac import CriticHead
 
 
 @dataclass(frozen=True)
@@ -224,9 +225,30 @@ class OptionObjective(Objective):
     def update(self, state, b, key):
         return self._update(state, b, key)[:2]
 
-    def _update(self, state, b, key):
+    def critic_head(self, state, b, hidden):
+        """DIAYN's q(Ω|s') (uniform prior, per-state input, the critics' hidden sizes) as a
+        member of SAC's critic ensemble; the loss and r_I are those of `reward_and_update`."""
+        s = self.spec
+        if self.at_end or self.prior_net or tuple(s.hidden) != tuple(hidden):
+            return None
+        log_p = self.log_prior(state, None, b.z) if s.add_log_p else 0.0
+
+        def loss(logits):
+            loss, (dm, log_q) = self.disc.loss_from_logits(logits, b.z)
+            log_q = jax.lax.stop_gradient(log_q)
+            return loss, ((dm, log_q), log_q - log_p)
+
+        return CriticHead(state.disc.params, b.next_obs, self.disc.tree, loss)
+
+    def apply_critic_head(self, state, b, grad, aux):
+        (dm, log_q), r = aux
+        new, m, _ = self._update(state, b, None, disc_step=lambda *_: (self.disc.apply_grad(state.disc, grad), dm, log_q))
+        return r, new, m
+
+    def _update(self, state, b, key, disc_step=None):
         """(new state, metrics, log q(Ω|s') of the SAC batch `b` before the step, or None where
-        the discriminator trains on option-end rows instead)."""
+        the discriminator trains on option-end rows instead). `disc_step(disc state, x, z, w)`
+        → (new disc state, metrics, log q) replaces the discriminator's own step."""
         s, m = self.spec, {}
         if self.uses_ends:
             e = replay.sample(state.ends, key, s.batch_size)
@@ -237,7 +259,7 @@ class OptionObjective(Objective):
         else:
             x, z, wd, s0 = b.next_obs, b.z, jnp.ones(b.z.shape), b.s0
         # log q before the step, from the step's own forward pass
-        disc, dm, log_q = self.disc.step_with_log_q(state.disc, x, z, None if not self.at_end else wd)
+        disc, dm, log_q = (disc_step or self.disc.step_with_log_q)(state.disc, x, z, None if not self.at_end else wd)
         log_p = self.log_prior(state, s0, z)
         n = jnp.maximum(jnp.sum(wd), 1.0)
         m["mi_bits"] = jnp.sum(wd * (log_q - log_p)) / n / np.log(2.0)

@@ -7,7 +7,7 @@ the (intrinsic) reward and the bootstrap mask (0 at termination / option end, 1 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +38,37 @@ class SACState:
     policy_opt: optax.OptState
     q_opt: optax.OptState
     alpha_opt: optax.OptState
+
+
+@dataclass(frozen=True)
+class CriticHead:
+    """An objective's MLP with the critics' hidden sizes, joined to SAC's one pass as a 7th
+    member of the critic ensemble: its forward and backward ride in the critics' batched matmuls
+    (on a GPU, no kernels of its own but its loss). Its parameters are disjoint from SAC's, so
+    every gradient is that of its own loss; its forward pass also gives SAC's reward."""
+
+    params: Any  # the MLP's parameters (PyTree or flat vector; `tree` maps them to flax's PyTree)
+    x: jax.Array  # [B, in] its input, in ≤ the critic's input (zero-padded to it)
+    tree: Callable  # params → {"params": {"Dense_i": {"kernel", "bias"}}}
+    loss: Callable  # logits [B, K] → (loss, (metrics, reward [B]))
+
+
+def _join_head(members, xs, head_tree, x):
+    """Append the head as member 7: first-layer rows zero-padded to the critics' input, last
+    layer (critics' and head's) zero-padded to one output width. Zero inputs and zero weights
+    add nothing, so every member computes what it computes alone."""
+    layers = [head_tree["params"][f"Dense_{i}"] for i in range(len(members))]
+    n_in, O, K = members[0]["w"].shape[1], members[-1]["w"].shape[-1], layers[-1]["kernel"].shape[-1]
+    width, out = max(O, K), []
+    for i, (m, l) in enumerate(zip(members, layers)):
+        mw, mb, w, b = m["w"], m["b"], l["kernel"], l["bias"]
+        if i == 0:
+            w = jnp.pad(w, ((0, n_in - w.shape[0]), (0, 0)))
+        if i == len(members) - 1:
+            mw, mb = jnp.pad(mw, ((0, 0), (0, 0), (0, width - O))), jnp.pad(mb, ((0, 0), (0, width - O)))
+            w, b = jnp.pad(w, ((0, 0), (0, width - K))), jnp.pad(b, (0, width - K))
+        out.append({"w": jnp.concatenate([mw, w[None]]), "b": jnp.concatenate([mb, b[None]])})
+    return out, xs + [jnp.pad(x, ((0, 0), (0, n_in - x.shape[-1])))], K
 
 
 @struct.dataclass
@@ -125,11 +156,12 @@ class SAC:
     def alpha_loss(self, log_alpha, mean_logp):
         return -log_alpha * jax.lax.stop_gradient(mean_logp + self.target_entropy)
 
-    def _joint_loss(self, params, st: SACState, b: Batch, noise):
+    def _joint_loss(self, params, st: SACState, b: Batch, noise, head: CriticHead | None = None):
         """critic_loss + actor_loss at the pre-step parameters, in one forward pass:
         the policy runs once on [s; s'] (a ~ π(·|s) for the actor, a' ~ π(·|s') for the target),
         and the twin critic (critic loss), its gradient-stopped copy (actor loss: moves only π)
-        and the target twin run as one 6-member ensemble, one batched matmul per layer."""
+        and the target twin run as one 6-member ensemble, one batched matmul per layer.
+        With a `head` (params[2]): + its loss, as a 7th member; its reward replaces b.reward."""
         pol, q = self.pi(params[0]), self.qp(params[1])
         B = b.obs.shape[0]
         alpha = jnp.exp(st.log_alpha)
@@ -140,14 +172,22 @@ class SAC:
         x_sa = jnp.concatenate([b.obs, b.action], -1)
         x_pi = jnp.concatenate([b.obs, a_pi], -1)
         x_t = jnp.concatenate([b.next_obs, a2], -1)
-        out = self.q_net.net.apply(members, jnp.stack([x_sa, x_sa, x_pi, x_pi, x_t, x_t]))[..., 0]
+        xs, reward, head_loss, head_aux = [x_sa, x_sa, x_pi, x_pi, x_t, x_t], b.reward, 0.0, None
+        if head is not None:
+            members, xs, K = _join_head(members, xs, head.tree(params[2]), head.x)
+        out = self.q_net.net.apply(members, jnp.stack(xs))
+        if head is not None:
+            head_loss, (head_aux, reward) = head.loss(out[6, :, :K])
+        out = out[:6, :, 0]
         v2 = jnp.minimum(out[4], out[5]) - alpha * logp2
-        target = sg(b.reward + self.cfg.gamma * b.mask * v2)
+        target = sg(reward + self.cfg.gamma * b.mask * v2)
         q_loss = 0.5 * (jnp.mean((out[0] - target) ** 2) + jnp.mean((out[1] - target) ** 2))
         pi_loss = jnp.mean(alpha * logp_pi - jnp.minimum(out[2], out[3]))
         aux = {"q_loss": q_loss, "q_mean": jnp.mean(out[0]), "pi_loss": pi_loss,
                "entropy": -jnp.mean(logp_pi), "logp": jnp.mean(logp_pi)}
-        return q_loss + pi_loss, aux
+        if head is not None:
+            aux["_head"] = (head_aux, sg(reward))
+        return q_loss + pi_loss + head_loss, aux
 
     def _separate_grads(self, st: SACState, b: Batch, noise):
         B = b.obs.shape[0]
@@ -156,14 +196,21 @@ class SAC:
         return (lq + lp, {**qm, **pm}), (g_pi, g_q)
 
     # --- one gradient step on every SAC part ------------------------------------------
-    def update(self, st: SACState, b: Batch, key, noise=None):
+    def update(self, st: SACState, b: Batch, key, noise=None, head: CriticHead | None = None):
         """One step of the critic, the actor and (auto_alpha) the temperature, every gradient
         taken at the pre-step parameters as in haarnoja/sac (its TF graph runs the three train ops
-        together) and brax's SAC; then the Polyak target update."""
+        together) and brax's SAC; then the Polyak target update.
+
+        With a `head` (one pass only): also returns (the head's gradient, (its metrics, the
+        reward it gave)); b.reward is not read."""
         B = b.obs.shape[0]
         if noise is None:  # [for a ~ π(s); for a' ~ π(s')] (the trainer draws a whole iteration's)
             noise = jax.random.normal(key, (2 * B, self.action_size))
-        if self.one_pass:
+        if head is not None:
+            (_, m), (g_pi, g_q, g_h) = jax.value_and_grad(self._joint_loss, has_aux=True)(
+                (st.policy, st.q, head.params), st, b, noise, head)
+            head_out = (g_h, m.pop("_head"))
+        elif self.one_pass:
             (_, m), (g_pi, g_q) = jax.value_and_grad(self._joint_loss, has_aux=True)(
                 (st.policy, st.q), st, b, noise)
         else:
@@ -180,4 +227,4 @@ class SAC:
         st = st.replace(q_target=jax.tree.map(lambda t, s: (1 - tau) * t + tau * s, st.q_target, st.q))
         metrics = {**m, "alpha": jnp.exp(st.log_alpha)}
         metrics.pop("logp")
-        return st, metrics
+        return (st, metrics) if head is None else (st, metrics, head_out)

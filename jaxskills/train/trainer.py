@@ -75,6 +75,9 @@ class Trainer:
         self.mesh = data_mesh(cfg.devices)
         self.update_unroll = 1  # updates per loop trip of the update scan (benchmarks try more)
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
+        # with SAC's one pass (the GPU default): a DIAYN-style discriminator joins its critic ensemble
+        self.join_disc = True
+        self.set_flat_params(cfg.flat_params)
 
     def set_flat_params(self, on: bool):
         """Store SAC's networks and the discriminator each as one parameter vector (`FlatLayout`:
@@ -259,6 +262,13 @@ class Trainer:
         b, mask = self._split_rows((b, mask))
         x = self._split_rows(x, axis=1)
         o = self.objective
+        head = None
+        if self.join_disc and self.sac.one_pass and o.trains_policy:
+            head = o.critic_head(obj, b, self.cfg.hidden)
+        if head is not None:  # the discriminator rides in SAC's one pass (same numbers, fewer kernels)
+            sac, m_sac, (g, aux) = self.sac.update(sac, Batch(x[0], b.action, None, mask, x[1]), k_sac, noise, head)
+            r, obj, m_obj = o.apply_critic_head(obj, b, g, aux)
+            return (sac, obj, buf), {**m_sac, **m_obj, "reward_intrinsic": jnp.mean(r)}
         # r_I with the objective's networks before this step's update (recomputed at sample time)
         r, obj, m_obj = o.reward_and_update(obj, b, k_obj)
         r = jax.lax.stop_gradient(r)
