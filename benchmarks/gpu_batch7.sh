@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# GPU batch 7 (≈ 6 min): XLA command-buffer settings at the peer config (one process each, as
+# GPU batch 7 (≈ 8 min): XLA command-buffer settings at the peer config (one process each, as
 # XLA_FLAGS is read at start-up), then the current commit's kernels per update (with the optimised
-# HLO, to list them) and the optimiser layouts (per-leaf vs flat Adam; also in the trainer: --flat-params). At most 8 files under $OUT.
+# HLO, to list them) and with and without one parameter vector per network (--flat-params), and fused vs unfused at 16 envs. At most 8 files under $OUT.
 # Needs .whl at /tmp/site.
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }

@@ -295,8 +295,7 @@ def test_unrolled_update_loop_matches():
         np.testing.assert_allclose(a, c, rtol=1e-4, atol=1e-5)
 
 
-@pytest.mark.parametrize("one_pass", [True, False])
-def test_flat_parameters_train_like_the_per_leaf_layout(one_pass):
+def test_flat_parameters_train_like_the_per_leaf_layout():
     """`Trainer.set_flat_params` stores the policy, the twin critic (and its target) and the
     discriminator as one vector each: the state holds vectors, and a chunk (2 vmapped seeds)
     ends with the same networks as the per-leaf layout, unravelled."""
@@ -304,7 +303,7 @@ def test_flat_parameters_train_like_the_per_leaf_layout(one_pass):
     out = {}
     for flat in (True, False):
         tr = Trainer(cfg)
-        tr.sac.one_pass = one_pass
+        tr.sac.one_pass = False  # (the one pass with flat parameters: the next test)
         tr.set_flat_params(flat)
         ts = tr.init_state()
         assert (ts.sac.policy.__class__.__name__ != "dict") == flat
