@@ -105,12 +105,33 @@ class FlatLayout:
         sizes = [int(np.prod(s)) for s in self.shapes]
         self.offsets = [0] + list(np.cumsum(sizes))
         self.size = self.offsets[-1]
+        self.unravel = _unravel_fn(self)  # vec [..., size] (leading axes kept) → the PyTree
 
     def ravel(self, tree):
         return jnp.concatenate([jnp.ravel(x) for x in jax.tree.leaves(tree)])
 
-    def unravel(self, vec):
-        """vec [..., size] (leading axes, e.g. vmapped seeds, kept) → the PyTree."""
+    def _slices(self, vec):
         lead = vec.shape[:-1]
         parts = [vec[..., a:b].reshape(lead + s) for a, b, s in zip(self.offsets, self.offsets[1:], self.shapes)]
         return jax.tree.unflatten(self.treedef, parts)
+
+
+def _unravel_fn(layout: FlatLayout):
+    """vec [..., size] (leading axes kept) → the PyTree, by slices; its gradient is one
+    concatenation of the leaves' cotangents (autodiff's own transpose of a slice is a pad, which
+    would sum one full-size pad per leaf)."""
+
+    @jax.custom_vjp
+    def unravel(vec):
+        return layout._slices(vec)
+
+    def fwd(vec):
+        return layout._slices(vec), None
+
+    def bwd(_, cts):
+        leaves = jax.tree.leaves(cts)
+        lead = leaves[0].shape[:leaves[0].ndim - len(layout.shapes[0])]
+        return (jnp.concatenate([c.reshape(lead + (-1,)) for c in leaves], -1),)
+
+    unravel.defvjp(fwd, bwd)
+    return unravel
