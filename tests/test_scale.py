@@ -51,9 +51,10 @@ SPMD = textwrap.dedent('''
     from conftest import tiny
     from jaxskills.train.trainer import Trainer
     out = {"devices": jax.local_device_count()}
-    for d in (1, 2):
+    for name, d, one in (("1", 1, False), ("2", 2, False), ("2j", 2, True)):
         tr = Trainer(tiny(devices=d, num_envs=8, num_skills=4, total_steps=1200, log_every=400,
                           batch_size=32, utd=0.25))
+        tr.sac.one_pass = one  # the GPU's path: one pass, the discriminator in the critic ensemble
         ts = tr.init_state()
         f = tr.train_chunk_fn()
         hlo = f.lower(ts).compile().as_text()
@@ -61,7 +62,7 @@ SPMD = textwrap.dedent('''
         for _ in range(tr.num_chunks):
             ts, m = f(ts)
             rows.append({k: float(v) for k, v in m.items()})
-        out[d] = {"rows": rows, "all_reduce": "all-reduce" in hlo,
+        out[name] = {"rows": rows, "all_reduce": "all-reduce" in hlo,
                   "env_devices": len(ts.env.env.obs.sharding.device_set),
                   "param_devices": len(jax.tree.leaves(ts.sac.policy)[0].sharding.device_set)}
     print("RESULT" + json.dumps(out))
@@ -69,7 +70,8 @@ SPMD = textwrap.dedent('''
 
 
 def test_spmd_two_devices_matches_one():
-    """--devices 2 on 2 host CPU devices: envs split, gradients all-reduced, same learning."""
+    """--devices 2 on 2 host CPU devices: envs split, gradients all-reduced, same learning
+    (loss by loss, and the GPU's one pass with the discriminator in the critic ensemble)."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
     r = subprocess.run([sys.executable, "-c", SPMD], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
@@ -79,10 +81,12 @@ def test_spmd_two_devices_matches_one():
     one, two = out["1"], out["2"]
     assert two["env_devices"] == 2 and two["param_devices"] == 2 and one["env_devices"] == 1
     assert two["all_reduce"]  # the gradients of the split batch are summed across devices
-    for a, b in zip(one["rows"], two["rows"]):
-        assert b["finite"] == 1.0
+    assert out["2j"]["all_reduce"] and out["2j"]["env_devices"] == 2
+    for a, b, c in zip(one["rows"], two["rows"], out["2j"]["rows"]):
+        assert b["finite"] == c["finite"] == 1.0
         for key in ("disc_loss", "q_loss", "pi_loss"):
             np.testing.assert_allclose(b[key], a[key], rtol=2e-3, atol=1e-4, err_msg=key)
+            np.testing.assert_allclose(c[key], a[key], rtol=2e-3, atol=1e-4, err_msg=key)
 
 
 def test_benchmark_sweep_writes_json_and_plot(tmp_path):
