@@ -1,0 +1,1 @@
+import jaxskills  # noqa: F401  (its XLA defaults must be set before JAX starts a backend)

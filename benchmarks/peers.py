@@ -22,6 +22,7 @@ from benchmarks.common import add_config_args, hidden_of
 
 import argparse
 import json
+import os
 import statistics
 import time
 
@@ -153,7 +154,8 @@ def main(argv=None):
                        a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
     ours = measure(cfg, chunks=3, flat_params=a.flat_params or None)
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
-    out = {"config": vars(a), "device": str(jax.devices()[0]), "ours": ours, "peers": {}}
+    out = {"config": vars(a), "device": str(jax.devices()[0]), "ours": ours, "peers": {},
+           "xla_flags": os.environ.get("XLA_FLAGS", "")}
     for name in [x for x in a.peers.split(",") if x]:
         try:
             r = PEERS[name](a, h)

@@ -94,7 +94,7 @@ def build_parser(defaults: Config, description: str, fixed=()) -> argparse.Argum
         kw = {"default": d, "dest": f.name, "help": helps.get(f.name, f.name.replace("_", " "))}
         if f.name == "preset":
             kw.update(choices=list(PRESETS))
-        elif t is bool:
+        elif t is bool or t == typing.Optional[bool]:
             kw.update(action=argparse.BooleanOptionalAction)
         elif "Tuple" in str(t) or "tuple" in str(t):
             kw.update(type=_tuple, metavar="W,W")

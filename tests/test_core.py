@@ -348,3 +348,53 @@ def test_discriminator_in_the_critic_ensemble_trains_like_its_own_step():
     jaxpr = str(jax.make_jaxpr(tr._update)((tr.init().sac, tr.init().obj, tr.init().buffer),
                                            (jax.random.PRNGKey(0), None, (None, None), None)))
     assert "7,32,32" in jaxpr.replace(" ", "")  # the joined 7-member hidden layer
+
+
+def test_xla_gpu_defaults_added_unless_set_or_opted_out():
+    """Importing jaxskills adds XLA's concurrent command-buffer scheduling to XLA_FLAGS (GPU only;
+    it must be there before JAX starts its backend), keeps a user's own value of that flag and
+    other flags, and leaves XLA_FLAGS alone with JAXSKILLS_XLA_DEFAULTS=0."""
+    import os
+
+    from jaxskills import XLA_GPU_DEFAULTS, _add_xla_defaults
+
+    assert XLA_GPU_DEFAULTS[0] in os.environ["XLA_FLAGS"]  # this process imported jaxskills
+    env = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"}
+    _add_xla_defaults(env)
+    assert env["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=false " + XLA_GPU_DEFAULTS[0]
+    env = {"XLA_FLAGS": "--xla_gpu_command_buffer_scheduling_mode=LHS"}
+    _add_xla_defaults(env)
+    assert env["XLA_FLAGS"] == "--xla_gpu_command_buffer_scheduling_mode=LHS"
+    env = {"JAXSKILLS_XLA_DEFAULTS": "0"}
+    _add_xla_defaults(env)
+    assert "XLA_FLAGS" not in env
+
+
+def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
+    """--flat-params defaults to the backend (off on this CPU) and config.json records the
+    concrete value; a config.json from before the field reads back as per-leaf; a SAC state in
+    one layout converts to the other (a skill run reused with another --flat-params)."""
+    import json
+
+    from jaxskills.train.config import resolve_auto
+    from jaxskills.train.loop import load_config
+
+    cfg = tiny(env="test_point_goal", total_steps=400)
+    assert cfg.flat_params is None and resolve_auto(cfg).flat_params is False
+    assert Trainer(cfg).sac.flat is False
+    train(cfg, run_dir=str(tmp_path / "r"), quiet=True, evaluate=False)
+    d = json.load(open(tmp_path / "r" / "config.json"))
+    assert d["flat_params"] is False
+    d.pop("flat_params")
+    (tmp_path / "old").mkdir()
+    json.dump(d, open(tmp_path / "old" / "config.json", "w"))
+    assert load_config(str(tmp_path / "old")).flat_params is False
+    tree = Trainer(cfg)
+    flat = Trainer(cfg)
+    flat.set_flat_params(True)
+    st = tree.sac.init(jax.random.PRNGKey(0))
+    st_flat = flat.sac.in_layout(st)
+    assert st_flat.policy.ndim == 1 and st_flat.q_target.ndim == 1
+    back = tree.sac.in_layout(st_flat)
+    for a, c in zip(jax.tree.leaves((back.policy, back.q)), jax.tree.leaves((st.policy, st.q))):
+        np.testing.assert_array_equal(a, c)

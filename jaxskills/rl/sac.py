@@ -114,6 +114,17 @@ class SAC:
         """The twin critic's parameter PyTree (unravelled if stored flat)."""
         return self._q_layout.unravel(p) if hasattr(p, "shape") else p
 
+    def in_layout(self, st: SACState) -> SACState:
+        """st's policy, critic and target in this SAC's layout (flat or per-leaf), from either
+        (e.g. skills trained with another --flat-params)."""
+        def conv(p, layout):
+            if self.flat:
+                return p if hasattr(p, "shape") else layout.ravel(p)
+            return layout.unravel(p) if hasattr(p, "shape") else p
+
+        return st.replace(policy=conv(st.policy, self._pi_layout), q=conv(st.q, self._q_layout),
+                          q_target=conv(st.q_target, self._q_layout))
+
     def init(self, key) -> SACState:
         k1, k2 = jax.random.split(key)
         o = jnp.zeros((1, self.obs_size))

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Tuple
+from typing import Optional, Tuple
 
 ALGOS = ("diayn", "vic", "valor", "proposal")  # more register in jaxskills.objectives.registry
 
@@ -38,7 +38,7 @@ class Config:
     seed: int = 0
     num_seeds: int = 1  # train seeds seed .. seed+S-1 at once, vmapped inside one compiled step
     devices: int = 1  # split envs and batches over this many local devices (SPMD; 0: all of them)
-    flat_params: bool = False  # each network's parameters as one vector: one Adam kernel per network (GPU; halves CPU speed)
+    flat_params: Optional[bool] = None  # each network's parameters as one vector (one Adam kernel per network); default: on a GPU yes, on the CPU no (it halves CPU speed)
     # sizes
     num_envs: int = 1
     num_skills: int = 50
@@ -265,6 +265,8 @@ def _validate_types(cfg, need) -> None:
         v, t, flag = getattr(cfg, f.name), typing.get_type_hints(Config)[f.name], "--" + f.name.replace("_", "-")
         if t is bool:
             need(isinstance(v, bool), f"{flag} must be true or false, got {v!r}")
+        elif t == typing.Optional[bool]:
+            need(v is None or isinstance(v, bool), f"{flag} must be true, false or unset, got {v!r}")
         elif t is int:
             need(isinstance(v, int) and not isinstance(v, bool), f"{flag} must be an integer, got {v!r}")
         elif t is float:
@@ -275,3 +277,13 @@ def _validate_types(cfg, need) -> None:
         else:  # layer widths
             need(isinstance(v, (tuple, list)) and all(isinstance(x, int) and not isinstance(x, bool) for x in v),
                  f"{flag} must be layer widths like 256,256, got {v!r}")
+
+
+def resolve_auto(cfg: Config) -> Config:
+    """cfg with its backend-dependent defaults made concrete (what config.json records, so a run
+    is read back on any machine in the layout it was trained in): flat_params = not on the CPU."""
+    if cfg.flat_params is None:
+        import jax
+
+        cfg = dataclasses.replace(cfg, flat_params=jax.default_backend() != "cpu")
+    return cfg

@@ -26,7 +26,7 @@ import jax
 import numpy as np
 
 from jaxskills.train.checkpoint import Checkpointer
-from jaxskills.train.config import Config, validate
+from jaxskills.train.config import Config, resolve_auto, validate
 from jaxskills.train.logging import MetricsLogger, Progress
 
 NOT_LOSSES = ("ep_return", "ep_length")  # NaN by design in an interval where no episode ended
@@ -63,6 +63,7 @@ def load_config(run_dir: str) -> Config:
         d = json.load(f)
     names = {f.name for f in dataclasses.fields(Config)}
     d = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in names}
+    d.setdefault("flat_params", False)  # runs from before the field: per-leaf parameters
     return Config(**d)
 
 
@@ -196,6 +197,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     from jaxskills.train.trainer import Trainer
 
     _check_loop_args(cfg, checkpoint_every, keep_checkpoints, checkpoint_minutes)
+    cfg = resolve_auto(cfg)  # config.json records the layout this machine trains in
     cdict = config_dict(cfg)
     logger = ckpt = info = None
     if run_dir:

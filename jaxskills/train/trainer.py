@@ -21,7 +21,7 @@ from jaxskills.objectives.base import OptionState, Transition
 from jaxskills.objectives.registry import make_objective
 from jaxskills.rl import replay
 from jaxskills.rl.sac import SAC, Batch, SACConfig, SACState
-from jaxskills.train.config import Config, validate
+from jaxskills.train.config import Config, resolve_auto, validate
 
 
 @struct.dataclass
@@ -77,7 +77,7 @@ class Trainer:
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (the GPU default): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
-        self.set_flat_params(cfg.flat_params)
+        self.set_flat_params(resolve_auto(cfg).flat_params)
 
     def set_flat_params(self, on: bool):
         """Store SAC's networks and the discriminator each as one parameter vector (`FlatLayout`:

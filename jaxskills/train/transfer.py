@@ -77,7 +77,7 @@ class WarmStart(Trainer):
         except ValueError as e:
             raise ConfigError(str(e)) from None
         super().__init__(cfg)
-        self.sac_src = sac_src
+        self.sac_src = sac_src = self.sac.in_layout(sac_src)  # the skill run may be in the other layout
         want = jax.eval_shape(self.sac.init, jax.random.PRNGKey(0))
         shape = lambda t: jax.tree.map(lambda x: (x.shape, x.dtype), t)
         for part in ("policy", "q"):
