@@ -156,6 +156,9 @@ def main(argv=None):
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
     out = {"config": vars(a), "device": str(jax.devices()[0]), "ours": ours, "peers": {},
            "xla_flags": os.environ.get("XLA_FLAGS", "")}
+    # each result as soon as it is in (a run cut by a time limit keeps what it measured)
+    print(f"jaxskills_diayn {ours['env_steps_per_sec']:,.0f} env steps/s", flush=True)
+    _save(out, a.json)
     for name in [x for x in a.peers.split(",") if x]:
         try:
             r = PEERS[name](a, h)
@@ -164,16 +167,22 @@ def main(argv=None):
         out["peers"][name] = r
         if "env_steps_per_sec" in r:
             rows[name] = r["env_steps_per_sec"]
+            print(f"{name} {r['env_steps_per_sec']:,.0f} env steps/s", flush=True)
+        _save(out, a.json)
     print(f"{'who':18s} {'env steps/s':>12s} {'ours / who':>10s}   ({out['device']})")
     for k, v in rows.items():
         print(f"{k:18s} {v:12,.0f} {rows['jaxskills_diayn'] / v:10.2f}")
     for k, r in out["peers"].items():
         if "error" in r:
             print(f"{k:18s} not measured: {r['error']}")
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump(out, f, indent=1)
     return out
+
+
+def _save(out, path):
+    if path:
+        with open(path + ".tmp", "w") as f:
+            json.dump(out, f, indent=1)
+        os.replace(path + ".tmp", path)
 
 
 if __name__ == "__main__":

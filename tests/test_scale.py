@@ -138,3 +138,27 @@ def test_num_seeds_run_stops_and_resumes_exactly(tmp_path):
     train(cfg, str(tmp_path / "cut"), resume=True, quiet=True, evaluate=False)
     strip = lambda d: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in read_metrics(d)]
     assert len(strip(tmp_path / "cut")) == 4 and strip(tmp_path / "cut") == strip(tmp_path / "full")
+
+
+def test_peers_writes_ours_before_any_peer_runs(tmp_path):
+    """benchmarks.peers saves its JSON after each result (a run cut by a time limit keeps what it
+    measured); a peer that can't run is recorded with its error."""
+    from benchmarks import peers
+
+    path = str(tmp_path / "p.json")
+    calls = []
+
+    def failing(a, h):
+        calls.append(json.load(open(path)))  # the file already holds ours when a peer starts
+        raise RuntimeError("not installed here")
+
+    peers.PEERS["fake"] = failing
+    try:
+        out = peers.main(["--env", "maze_open", "--backend", "generalized", "--num-envs", "8", "--num-skills", "4",
+                          "--hidden", "16", "--batch-size", "32", "--episode-length", "50", "--iters-per-chunk", "20",
+                          "--peers", "fake", "--json", path])
+    finally:
+        peers.PEERS.pop("fake")
+    assert calls and calls[0]["ours"]["env_steps_per_sec"] > 0 and calls[0]["peers"] == {}
+    saved = json.load(open(path))
+    assert "not installed here" in saved["peers"]["fake"]["error"] and saved == json.loads(json.dumps(out))
