@@ -1,9 +1,7 @@
 #!/usr/bin/env bash
 # Second GPU batch: peers after the flat replay buffer, the VIC/VALOR/proposal presets from the
 # command line (issue 3), CUDA graphs around loop bodies. Logs under $OUT. Needs ~9 minutes of one call.
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }
-t() { local s=$1; shift; echo "### $*"; timeout "$s" "$@" 2>&1 | f; }
+. "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 t 300 python3 -m benchmarks.peers --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --hidden 256,256 --num-skills 5 --peer-steps 400000 --peer-epochs 3 --json "$OUT/peers2_spring_256.json"
 for a in vic valor proposal; do

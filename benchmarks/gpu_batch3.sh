@@ -2,9 +2,7 @@
 # GPU batch 3 (one 10-minute call, ≈ 9 min): the one-pass SAC update against the previous commit
 # (unpacked in .old/ by `git archive 8e598ae | tar -x -C .old`) and against the peers, same card.
 # Needs .whl (brax, mujoco) on PYTHONPATH and, for QDax, .whlq unpacked at /tmp/siteq.
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }
-t() { local s=$1; shift; echo "### $*"; timeout "$s" "$@" 2>&1 | f; }
+. "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 P="--env halfcheetah --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --num-skills 5 --hidden 256,256 --iters-per-chunk 100 --chunks 3"
 t 330 python3 -m benchmarks.peers --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --hidden 256,256 \

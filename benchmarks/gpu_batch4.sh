@@ -1,9 +1,7 @@
 #!/usr/bin/env bash
 # GPU batch 4 (one 10-minute call, ≈ 8 min): kernels per update (the optimised HLO), XLA command buffers (CUDA graphs) around the loop
 # bodies, 8 vmapped seeds, fused vs an unfused Python loop. Logs and JSON under $OUT.
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }
-t() { local s=$1; shift; echo "### $*"; timeout "$s" "$@" 2>&1 | f; }
+. "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 t 60 python3 -m benchmarks.hlo_kernels --num-envs 256 --utd 0.25 --num-skills 5 --dump "$OUT/hlo_diayn_gpu.txt" --json "$OUT/hlo_diayn.json"
 t 60 python3 -m benchmarks.hlo_kernels --algo sac --num-envs 256 --utd 0.25 --num-skills 5 --json "$OUT/hlo_sac.json"

@@ -3,9 +3,7 @@
 # off the update scan and drawing an iteration's SAC inputs and noise at once: ours vs brax SAC vs
 # QDax side by side, kernels per update, a num_envs sweep, the update loop unrolled ×4, 8 seeds.
 # At most 8 files under $OUT (the device tool's limit). Needs .whl, and .whlq at /tmp/siteq.
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }
-t() { local s=$1; shift; echo "### $*"; timeout "$s" "$@" 2>&1 | f; }
+. "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 t 200 python3 -m benchmarks.peers --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --hidden 256,256 \
   --num-skills 5 --peers brax_sac,qdax_diayn --peer-steps 300000 --peer-epochs 3 --json "$OUT/peers5.json"

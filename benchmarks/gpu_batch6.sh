@@ -1,9 +1,7 @@
 #!/usr/bin/env bash
 # GPU batch 6 (≈ 3 min, for a nearly spent device budget): the current code vs brax's SAC side by
 # side, then its kernels per update. Needs .whl on PYTHONPATH.
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }
-t() { local s=$1; shift; echo "### $*"; timeout "$s" "$@" 2>&1 | f; }
+. "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 t 150 python3 -m benchmarks.peers --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --hidden 256,256 \
   --num-skills 5 --peers brax_sac --peer-steps 200000 --peer-epochs 2 --json "$OUT/peers6.json"

@@ -3,9 +3,7 @@
 # XLA_FLAGS is read at start-up), then the current commit's kernels per update (with the optimised
 # HLO, to list them) and with and without one parameter vector per network (--flat-params), and fused vs unfused at 16 envs. At most 8 files under $OUT.
 # Needs .whl at /tmp/site.
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }
-t() { local s=$1; shift; echo "### $*"; timeout "$s" "$@" 2>&1 | f; }
+. "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 5"
 run() { local name=$1 flags=$2; shift 2; echo "### $name: XLA_FLAGS=$flags $*"

@@ -7,9 +7,7 @@
 #   3. XLA's concurrent command-buffer scheduling (join_flat);
 #   4. num_envs sweep points 2048, 8192 (50 skills); 5. kernels per update (join_flat).
 # At most 8 files under $OUT. Needs .whl at /tmp/site and .whlq at /tmp/siteq.
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }
-t() { local s=$1; shift; echo "### $*"; timeout "$s" "$@" 2>&1 | f; }
+. "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 5"
 t 150 python3 -m benchmarks.steps_per_sec $P --variants own,join,join_flat --json "$OUT/variants8.json"

@@ -1,9 +1,7 @@
 #!/usr/bin/env bash
 # One batch of GPU measurements for docs/PERFORMANCE.md (run through the device tool; logs under $OUT).
 # Each step has its own time limit so that one slow compile can't eat the whole call.
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-f() { grep -v -i -E "warn|warp|settotalmass|^ *$" ; }
-t() { local s=$1; shift; echo "### $*"; timeout "$s" "$@" 2>&1 | f; }
+. "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv | tee "$OUT/gpu.txt"
 # backends: raw stepping, random actions (issue 2: the default backend)
 t 170 python3 -m benchmarks.env_backends --env halfcheetah --backends spring,generalized,mjx --num-envs 1024,4096 --steps 200
