@@ -398,3 +398,22 @@ def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
     back = tree.sac.in_layout(st_flat)
     for a, c in zip(jax.tree.leaves((back.policy, back.q)), jax.tree.leaves((st.policy, st.q))):
         np.testing.assert_array_equal(a, c)
+
+
+@pytest.mark.parametrize("algo", ["vic", "valor"])
+def test_flat_parameters_with_the_gpu_path_for_every_objective(tmp_path, algo):
+    """The GPU's defaults (one pass, flat parameters) for the objectives whose discriminator does
+    not join the critics: a run trains finite, checkpoints and reads back (report's loader) in
+    its flat layout on this CPU."""
+    from jaxskills.report import load_run
+
+    kw = {} if algo == "valor" else dict(option_length=10)
+    cfg = tiny(algo=algo, env="test_point_goal", flat_params=True, total_steps=400, **kw)
+    tr = Trainer(cfg)
+    tr.sac.one_pass = True
+    assert tr.objective.critic_head(tr.init().obj, replay.sample(tr.init().buffer, jax.random.PRNGKey(0), 8),
+                                    cfg.hidden) is None
+    _, ts, rows, _ = train(cfg, run_dir=str(tmp_path / "r"), quiet=True, evaluate=False, trainer=tr)
+    assert rows[-1]["finite"] and ts.sac.policy.ndim == 1 and ts.obj.disc.params.ndim == 1
+    _, tr2, step, ts2, _ = load_run(str(tmp_path / "r"), log=lambda m: None)
+    np.testing.assert_array_equal(ts2.sac.policy, ts.sac.policy)
