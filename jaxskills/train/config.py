@@ -38,7 +38,7 @@ class Config:
     seed: int = 0
     num_seeds: int = 1  # train seeds seed .. seed+S-1 at once, vmapped inside one compiled step
     devices: int = 1  # split envs and batches over this many local devices (SPMD; 0: all of them)
-    flat_params: Optional[bool] = None  # each network's parameters as one vector (one Adam kernel per network); default: on a GPU yes, on the CPU no (it halves CPU speed)
+    flat_params: Optional[bool] = None  # each network's parameters as one vector, one Adam kernel per network (default: on a GPU; off on the CPU, where it halves the speed)
     # sizes
     num_envs: int = 1
     num_skills: int = 50
