@@ -281,6 +281,23 @@ def test_updates_sample_one_batch_at_a_time_past_the_presample_budget():
     assert block in str(jax.make_jaxpr(tr._chunk)(tr.init())).replace(" ", "")
 
 
+def test_updates_presample_in_blocks_where_all_would_not_fit():
+    """Past `presample_floats`, an iteration's U = 4 updates draw their batches in blocks (the
+    largest divisor of U that fits: 2 here), in a loop over blocks; the run trains."""
+    tr = Trainer(tiny(env="test_point_goal", utd=0.5))  # U = 4 updates per iteration
+    assert tr.updates_per_iter == 4
+    buf = tr.init().buffer
+    tr.presample_floats = 3 * tr._floats_per_update(buf)
+    assert tr._update_block(buf) == 2
+    B, W = tr.cfg.batch_size, buf.data.shape[-1]  # a presampled block: [updates, B, row width]
+    jaxpr = str(jax.make_jaxpr(tr._chunk)(tr.init())).replace(" ", "")
+    assert f"[2,{B},{W}]" in jaxpr and f"[4,{B},{W}]" not in jaxpr
+    ts, m = tr.chunk(tr.init())
+    assert bool(m["finite"]) and float(m["updates"]) > 0 and np.isfinite(float(m["q_loss"]))
+    tr.presample_floats = tr._floats_per_update(buf) - 1
+    assert tr._update_block(buf) == 0
+
+
 def test_unrolled_update_loop_matches():
     """`Trainer.update_unroll` (updates per trip of the update scan, a GPU benchmark knob) changes
     the compiled loop, not the numbers."""

@@ -276,29 +276,53 @@ class Trainer:
         sac, m_sac = self.sac.update(sac, sb, k_sac, noise) if o.trains_policy else (sac, {})
         return (sac, obj, buf), {**m_sac, **m_obj, "reward_intrinsic": jnp.mean(r)}
 
+    def _floats_per_update(self, buf) -> int:
+        """Floats one update's presampled batch takes: its rows, SAC's inputs, its noise."""
+        row = sum(x.size // x.shape[0] for x in jax.tree.leaves(buf.data))
+        per_row = row + 2 * self.objective.policy_input_size + 2 * self.sac.action_size + 1
+        return self.cfg.batch_size * per_row
+
+    def _update_block(self, buf) -> int:
+        """Updates whose batches are drawn at once: U if all fit in `presample_floats`, else the
+        largest divisor of U that fits; 0 if not even one does (each update samples its own)."""
+        U, f = self.updates_per_iter, self._floats_per_update(buf)
+        return max([d for d in range(1, U + 1) if U % d == 0 and d * f <= self.presample_floats] or [0])
+
     def _updates(self, carry, key):
         """The iteration's U updates. The batches, SAC's inputs and its noise are drawn for all U
-        at once (the buffer does not change during the updates; one gather, one RNG call), unless
-        they would take more than 256 MB. The metrics are those of the first update (peeled off
-        the scan): the other U − 1 compute none (XLA drops their metric-only kernels), which
-        matters on a GPU, where a small step is bound by its number of kernels."""
+        at once (the buffer does not change during the updates; one gather, one RNG call), or, past
+        `presample_floats` (256 MB), for blocks of updates (the largest divisor of U that fits; per
+        update if none does). The metrics are those of the first update (peeled off the scan): the
+        other U − 1 compute none (XLA drops their metric-only kernels), which matters on a GPU,
+        where a small step is bound by its number of kernels."""
         U, B = self.updates_per_iter, self.cfg.batch_size
         k_b, k_n, k_u = jax.random.split(key, 3)
         keys = jax.random.split(k_u, U)
         buf = carry[2]
-        row = sum(x.size // x.shape[0] for x in jax.tree.leaves(buf.data))
-        per_row = row + 2 * self.objective.policy_input_size + 2 * self.sac.action_size + 1  # + inputs, noise
-        if U * B * per_row <= self.presample_floats:
-            b = replay.sample(buf, k_b, (U, B))
-            xs = (keys, b, self._inputs(b), jax.random.normal(k_n, (U, 2 * B, self.sac.action_size)))
-        else:
+        blk = self._update_block(buf)
+
+        def drawn(kb, kn, ks, n):
+            b = replay.sample(buf, kb, (n, B))
+            return (ks, b, self._inputs(b), jax.random.normal(kn, (n, 2 * B, self.sac.action_size)))
+
+        step = lambda c, x: (self._update(c, x)[0], None)
+        scan = lambda c, xs: jax.lax.scan(step, c, xs, unroll=self.update_unroll)[0]
+        if blk == 0:
             xs = (keys, None, (None, None), None)
+        elif blk == U:
+            xs = drawn(k_b, k_n, keys, U)
+        else:  # blocks: the first drawn here, the others inside the loop over blocks
+            nb = U // blk
+            kbs, kns = jax.random.split(k_b, nb), jax.random.split(k_n, nb)
+            kus = keys.reshape((nb, blk) + keys.shape[1:])
+            xs = drawn(kbs[0], kns[0], kus[0], blk)
         first = jax.tree.map(lambda v: v[0], xs)
         carry, m = self._update(carry, first)
-        if U > 1:
-            rest = jax.tree.map(lambda v: v[1:], xs)
-            carry, _ = jax.lax.scan(lambda c, x: (self._update(c, x)[0], None), carry, rest,
-                                    unroll=self.update_unroll)
+        if U > 1 and blk != 1:
+            carry = scan(carry, jax.tree.map(lambda v: v[1:], xs))
+        if 1 <= blk < U:
+            rest = (kbs[1:], kns[1:], kus[1:])
+            carry = jax.lax.scan(lambda c, k: (scan(c, drawn(*k, blk)), None), carry, rest)[0]
         return carry, m
 
     def _iteration(self, ts: TrainState):
