@@ -242,7 +242,8 @@ class OptionObjective(Objective):
 
     def apply_critic_head(self, state, b, grad, aux):
         (dm, log_q), r = aux
-        new, m, _ = self._update(state, b, None, disc_step=lambda *_: (self.disc.apply_grad(state.disc, grad), dm, log_q))
+        stepped = lambda *_: (self.disc.apply_grad(state.disc, grad), dm, log_q)  # the step already taken
+        new, m, _ = self._update(state, b, None, disc_step=stepped)
         return r, new, m
 
     def _update(self, state, b, key, disc_step=None):

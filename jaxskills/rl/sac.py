@@ -217,13 +217,11 @@ class SAC:
         B = b.obs.shape[0]
         if noise is None:  # [for a ~ π(s); for a' ~ π(s')] (the trainer draws a whole iteration's)
             noise = jax.random.normal(key, (2 * B, self.action_size))
-        if head is not None:
-            (_, m), (g_pi, g_q, g_h) = jax.value_and_grad(self._joint_loss, has_aux=True)(
-                (st.policy, st.q, head.params), st, b, noise, head)
-            head_out = (g_h, m.pop("_head"))
-        elif self.one_pass:
-            (_, m), (g_pi, g_q) = jax.value_and_grad(self._joint_loss, has_aux=True)(
-                (st.policy, st.q), st, b, noise)
+        if head is not None or self.one_pass:
+            params = (st.policy, st.q) + (() if head is None else (head.params,))
+            (_, m), (g_pi, g_q, *g_h) = jax.value_and_grad(self._joint_loss, has_aux=True)(
+                params, st, b, noise, head)
+            head_out = None if head is None else (g_h[0], m.pop("_head"))
         else:
             (_, m), (g_pi, g_q) = self._separate_grads(st, b, noise)
         upd, q_opt = self.opt.update(g_q, st.q_opt, st.q)

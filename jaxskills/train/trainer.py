@@ -268,12 +268,11 @@ class Trainer:
         if head is not None:  # the discriminator rides in SAC's one pass (same numbers, fewer kernels)
             sac, m_sac, (g, aux) = self.sac.update(sac, Batch(x[0], b.action, None, mask, x[1]), k_sac, noise, head)
             r, obj, m_obj = o.apply_critic_head(obj, b, g, aux)
-            return (sac, obj, buf), {**m_sac, **m_obj, "reward_intrinsic": jnp.mean(r)}
-        # r_I with the objective's networks before this step's update (recomputed at sample time)
-        r, obj, m_obj = o.reward_and_update(obj, b, k_obj)
-        r = jax.lax.stop_gradient(r)
-        sb = Batch(x[0], b.action, r, mask, x[1])
-        sac, m_sac = self.sac.update(sac, sb, k_sac, noise) if o.trains_policy else (sac, {})
+        else:  # r_I with the objective's networks before this step's update (recomputed at sample time)
+            r, obj, m_obj = o.reward_and_update(obj, b, k_obj)
+            r = jax.lax.stop_gradient(r)
+            sb = Batch(x[0], b.action, r, mask, x[1])
+            sac, m_sac = self.sac.update(sac, sb, k_sac, noise) if o.trains_policy else (sac, {})
         return (sac, obj, buf), {**m_sac, **m_obj, "reward_intrinsic": jnp.mean(r)}
 
     def _floats_per_update(self, buf) -> int:
