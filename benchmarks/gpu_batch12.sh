@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# GPU batch 12 (≈ 7 min; after batch 11): fused vs unfused at 16 envs (1 update per iteration),
+# the skills sweep at the peer config, the num_envs sweep 1 → 8192 at 50 skills (8192: the block
+# presampling of session 3), all with the session-3 defaults. Needs .whl at /tmp/site.
+. "$(dirname "$0")/gpu_lib.sh"
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
+t 90 python3 -m benchmarks.steps_per_sec --env halfcheetah --backend spring --batch-size 256 --hidden 256,256 \
+  --iters-per-chunk 400 --chunks 2 --utd 0.0625 --num-envs 16 --num-skills 5 --unfused --json "$OUT/sps12_unfused16.json"
+t 170 python3 -m benchmarks.sweep --axis num_skills --values 5,25,50,100 --num-envs 256 --chunks 2 --out "$OUT/sweep12_skills"
+t 200 python3 -m benchmarks.sweep --axis num_envs --values 1,16,256,2048,8192 --num-skills 50 --chunks 2 --out "$OUT/sweep12_envs"
