@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# GPU batch 12 (≈ 7 min; after batch 11): fused vs unfused at 16 envs (1 update per iteration),
+# GPU batch 12 (≈ 8 min; after batch 11): fused vs unfused at 16 envs and at the paper's MountainCar setting (1 update per iteration),
 # the skills sweep at the peer config, the num_envs sweep 1 → 8192 at 50 skills (8192: the block
 # presampling of session 3), all with the session-3 defaults. Needs .whl at /tmp/site.
 . "$(dirname "$0")/gpu_lib.sh"
@@ -8,3 +8,6 @@ t 90 python3 -m benchmarks.steps_per_sec --env halfcheetah --backend spring --ba
   --iters-per-chunk 400 --chunks 2 --utd 0.0625 --num-envs 16 --num-skills 5 --unfused --json "$OUT/sps12_unfused16.json"
 t 170 python3 -m benchmarks.sweep --axis num_skills --values 5,25,50,100 --num-envs 256 --chunks 2 --out "$OUT/sweep12_skills"
 t 200 python3 -m benchmarks.sweep --axis num_envs --values 1,16,256,2048,8192 --num-skills 50 --chunks 2 --out "$OUT/sweep12_envs"
+# fused vs unfused at the paper's DIAYN MountainCar setting (1 env, 1 update per step, batch 128, 300×300)
+t 90 python3 -m benchmarks.steps_per_sec --env mountain_car --num-envs 1 --batch-size 128 --hidden 300,300 \
+  --utd 1 --num-skills 50 --iters-per-chunk 2000 --chunks 2 --unfused --json "$OUT/sps12_unfused_mc.json"

@@ -82,6 +82,15 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
         dt = time.time() - t0
         out["unfused_env_steps_per_sec"] = n * cfg.num_envs / dt
         out["fusion_ratio"] = out["env_steps_per_sec"] / out["unfused_env_steps_per_sec"]
+        # the same loop reading one number back per iteration, as a loop that logs, checks for NaN
+        # or decides on the host does: the host then waits for every iteration (no async queue)
+        t0 = time.time()
+        for _ in range(n):
+            ts, mi = it(ts)
+            float(jax.tree.leaves(mi)[0])
+        dt = time.time() - t0
+        out["unfused_sync_env_steps_per_sec"] = n * cfg.num_envs / dt
+        out["fusion_ratio_sync"] = out["env_steps_per_sec"] / out["unfused_sync_env_steps_per_sec"]
     return out
 
 
@@ -146,6 +155,8 @@ def main(argv=None):
           f"(compile {r['compile_s']:.1f}s) on {r['device']}")
     if a.unfused:
         print(f"unfused: {r['unfused_env_steps_per_sec']:,.0f} env steps/s; fusion ratio {r['fusion_ratio']:.2f}x")
+        print(f"unfused, one number read back per iteration: {r['unfused_sync_env_steps_per_sec']:,.0f} env steps/s; "
+              f"fusion ratio {r['fusion_ratio_sync']:.2f}x")
     if a.num_seeds > 1:
         print(f"{a.num_seeds} seeds vmapped: {r['seeds_env_steps_per_sec']:,.0f} env steps/s in all, "
               f"{r['seeds_vs_sequential']:.2f}x one seed at a time")

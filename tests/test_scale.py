@@ -162,3 +162,17 @@ def test_peers_writes_ours_before_any_peer_runs(tmp_path):
     assert calls and calls[0]["ours"]["env_steps_per_sec"] > 0 and calls[0]["peers"] == {}
     saved = json.load(open(path))
     assert "not installed here" in saved["peers"]["fake"]["error"] and saved == json.loads(json.dumps(out))
+
+
+def test_benchmark_fusion_ratio_reports_both_unfused_loops():
+    """steps_per_sec --unfused times the fused chunk, a Python loop over the jitted iteration that
+    queues calls, and one that reads a number back each iteration; ratios follow from the rates."""
+    from benchmarks.steps_per_sec import main
+
+    r = main(["--env", "maze_open", "--backend", "generalized", "--num-envs", "4", "--batch-size", "32",
+              "--hidden", "16", "--num-skills", "4", "--iters-per-chunk", "20", "--chunks", "1", "--utd", "0.25",
+              "--unfused"])
+    for k in ("unfused_env_steps_per_sec", "unfused_sync_env_steps_per_sec"):
+        assert r[k] > 0
+    assert r["fusion_ratio"] == r["env_steps_per_sec"] / r["unfused_env_steps_per_sec"]
+    assert r["fusion_ratio_sync"] == r["env_steps_per_sec"] / r["unfused_sync_env_steps_per_sec"]
