@@ -87,6 +87,9 @@ def test_reference_run_layout(reference):
     assert s["versions"]["jax"] == jax.__version__ and "git_commit" in s
     assert sorted(int(n) for n in os.listdir(os.path.join(reference, "checkpoints"))) == [1440, 1920, 2400]
     assert "return" in ev and "compile_seconds" not in ev
+    # the session's clock: training calls and checkpoint saves apart from compiling
+    assert 0 < s["train_seconds"] < (time.time() - os.path.getmtime(os.path.join(reference, "config.json"))) + 1
+    assert s["checkpoint_seconds"] > 0 and s["compile_seconds"] > 0
 
 
 def test_sigkill_at_random_moment_then_resume_is_exact(env, reference, tmp_path):

@@ -212,8 +212,11 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         _write_json(info_path, info)
     sess = info["sessions"][-1] if info else {}
 
+    clock = {"train_seconds": 0.0, "checkpoint_seconds": 0.0}  # compiled calls incl. their host reads; saves
+
     def end_session(status, **kw):
         if info:
+            sess.update({k: round(v, 2) for k, v in clock.items()})
             sess.update(status=status, ended=time.strftime("%Y-%m-%dT%H:%M:%S%z"), **kw)
             _write_json(os.path.join(run_dir, "run_info.json"), info)
 
@@ -285,6 +288,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             ts, m = chunk(ts)
             m, per_seed = _interval_metrics(jax.device_get(m), cfg.num_seeds)
             dt = time.time() - t0
+            clock["train_seconds"] += dt
             steps = (c + 1) * spc
             if not m["finite"]:
                 good = f"newest checkpoint: env step {max(ckpt.steps()):,}" if ckpt and ckpt.steps() \
@@ -306,6 +310,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             if ckpt and (done == tr.num_chunks or due):
                 last_save[0] = time.time()
                 ckpt.save(steps, ts, cdict)
+                clock["checkpoint_seconds"] += time.time() - last_save[0]
                 saved = done
             if pace:  # JAXSKILLS_PACE_S: a pause per interval, so tests can signal mid-run
                 time.sleep(pace)
