@@ -29,5 +29,15 @@ def add_config_args(p, *, backend="spring", num_envs=256, num_skills=5, utd=0.25
     p.add_argument("--episode-length", type=int, default=episode_length)
 
 
+def add_update_args(p):
+    """How the update is laid out (A/B knobs; the defaults are the trainer's)."""
+    p.add_argument("--sac-pass", choices=("auto", "one", "separate"), default="auto",
+                   help="SAC's losses in one forward/backward pass or one by one (auto: one off the CPU)")
+    p.add_argument("--flat-params", action="store_true",
+                   help="each network's parameters as one vector (one Adam kernel per network)")
+    p.add_argument("--no-join-disc", action="store_true",
+                   help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
+
+
 def hidden_of(a) -> tuple:
     return tuple(int(x) for x in a.hidden.split(","))

@@ -17,7 +17,7 @@ import re
 
 import jax
 
-from benchmarks.common import add_config_args, emit, hidden_of
+from benchmarks.common import add_config_args, add_update_args, emit, hidden_of
 
 FREE = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while", "conditional",
         "call", "after-all", "opt-barrier", "partition-id", "replica-id"}
@@ -79,9 +79,7 @@ def main(argv=None):
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p)
-    p.add_argument("--sac-pass", choices=("auto", "one", "separate"), default="auto")
-    p.add_argument("--flat-params", action="store_true", help="one parameter vector per network")
-    p.add_argument("--no-join-disc", action="store_true", help="the discriminator's own step")
+    add_update_args(p)
     p.add_argument("--top", type=int, default=4, help="loops to list, the most kernels first")
     p.add_argument("--dump", default=None, help="also write the optimised HLO text here")
     p.add_argument("--json", default=None)

@@ -12,7 +12,7 @@ import time
 
 import jax
 
-from benchmarks.common import add_config_args, emit, hidden_of
+from benchmarks.common import add_config_args, add_update_args, emit, hidden_of
 
 
 def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
@@ -122,13 +122,8 @@ def main(argv=None):
     p.add_argument("--chunks", type=int, default=3, help="timed compiled calls")
     p.add_argument("--unfused", action="store_true", help="also time a Python loop over a jitted iteration")
     p.add_argument("--num-seeds", type=int, default=1, help="also time S seeds vmapped in one step")
-    p.add_argument("--sac-pass", choices=("auto", "one", "separate"), default="auto",
-                   help="SAC's losses in one forward/backward pass or one by one (auto: one off the CPU)")
+    add_update_args(p)
     p.add_argument("--unroll", type=int, default=1, help="updates per trip of the update loop")
-    p.add_argument("--flat-params", action="store_true",
-                   help="each network's parameters as one vector (one Adam kernel per network)")
-    p.add_argument("--no-join-disc", action="store_true",
-                   help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
     p.add_argument("--variants", default=None,
                    help="A/B in one process, comma-separated: own (the discriminator's own step), "
                         "join (in SAC's critic ensemble), flat (+ one parameter vector per network), "
