@@ -16,14 +16,15 @@ from benchmarks.common import add_config_args, add_update_args, emit, hidden_of
 
 
 def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
-            num_seeds: int = 1, sac_pass: str = "auto", unroll: int = 1, flat_params: bool | None = None,
+            num_seeds: int = 1, sac_pass: str = "auto", unroll: int | None = None, flat_params: bool | None = None,
             join_disc: bool = True):
     from jaxskills.train.trainer import Trainer
 
     tr = Trainer(cfg)
     if sac_pass != "auto":  # A/B of SAC's one-pass update (the GPU default) vs the separate losses
         tr.sac.one_pass = sac_pass == "one"
-    tr.update_unroll = unroll
+    if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
+        tr.update_unroll = unroll
     if flat_params is not None:  # else the config's (--flat-params)
         tr.set_flat_params(flat_params)
     tr.join_disc = join_disc
@@ -52,7 +53,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "iters_per_chunk": tr.iters_per_chunk, "compile_s": compile_s,
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
            "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
-           "update_unroll": unroll, "flat_params": tr.sac.flat,
+           "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
            "join_disc": join_disc}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
@@ -94,8 +95,14 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
     return out
 
 
-VARIANTS = {"own": dict(join_disc=False), "join": dict(join_disc=True), "flat": dict(join_disc=False, flat_params=True),
-            "join_flat": dict(join_disc=True, flat_params=True)}
+VARIANTS = {  # the update's layouts, A/B in one process (--variants)
+    "own": dict(join_disc=False, flat_params=False),  # SAC's one pass, the discriminator's own step, per-leaf
+    "join": dict(join_disc=True, flat_params=False),  # + the discriminator in the critic ensemble
+    "flat": dict(join_disc=False, flat_params=True),  # own step, one parameter vector per network
+    "join_flat": dict(join_disc=True, flat_params=True),  # the GPU default
+    "sep": dict(sac_pass="separate", join_disc=False, flat_params=False),  # SAC's losses one by one (the CPU default)
+    "sep_flat": dict(sac_pass="separate", join_disc=False, flat_params=True),
+}
 
 
 def bench_config(env, backend=None, algo="diayn", num_envs=64, num_skills=50, batch_size=256, utd=0.25,
@@ -123,11 +130,14 @@ def main(argv=None):
     p.add_argument("--unfused", action="store_true", help="also time a Python loop over a jitted iteration")
     p.add_argument("--num-seeds", type=int, default=1, help="also time S seeds vmapped in one step")
     add_update_args(p)
-    p.add_argument("--unroll", type=int, default=1, help="updates per trip of the update loop")
+    p.add_argument("--unroll", type=int, default=None,
+                   help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
     p.add_argument("--variants", default=None,
                    help="A/B in one process, comma-separated: own (the discriminator's own step), "
-                        "join (in SAC's critic ensemble), flat (+ one parameter vector per network), "
-                        "join_flat; replaces --no-join-disc/--flat-params")
+                        "join (in SAC's critic ensemble), flat (own step, one parameter vector per network), "
+                        "join_flat (the GPU default), sep and sep_flat (SAC's losses one by one, the "
+                        "discriminator's own step); own..join_flat take SAC's pass from --sac-pass; "
+                        "replaces --no-join-disc/--flat-params")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = hidden_of(a)
@@ -138,7 +148,7 @@ def main(argv=None):
         for v in a.variants.split(","):
             if v not in VARIANTS:
                 p.error(f"--variants: unknown {v!r} (choose from {', '.join(VARIANTS)})")
-            r = measure(cfg, a.chunks, sac_pass=a.sac_pass, unroll=a.unroll, **VARIANTS[v])
+            r = measure(cfg, a.chunks, unroll=a.unroll, **{"sac_pass": a.sac_pass, **VARIANTS[v]})
             print(f"{v:10s} {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
                   f"(compile {r['compile_s']:.1f}s) on {r['device']}")
             rows[v] = r

@@ -312,6 +312,15 @@ def test_unrolled_update_loop_matches():
         np.testing.assert_allclose(a, c, rtol=1e-4, atol=1e-5)
 
 
+def test_update_loop_unrolls_by_default_only_off_the_cpu(monkeypatch):
+    """The update loop runs 2 updates per trip on a GPU (batch 11: +5 %), 1 on the CPU."""
+    cfg = tiny(env="test_point_goal", utd=0.625)
+    assert Trainer(cfg).update_unroll == 1
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    tr = Trainer(cfg)
+    assert tr.update_unroll == 2 and tr.sac.one_pass and tr.sac.flat
+
+
 def test_flat_parameters_train_like_the_per_leaf_layout():
     """`Trainer.set_flat_params` stores the policy, the twin critic (and its target) and the
     discriminator as one vector each: the state holds vectors, and a chunk (2 vmapped seeds)

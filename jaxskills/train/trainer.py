@@ -73,7 +73,9 @@ class Trainer:
         # a multiple of num_envs, so every insert is one contiguous in-place slice
         self.buffer_capacity = max(cfg.num_envs, cfg.buffer_size // cfg.num_envs * cfg.num_envs)
         self.mesh = data_mesh(cfg.devices)
-        self.update_unroll = 1  # updates per loop trip of the update scan (benchmarks try more)
+        # updates per trip of the update loop: 2 on a GPU (+5 % at the peer config on an H100, batch
+        # 11: adjacent updates' independent kernels overlap in one CUDA graph; 4 gave no more); 1 on the CPU
+        self.update_unroll = 1 if jax.default_backend() == "cpu" else 2
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (the GPU default): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
