@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
-# GPU batch 14 (≈ 8 min; first thing next session): under CONCURRENT command buffers brax's SAC
-# (41.2k) and QDax (43.3k) overtook our one pass (35.5k; batch 11). A/B, in one process, the update
-# layouts: SAC's losses one by one + the discriminator's own step (sep, sep_flat; what the peers do,
-# giving XLA independent branches to overlap) vs the one pass (join_flat, own), with the update loop
-# unrolled ×2 (the new GPU default); then the peers again, in one process with ours, under the same flags.
-# Needs .whl at /tmp/site and .whlq at /tmp/siteq.
+# GPU batch 14 (≈ 7 min; first thing next session): under CONCURRENT command buffers brax's SAC
+# (41.2k) and QDax (43.3k) overtook our one pass (35.5k; batch 11), and 50 skills cost 22 % against
+# 5 (batch 12). A/B in one process each: SAC's losses one by one + the discriminator's own step
+# (sep, sep_flat: what the peers do, independent branches for XLA to overlap) vs the one pass
+# (join_flat = the default, own), at 5 and at 50 skills; the kernels of the update at 50 skills;
+# the 8192-env point (block presampling). All with the update loop unrolled ×2 (the GPU default).
+# Then `gpu_batch15.sh` (peers again, and the 10M-step run) with whichever layout wins as the default.
+# Needs .whl at /tmp/site.
 . "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 5"
-t 200 python3 -m benchmarks.steps_per_sec $P --variants sep,sep_flat,join_flat,own --json "$OUT/sps14_variants.json"
-t 280 python3 -m benchmarks.peers --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --hidden 256,256 \
-  --num-skills 5 --peers brax_sac,qdax_diayn --peer-steps 200000 --peer-epochs 2 --json "$OUT/peers14.json"
+P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256"
+t 170 python3 -m benchmarks.steps_per_sec $P --num-skills 5 --variants join_flat,sep,sep_flat,own --json "$OUT/sps14_variants5.json"
+t 130 python3 -m benchmarks.steps_per_sec $P --num-skills 50 --variants join_flat,sep_flat,own --json "$OUT/sps14_variants50.json"
+t 60 python3 -m benchmarks.hlo_kernels --num-envs 256 --utd 0.25 --num-skills 50 --top 1 --json "$OUT/hlo14_50.json" --dump /tmp/hlo14_50.txt
+gzip -c /tmp/hlo14_50.txt > "$OUT/hlo14_50.txt.gz"
+t 80 python3 -m benchmarks.sweep --axis num_envs --values 8192 --num-skills 50 --steps-per-chunk 8192 --chunks 3 --out "$OUT/sweep14_8192"
