@@ -12,6 +12,6 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256"
 t 170 python3 -m benchmarks.steps_per_sec $P --num-skills 5 --variants join_flat,sep,sep_flat,own --json "$OUT/sps14_variants5.json"
 t 130 python3 -m benchmarks.steps_per_sec $P --num-skills 50 --variants join_flat,sep_flat,own --json "$OUT/sps14_variants50.json"
-t 60 python3 -m benchmarks.hlo_kernels --num-envs 256 --utd 0.25 --num-skills 50 --top 1 --json "$OUT/hlo14_50.json" --dump /tmp/hlo14_50.txt
+t 60 python3 -m benchmarks.hlo_kernels --num-envs 256 --utd 0.25 --num-skills 50 --top 1 --flat-params --json "$OUT/hlo14_50.json" --dump /tmp/hlo14_50.txt
 gzip -c /tmp/hlo14_50.txt > "$OUT/hlo14_50.txt.gz"
 t 80 python3 -m benchmarks.sweep --axis num_envs --values 8192 --num-skills 50 --steps-per-chunk 8192 --chunks 3 --out "$OUT/sweep14_8192"
