@@ -1,4 +1,5 @@
 """Core trainer (issue 2): formulas, buffer, episode boundaries, learning, determinism, validation."""
+import dataclasses
 import subprocess
 import sys
 
@@ -319,6 +320,12 @@ def test_update_loop_unrolls_by_default_only_off_the_cpu(monkeypatch):
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     tr = Trainer(cfg)
     assert tr.update_unroll == 2 and tr.sac.one_pass and tr.sac.flat
+    # --sac-pass picks SAC's path whatever the backend
+    assert not Trainer(dataclasses.replace(cfg, sac_pass="separate")).sac.one_pass
+    monkeypatch.undo()
+    assert Trainer(dataclasses.replace(cfg, sac_pass="one")).sac.one_pass and not Trainer(cfg).sac.one_pass
+    with pytest.raises(ValueError, match="--sac-pass: unknown 'both'"):
+        Trainer(dataclasses.replace(cfg, sac_pass="both"))
 
 
 def test_flat_parameters_train_like_the_per_leaf_layout():

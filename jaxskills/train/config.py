@@ -12,6 +12,7 @@ ALGOS = ("diayn", "vic", "valor", "proposal")  # more register in jaxskills.obje
 
 # The seed paper's design axes (§III, §V) and the algorithms as presets of them
 # (jaxskills.objectives.options explains each switch). A switch left at "auto" takes the --algo's value.
+SAC_PASSES = ("auto", "one", "separate")
 AXES = {"prior": ("uniform", "learned"), "duration": ("episode", "fixed", "learned"),
         "disc_input": ("state", "s0_sf", "trajectory"), "curriculum": ("none", "valor")}
 ALGO_AXES = {
@@ -39,6 +40,7 @@ class Config:
     num_seeds: int = 1  # train seeds seed .. seed+S-1 at once, vmapped inside one compiled step
     devices: int = 1  # split envs and batches over this many local devices (SPMD; 0: all of them)
     flat_params: Optional[bool] = None  # each network's parameters as one vector, one Adam kernel per network (default: on a GPU; off on the CPU, where it halves the speed)
+    sac_pass: str = "auto"  # auto | one | separate: SAC's losses in one forward/backward pass (auto: off the CPU) or one by one; same numbers
     # sizes
     num_envs: int = 1
     num_skills: int = 50
@@ -181,6 +183,7 @@ def validate(cfg: Config) -> None:
         need(cfg.num_envs % nd == 0 and cfg.batch_size % nd == 0,
              f"--devices {nd}: --num-envs ({cfg.num_envs}) and --batch-size ({cfg.batch_size}) must be multiples of it")
         need(cfg.num_seeds == 1, f"--devices {cfg.devices} with --num-seeds {cfg.num_seeds}: use one of them")
+    need(cfg.sac_pass in SAC_PASSES, f"--sac-pass: unknown '{cfg.sac_pass}'; choose one of: {', '.join(SAC_PASSES)}")
     need(cfg.num_seeds == 1 or not cfg.skills_from,
          f"--num-seeds {cfg.num_seeds}: finetune / controller runs start from one skill run's networks; use --num-seeds 1")
     need(0 <= cfg.fixed_skill < max(cfg.num_skills, 1),

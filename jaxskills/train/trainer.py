@@ -60,7 +60,8 @@ class Trainer:
         self.objective = make_objective(cfg, self.obs_size)
         sc = SACConfig(tuple(cfg.hidden), cfg.lr, cfg.gamma, cfg.tau, cfg.alpha, cfg.auto_alpha)
         # the policy may output more than the env's actions (a learned stop decision)
-        self.sac = SAC(sc, self.objective.policy_input_size, self.act_size + self.objective.extra_action_size)
+        self.sac = SAC(sc, self.objective.policy_input_size, self.act_size + self.objective.extra_action_size,
+                       one_pass=None if cfg.sac_pass == "auto" else cfg.sac_pass == "one")
         u = cfg.updates_per_iter
         self.updates_per_iter = int(round(u)) if u >= 1 else 1
         self.update_every = 1 if u >= 1 else int(round(1 / u))
