@@ -17,7 +17,7 @@ from benchmarks.common import add_config_args, add_update_args, emit, hidden_of
 
 def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
             num_seeds: int = 1, sac_pass: str = "auto", unroll: int | None = None, flat_params: bool | None = None,
-            join_disc: bool = True):
+            join_disc: bool = True, static_ready: bool = False):
     from jaxskills.train.trainer import Trainer
 
     tr = Trainer(cfg)
@@ -28,6 +28,9 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
     if flat_params is not None:  # else the config's (--flat-params)
         tr.set_flat_params(flat_params)
     tr.join_disc = join_disc
+    if static_ready and tr.update_every != 1:
+        raise ValueError(f"--static-ready needs >= 1 update per iteration (utd x num_envs >= 1), "
+                         f"got one every {tr.update_every} iterations")
     ts = tr.init()
     t0 = time.time()
     chunk = tr.chunk.lower(ts).compile()
@@ -40,6 +43,12 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
         if warm >= cfg.min_replay + tr.steps_per_chunk:
             break
     jax.block_until_ready(m)
+    if static_ready:  # past min_replay now: recompile without the per-iteration readiness cond
+        tr.static_ready = True
+        t0 = time.time()
+        # a new function: jit's trace cache would hand back the cond version for tr._chunk
+        chunk = jax.jit(lambda s: tr._chunk(s), donate_argnums=0).lower(ts).compile()
+        compile_s += time.time() - t0
     t0 = time.time()
     ups = 0.0
     for _ in range(chunks):
@@ -54,7 +63,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
            "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
            "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
-           "join_disc": join_disc}
+           "join_disc": join_disc, "static_ready": static_ready}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()
@@ -102,6 +111,7 @@ VARIANTS = {  # the update's layouts, A/B in one process (--variants)
     "join_flat": dict(join_disc=True, flat_params=True),  # the GPU default
     "sep": dict(sac_pass="separate", join_disc=False, flat_params=False),  # SAC's losses one by one (the CPU default)
     "sep_flat": dict(sac_pass="separate", join_disc=False, flat_params=True),
+    "join_flat_static": dict(join_disc=True, flat_params=True, static_ready=True),  # no readiness cond
 }
 
 
@@ -130,13 +140,16 @@ def main(argv=None):
     p.add_argument("--unfused", action="store_true", help="also time a Python loop over a jitted iteration")
     p.add_argument("--num-seeds", type=int, default=1, help="also time S seeds vmapped in one step")
     add_update_args(p)
+    p.add_argument("--static-ready", action="store_true",
+                   help="time chunks compiled without the per-iteration readiness cond (after warm-up)")
     p.add_argument("--unroll", type=int, default=None,
                    help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
     p.add_argument("--variants", default=None,
                    help="A/B in one process, comma-separated: own (the discriminator's own step), "
                         "join (in SAC's critic ensemble), flat (own step, one parameter vector per network), "
                         "join_flat (the GPU default), sep and sep_flat (SAC's losses one by one, the "
-                        "discriminator's own step); own..join_flat take SAC's pass from --sac-pass; "
+                        "discriminator's own step), join_flat_static (join_flat without the per-iteration "
+                        "readiness cond); the others take SAC's pass from --sac-pass; "
                         "replaces --no-join-disc/--flat-params")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
@@ -153,9 +166,11 @@ def main(argv=None):
                   f"(compile {r['compile_s']:.1f}s) on {r['device']}")
             rows[v] = r
         return emit({"variants": rows}, a.json)
-    r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass,
-                unroll=a.unroll, flat_params=a.flat_params or None,
-                join_disc=not a.no_join_disc)
+    try:
+        r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass, static_ready=a.static_ready,
+                    unroll=a.unroll, flat_params=a.flat_params or None, join_disc=not a.no_join_disc)
+    except ValueError as e:  # a config the knobs can't take: one line, before compiling
+        p.error(str(e))
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
           f"(compile {r['compile_s']:.1f}s) on {r['device']}")
     if a.unfused:

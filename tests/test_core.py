@@ -450,3 +450,21 @@ def test_flat_parameters_with_the_gpu_path_for_every_objective(tmp_path, algo):
     assert rows[-1]["finite"] and ts.sac.policy.ndim == 1 and ts.obj.disc.params.ndim == 1
     _, tr2, step, ts2, _ = load_run(str(tmp_path / "r"), log=lambda m: None)
     np.testing.assert_array_equal(ts2.sac.policy, ts.sac.policy)
+
+
+def test_static_ready_iterations_match_the_cond_once_past_warm_up():
+    """`Trainer.static_ready` (a benchmark knob: no readiness `lax.cond` per iteration) trains
+    exactly like the cond once the buffer is past min_replay."""
+    tr = Trainer(tiny(env="test_point_goal", utd=0.625))
+    ts = tr.init()
+    while int(ts.iteration) * tr.cfg.num_envs < tr.cfg.min_replay:
+        ts, _ = tr.chunk(ts)
+    conds = str(jax.make_jaxpr(tr._chunk)(ts)).count("cond[")
+    ref = tr.chunk(jax.tree.map(jnp.copy, ts))[0]
+    tr.static_ready = True
+    fresh = lambda s: tr._chunk(s)  # a new function (jit's trace cache keys on tr._chunk)
+    assert str(jax.make_jaxpr(fresh)(ts)).count("cond[") == conds - 1  # the readiness cond is gone
+    got = jax.jit(fresh)(ts)[0]
+    for a, b in zip(jax.tree.leaves(ref.sac), jax.tree.leaves(got.sac)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    assert int(got.iteration) == int(ref.iteration)

@@ -77,6 +77,9 @@ class Trainer:
         # updates per trip of the update loop: 2 on a GPU (+5 % at the peer config on an H100, batch
         # 11: adjacent updates' independent kernels overlap in one CUDA graph; 4 gave no more); 1 on the CPU
         self.update_unroll = 1 if jax.default_backend() == "cpu" else 2
+        # benchmarks: every iteration updates, no `lax.cond` on readiness (which makes the host read
+        # a predicate each iteration on a GPU); valid only past min_replay with update_every == 1
+        self.static_ready = False
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (the GPU default): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
@@ -340,7 +343,12 @@ class Trainer:
         carry = (ts.sac, obj, buf)
         m_shape = jax.eval_shape(do_updates, carry)[1]
         skip = lambda c: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
-        (sac, obj, buf), m = jax.lax.cond(ready, do_updates, skip, carry)
+        if self.static_ready:
+            assert self.update_every == 1, "static_ready needs at least one update per iteration"
+            (sac, obj, buf), m = do_updates(carry)
+            ready = jnp.asarray(True)
+        else:
+            (sac, obj, buf), m = jax.lax.cond(ready, do_updates, skip, carry)
         done = out.done.astype(jnp.float32)
         stats = {"updated": ready.astype(jnp.float32), "episodes": jnp.sum(done),
                  "ep_return_sum": jnp.sum(done * out.ep_return),
