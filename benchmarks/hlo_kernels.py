@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import re
 
 import jax
@@ -87,9 +88,7 @@ def main(argv=None):
     h = hidden_of(a)
     cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, iters_per_chunk=10)
-    tr = Trainer(cfg)
-    if a.sac_pass != "auto":
-        tr.sac.one_pass = a.sac_pass == "one"
+    tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass))
     tr.set_flat_params(a.flat_params)
     tr.join_disc = not a.no_join_disc
     hlo = tr.chunk.lower(tr.init()).compile().as_text()

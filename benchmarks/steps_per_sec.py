@@ -8,6 +8,7 @@ Prints a line per mode and one JSON object (also written to --json PATH).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import jax
@@ -20,9 +21,9 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
             join_disc: bool = True, static_ready: bool = False):
     from jaxskills.train.trainer import Trainer
 
-    tr = Trainer(cfg)
     if sac_pass != "auto":  # A/B of SAC's one-pass update (the GPU default) vs the separate losses
-        tr.sac.one_pass = sac_pass == "one"
+        cfg = dataclasses.replace(cfg, sac_pass=sac_pass)
+    tr = Trainer(cfg)
     if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
         tr.update_unroll = unroll
     if flat_params is not None:  # else the config's (--flat-params)

@@ -341,13 +341,13 @@ class Trainer:
         do_updates = lambda c: self._updates(c, k_upd)
 
         carry = (ts.sac, obj, buf)
-        m_shape = jax.eval_shape(do_updates, carry)[1]
-        skip = lambda c: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
         if self.static_ready:
             assert self.update_every == 1, "static_ready needs at least one update per iteration"
             (sac, obj, buf), m = do_updates(carry)
             ready = jnp.asarray(True)
         else:
+            m_shape = jax.eval_shape(do_updates, carry)[1]
+            skip = lambda c: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
             (sac, obj, buf), m = jax.lax.cond(ready, do_updates, skip, carry)
         done = out.done.astype(jnp.float32)
         stats = {"updated": ready.astype(jnp.float32), "episodes": jnp.sum(done),
