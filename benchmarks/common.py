@@ -31,7 +31,9 @@ def add_config_args(p, *, backend="spring", num_envs=256, num_skills=5, utd=0.25
 
 def add_update_args(p):
     """How the update is laid out (A/B knobs; the defaults are the trainer's)."""
-    p.add_argument("--sac-pass", choices=("auto", "one", "separate"), default="auto",
+    from jaxskills.train.config import SAC_PASSES
+
+    p.add_argument("--sac-pass", choices=SAC_PASSES, default="auto",
                    help="SAC's losses in one forward/backward pass or one by one (auto: one off the CPU)")
     p.add_argument("--flat-params", action="store_true",
                    help="each network's parameters as one vector (one Adam kernel per network)")
