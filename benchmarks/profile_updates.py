@@ -8,7 +8,7 @@ all in one process. Prints one line per run and the split.
 """
 from __future__ import annotations
 
-from benchmarks.common import add_config_args, hidden_of
+from benchmarks.common import add_config_args, add_update_args, hidden_of
 
 import argparse
 
@@ -19,7 +19,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p, num_envs=50, utd=0.24, episode_length=100)
     p.add_argument("--iters-per-chunk", type=int, default=40)
-    p.add_argument("--sac-pass", choices=("auto", "one", "separate"), default="auto")
+    add_update_args(p)
     a = p.parse_args(argv)
     h = hidden_of(a)
     n, u = a.num_envs, round(a.utd * a.num_envs)
@@ -27,7 +27,8 @@ def main(argv=None):
     for algo, utd in ((a.algo, a.utd), (a.algo, 1.0 / n), ("sac", a.utd)):
         cfg = bench_config(a.env, a.backend, algo, n, a.num_skills, a.batch_size, utd, h, a.episode_length,
                            a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
-        r = measure(cfg, chunks=3, sac_pass=a.sac_pass)
+        r = measure(cfg, chunks=3, sac_pass=a.sac_pass, flat_params=a.flat_params or None,
+                    join_disc=not a.no_join_disc)
         ms[algo, utd] = 1000 * n / r["env_steps_per_sec"]
         print(f"{algo} {round(utd * n)} updates/iter: {r['env_steps_per_sec']:,.0f} env steps/s, "
               f"{ms[algo, utd]:.2f} ms/iter", flush=True)
