@@ -34,7 +34,7 @@ def add_update_args(p):
     from jaxskills.train.config import SAC_PASSES
 
     p.add_argument("--sac-pass", choices=SAC_PASSES, default="auto",
-                   help="SAC's losses in one forward/backward pass or one by one (auto: one off the CPU)")
+                   help="SAC's losses one by one or in one forward/backward pass (auto: one by one, every backend)")
     p.add_argument("--flat-params", action="store_true",
                    help="each network's parameters as one vector (one Adam kernel per network)")
     p.add_argument("--no-join-disc", action="store_true",

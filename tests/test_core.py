@@ -314,16 +314,18 @@ def test_unrolled_update_loop_matches():
 
 
 def test_update_loop_unrolls_by_default_only_off_the_cpu(monkeypatch):
-    """The update loop runs 2 updates per trip on a GPU (batch 11: +5 %), 1 on the CPU."""
+    """The update loop runs 2 updates per trip on a GPU (batch 11: +5 %), 1 on the CPU; SAC's
+    losses one by one on both (batch 14: +9 to +28 % on a GPU under CONCURRENT)."""
     cfg = tiny(env="test_point_goal", utd=0.625)
     assert Trainer(cfg).update_unroll == 1
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     tr = Trainer(cfg)
-    assert tr.update_unroll == 2 and tr.sac.one_pass and tr.sac.flat
+    assert tr.update_unroll == 2 and not tr.sac.one_pass and tr.sac.flat
     # --sac-pass picks SAC's path whatever the backend
-    assert not Trainer(dataclasses.replace(cfg, sac_pass="separate")).sac.one_pass
+    assert Trainer(dataclasses.replace(cfg, sac_pass="one")).sac.one_pass
     monkeypatch.undo()
     assert Trainer(dataclasses.replace(cfg, sac_pass="one")).sac.one_pass and not Trainer(cfg).sac.one_pass
+    assert not Trainer(dataclasses.replace(cfg, sac_pass="separate")).sac.one_pass
     with pytest.raises(ValueError, match="--sac-pass: unknown 'both'"):
         Trainer(dataclasses.replace(cfg, sac_pass="both"))
 

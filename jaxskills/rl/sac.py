@@ -89,10 +89,14 @@ class SAC:
         # flat: `init` stores each network's parameters as one vector (`FlatLayout`), so Adam and
         # the Polyak average are one kernel per network; every method reads either layout.
         self.flat = flat
-        # GPU: one forward/backward pass for all losses (fewer, bigger kernels: launch-bound);
-        # CPU: the separate losses (FLOP-bound: the one pass's batched backward also runs the
-        # frozen and target members' zero cotangents). Same numbers (tests/test_core.py).
-        self.one_pass = jax.default_backend() != "cpu" if one_pass is None else one_pass
+        # Default (None): the losses one by one, on every backend. CPU: FLOP-bound, and the one
+        # pass's batched backward also runs the frozen and target members' zero cotangents. GPU:
+        # under CONCURRENT command buffers the separate gradients are independent chains of
+        # kernels that run side by side: +9 % at 5 skills, +28 % at 50 against the one pass
+        # (H100, docs/PERFORMANCE.md batch 14). one_pass=True: one forward/backward pass for all
+        # losses (fewer kernels; faster under XLA's default serial scheduling, batch 8).
+        # Same numbers either way (tests/test_core.py).
+        self.one_pass = False if one_pass is None else one_pass
         self.obs_size, self.action_size = obs_size, action_size
         self.policy_net = Policy(tuple(cfg.hidden), action_size)
         self.q_net = TwinQ(tuple(cfg.hidden))

@@ -81,7 +81,7 @@ class Trainer:
         # a predicate each iteration on a GPU); valid only past min_replay with update_every == 1
         self.static_ready = False
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
-        # with SAC's one pass (the GPU default): a DIAYN-style discriminator joins its critic ensemble
+        # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
         self.set_flat_params(resolve_auto(cfg).flat_params)
 
