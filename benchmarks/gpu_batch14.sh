@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# GPU batch 14 (≈ 5 min; first thing next session): under CONCURRENT command buffers brax's SAC
+# GPU batch 14 (≈ 5 min; ran in session 5, docs/PERFORMANCE.md "Batches 14 and 15"): under CONCURRENT command buffers brax's SAC
 # (41.2k) and QDax (43.3k) overtook our one pass (35.5k; batch 11), and 50 skills cost 22 % against
 # 5 (batch 12). A/B in one process each: SAC's losses one by one + the discriminator's own step
 # (sep_flat: what the peers do, independent branches for XLA to overlap) vs the one pass

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# GPU batch 15 (≈ 5 min; after batch 14 and its default change, if any): ours with the defaults vs
+# GPU batch 15 (≈ 3 min; ran in session 5 with --sac-pass separate, since then the default): ours with the defaults vs
 # brax SAC and QDax DIAYN in one process (all under the CONCURRENT flag `import jaxskills` sets);
 # the readiness cond's cost at the paper's MountainCar setting.
 # Extra flags go to ours (e.g. `bash gpu_batch15.sh --sac-pass separate`). Then `gpu_batch13.sh` (the 10M-step run, ≈ 6 min) in its own call. Needs .whl at /tmp/site, .whlq at /tmp/siteq.

@@ -81,6 +81,8 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p)
     add_update_args(p)
+    p.add_argument("--unroll", type=int, default=None,
+                   help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
     p.add_argument("--top", type=int, default=4, help="loops to list, the most kernels first")
     p.add_argument("--dump", default=None, help="also write the optimised HLO text here")
     p.add_argument("--json", default=None)
@@ -91,6 +93,8 @@ def main(argv=None):
     tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass))
     tr.set_flat_params(a.flat_params)
     tr.join_disc = not a.no_join_disc
+    if a.unroll is not None:
+        tr.update_unroll = a.unroll
     hlo = tr.chunk.lower(tr.init()).compile().as_text()
     if a.dump:
         with open(a.dump, "w") as f:
@@ -98,16 +102,21 @@ def main(argv=None):
     bodies = loop_bodies(computations(hlo))
     out = {"device": str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
            "flat_params": a.flat_params, "join_disc": tr.join_disc, "loops": []}
-    # the update loop: the scan over an iteration's updates after the first (U − 1 trips)
-    U = tr.updates_per_iter
+    # the update loop: the scan over an iteration's updates after the first (U − 1 updates, in
+    # (U − 1) // u trips of u updates each when unrolled ×u; the remainder runs outside the loop)
+    U, u = tr.updates_per_iter, tr.update_unroll
+    trips = {(U - 1) // u, U // u}
     # (U − 1 first: a physics loop may also take U trips, e.g. spring's substeps)
-    bodies.sort(key=lambda b: (b[2] != U - 1, b[2] != U, -sum(b[1].values())))
+    bodies.sort(key=lambda b: (b[2] != (U - 1) // u, b[2] not in trips, -sum(b[1].values())))
+    out["update_unroll"] = u
     for name, c, n in bodies[:a.top]:
-        upd = n in (U - 1, U)
-        out["loops"].append({"body": name, "update_loop": upd, "trips": n, "kernels": sum(c.values()),
-                             "by_kind": dict(c.most_common())})
-        print(f"{sum(c.values()):5d} kernels in {'the update loop' if upd else name[:40]} ({n} trips): "
-              + ", ".join(f"{k} {v}" for k, v in c.most_common(8)))
+        upd, k = n in trips, sum(c.values())
+        row = {"body": name, "update_loop": upd, "trips": n, "kernels": k, "by_kind": dict(c.most_common())}
+        if upd:
+            row["kernels_per_update"] = k / u
+        out["loops"].append(row)
+        what = f"the update loop ({u} updates a trip)" if upd else name[:40]
+        print(f"{k:5d} kernels in {what} ({n} trips): " + ", ".join(f"{k} {v}" for k, v in c.most_common(8)))
     return emit(out, a.json)
 
 

@@ -21,7 +21,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
             join_disc: bool = True, static_ready: bool = False):
     from jaxskills.train.trainer import Trainer
 
-    if sac_pass != "auto":  # A/B of SAC's one-pass update (the GPU default) vs the separate losses
+    if sac_pass != "auto":  # A/B of SAC's one-pass update vs the separate losses (the default)
         cfg = dataclasses.replace(cfg, sac_pass=sac_pass)
     tr = Trainer(cfg)
     if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
@@ -106,13 +106,14 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
 
 
 VARIANTS = {  # the update's layouts, A/B in one process (--variants)
-    "own": dict(join_disc=False, flat_params=False),  # SAC's one pass, the discriminator's own step, per-leaf
-    "join": dict(join_disc=True, flat_params=False),  # + the discriminator in the critic ensemble
-    "flat": dict(join_disc=False, flat_params=True),  # own step, one parameter vector per network
-    "join_flat": dict(join_disc=True, flat_params=True),  # the GPU default
+    "own": dict(sac_pass="one", join_disc=False, flat_params=False),  # SAC's one pass, the discriminator's own step, per-leaf
+    "join": dict(sac_pass="one", join_disc=True, flat_params=False),  # + the discriminator in the critic ensemble
+    "flat": dict(sac_pass="one", join_disc=False, flat_params=True),  # own step, one parameter vector per network
+    "join_flat": dict(sac_pass="one", join_disc=True, flat_params=True),  # the GPU default until batch 14
     "sep": dict(sac_pass="separate", join_disc=False, flat_params=False),  # SAC's losses one by one (the CPU default)
-    "sep_flat": dict(sac_pass="separate", join_disc=False, flat_params=True),
-    "join_flat_static": dict(join_disc=True, flat_params=True, static_ready=True),  # no readiness cond
+    "sep_flat": dict(sac_pass="separate", join_disc=False, flat_params=True),  # the GPU default since batch 14
+    "join_flat_static": dict(sac_pass="one", join_disc=True, flat_params=True, static_ready=True),  # no readiness cond
+    "sep_flat_static": dict(sac_pass="separate", join_disc=False, flat_params=True, static_ready=True),
 }
 
 
@@ -146,12 +147,11 @@ def main(argv=None):
     p.add_argument("--unroll", type=int, default=None,
                    help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
     p.add_argument("--variants", default=None,
-                   help="A/B in one process, comma-separated: own (the discriminator's own step), "
-                        "join (in SAC's critic ensemble), flat (own step, one parameter vector per network), "
-                        "join_flat (the GPU default), sep and sep_flat (SAC's losses one by one, the "
-                        "discriminator's own step), join_flat_static (join_flat without the per-iteration "
-                        "readiness cond); the others take SAC's pass from --sac-pass; "
-                        "replaces --no-join-disc/--flat-params")
+                   help="A/B in one process, comma-separated; SAC's one pass: own (the discriminator's own "
+                        "step), join (in SAC's critic ensemble), flat (own step, one parameter vector per "
+                        "network), join_flat; SAC's losses one by one with the discriminator's own step: sep, "
+                        "sep_flat (the GPU default); join_flat_static, sep_flat_static: without the "
+                        "per-iteration readiness cond; replaces --sac-pass/--no-join-disc/--flat-params")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = hidden_of(a)

@@ -1,5 +1,6 @@
 """Core trainer (issue 2): formulas, buffer, episode boundaries, learning, determinism, validation."""
 import dataclasses
+from functools import partial
 import subprocess
 import sys
 
@@ -454,19 +455,30 @@ def test_flat_parameters_with_the_gpu_path_for_every_objective(tmp_path, algo):
     np.testing.assert_array_equal(ts2.sac.policy, ts.sac.policy)
 
 
-def test_static_ready_iterations_match_the_cond_once_past_warm_up():
-    """`Trainer.static_ready` (a benchmark knob: no readiness `lax.cond` per iteration) trains
-    exactly like the cond once the buffer is past min_replay."""
-    tr = Trainer(tiny(env="test_point_goal", utd=0.625))
-    ts = tr.init()
-    while int(ts.iteration) * tr.cfg.num_envs < tr.cfg.min_replay:
-        ts, _ = tr.chunk(ts)
-    conds = str(jax.make_jaxpr(tr._chunk)(ts)).count("cond[")
-    ref = tr.chunk(jax.tree.map(jnp.copy, ts))[0]
-    tr.static_ready = True
-    fresh = lambda s: tr._chunk(s)  # a new function (jit's trace cache keys on tr._chunk)
-    assert str(jax.make_jaxpr(fresh)(ts)).count("cond[") == conds - 1  # the readiness cond is gone
-    got = jax.jit(fresh)(ts)[0]
+def test_training_runs_the_intervals_past_min_replay_without_the_readiness_cond():
+    """With `ready_switch` (the GPU default) the loop runs the logging intervals wholly past
+    min_replay with a second program that has no readiness `lax.cond` (`Trainer.static_ready`'s
+    path): it trains exactly as the cond does throughout."""
+    cfg = tiny(env="test_point_goal", utd=0.625)  # 2 intervals of 50 iterations; min_replay 64 = 8 iterations
+    out = {}
+    for switch in (False, True):
+        tr = Trainer(cfg)
+        tr.ready_switch = switch
+        assert tr.ready_from_chunk() == (1 if switch else None)
+        _, ts, rows, _ = train(cfg, quiet=True, trainer=tr, evaluate=False)
+        assert hasattr(tr, "_chunk_ready") == switch  # the second program ran interval 1
+        out[switch] = ts, rows
+    (ref, ref_rows), (got, got_rows) = out[False], out[True]
     for a, b in zip(jax.tree.leaves(ref.sac), jax.tree.leaves(got.sac)):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
-    assert int(got.iteration) == int(ref.iteration)
+    assert [r["updates"] for r in got_rows] == [r["updates"] for r in ref_rows]
+    conds = lambda f: str(jax.make_jaxpr(f)(got)).count("cond[")
+    assert conds(partial(tr._chunk, static_ready=True)) == conds(tr._chunk) - 1  # the readiness cond
+
+    def ready(**kw):
+        t = Trainer(tiny(env="test_point_goal", **kw))
+        t.ready_switch = True
+        return t.ready_from_chunk()
+
+    assert ready(min_replay=401) == 1 and ready(min_replay=409) == 2  # first ready iteration 51; 52
+    assert ready(utd=0.0625) is None  # an update every 2nd iteration: the cond stays

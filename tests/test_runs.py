@@ -314,3 +314,17 @@ def test_checkpoint_policy_auto_and_by_time(tmp_path, monkeypatch):
     loop.train(cfg, str(tmp_path / "c"), quiet=True, checkpoint_every=0, checkpoint_minutes=1e-9,
                keep_checkpoints=10, evaluate=False)
     assert steps(tmp_path / "c") == [400, 800, 1200, 1600]
+
+
+def test_progress_leaves_a_mid_run_compile_out_of_steps_per_sec(capsys):
+    """The progress line's steps/s (and so its ETA) count training time only: a compile mid-run
+    (the loop's second program past min_replay, on a GPU) is excluded."""
+    from jaxskills.train.logging import Progress
+
+    p = Progress(100)
+    p.update(0, {})
+    p.t0 -= 10.0  # 10 s since the first update ...
+    p.exclude(5.0)  # ... of which 5 s compiling
+    p.update(50, {})
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert " 10 steps/s" in line and "ETA 0m05s" in line, line

@@ -116,6 +116,10 @@ def test_hlo_kernel_count_finds_the_update_loop_and_the_discriminators_kernels(t
     assert any(k.startswith(("dot", "custom-call", "fusion:kCustom", "fusion:kOutput")) for k in diayn["by_kind"])
     assert diayn["kernels"] > sac["kernels"] > 10
     assert json.load(open(tmp_path / "k.json"))["loops"][0]["kernels"] == diayn["kernels"]
+    # unrolled ×2 (the GPU default): 7 updates after the first = 3 trips of 2 (+ 1 outside the loop)
+    two = main(args + ["--unroll", "2"])["loops"][0]
+    assert two["update_loop"] and two["trips"] == 3 and two["kernels_per_update"] == two["kernels"] / 2
+    assert two["kernels"] > diayn["kernels"]
 
 
 def test_adam_layouts_benchmark_counts_both_layouts():

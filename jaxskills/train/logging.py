@@ -156,6 +156,10 @@ class Progress:
         end = "\r" if self.tty and steps < self.total else "\n"
         print(line.ljust(100), end=end, file=sys.stderr, flush=True)
 
+    def exclude(self, seconds: float) -> None:
+        """Leave `seconds` (e.g. a compile mid-run) out of the steps/s and the ETA."""
+        self.t0 += seconds
+
     def message(self, text: str) -> None:
         if not self.quiet:
             if self.tty:

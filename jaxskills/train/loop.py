@@ -259,12 +259,24 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     last_save = [time.time()]
     sess.update(start_step=start_chunk * spc)
 
-    t_compile = time.time()
-    chunk = tr.train_chunk_fn().lower(ts).compile()
-    t_compile = time.time() - t_compile
-    sess["compile_seconds"] = round(t_compile, 2)
-    prog.message(f"compiled the training step in {t_compile:.1f}s "
-                 f"({tr.iters_per_chunk} iterations x {cfg.num_envs} envs per call)")
+    # past min_replay (on a GPU) a second program without the per-iteration readiness cond
+    ready_from = tr.ready_from_chunk()
+    is_ready = lambda c: ready_from is not None and c >= ready_from
+    progs = {}
+
+    def compiled(ready: bool, ts):
+        if ready not in progs:
+            what = "the step past min_replay" if progs else "the training step"
+            t = time.time()
+            progs[ready] = tr.train_chunk_fn(ready).lower(ts).compile()
+            t = time.time() - t
+            sess["compile_seconds"] = round(sess.get("compile_seconds", 0.0) + t, 2)
+            prog.exclude(t)  # not training time
+            prog.message(f"compiled {what} in {t:.1f}s ({tr.iters_per_chunk} iterations x {cfg.num_envs} "
+                         f"envs per call{', no readiness check' if ready else ''})")
+        return progs[ready]
+
+    compiled(is_ready(start_chunk), ts)
 
     stop = {"sig": None}
 
@@ -284,6 +296,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         for c in range(start_chunk, tr.num_chunks):
             if stop["sig"] is not None or (stop_after_chunks is not None and c - start_chunk >= stop_after_chunks):
                 break
+            chunk = compiled(is_ready(c), ts)
             t0 = time.time()
             ts, m = chunk(ts)
             m, per_seed = _interval_metrics(jax.device_get(m), cfg.num_seeds)

@@ -80,6 +80,10 @@ class Trainer:
         # benchmarks: every iteration updates, no `lax.cond` on readiness (which makes the host read
         # a predicate each iteration on a GPU); valid only past min_replay with update_every == 1
         self.static_ready = False
+        # the training loop runs the logging intervals wholly past min_replay with a second compiled
+        # chunk that has no readiness cond (`ready_from_chunk`): on a GPU (+10.7 % at the 1-env
+        # MountainCar setting, docs/PERFORMANCE.md batch 15); not on the CPU, where it was slower
+        self.ready_switch = jax.default_backend() != "cpu"
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
@@ -142,10 +146,12 @@ class Trainer:
     def seeds_chunk_fn(self):
         """The jitted (donating) `chunk` vmapped over a leading seed axis."""
         if not hasattr(self, "_chunk_seeds"):
-            axes = self._seed_axes(jax.eval_shape(self._init, jax.random.PRNGKey(0)))
-            f = jax.vmap(self._chunk, in_axes=(axes,), out_axes=(axes, 0))
-            self._chunk_seeds = jax.jit(f, donate_argnums=0)
+            self._chunk_seeds = self._jit_seeds(self._chunk)
         return self._chunk_seeds
+
+    def _jit_seeds(self, chunk):
+        axes = self._seed_axes(jax.eval_shape(self._init, jax.random.PRNGKey(0)))
+        return jax.jit(jax.vmap(chunk, in_axes=(axes,), out_axes=(axes, 0)), donate_argnums=0)
 
     # --- what the host loop, the report and finetuning use: --num-seeds aware -------------
     @property
@@ -195,19 +201,41 @@ class Trainer:
             return jax.eval_shape(self._init, jax.random.PRNGKey(0))
         return jax.eval_shape(self.init_seeds, self.seeds)
 
-    def train_chunk_fn(self):
-        """The jitted chunk for `init_state()`'s layout (stacked seeds, or sharded over devices)."""
+    def train_chunk_fn(self, ready: bool = False):
+        """The jitted chunk for `init_state()`'s layout (stacked seeds, or sharded over devices).
+        ready: the variant without the per-iteration readiness cond, valid for the chunks from
+        `ready_from_chunk()` on (its own function: jit's trace cache keys on the function)."""
+        if ready:
+            if not hasattr(self, "_chunk_ready"):
+                self._chunk_ready = self._jit_layout(partial(self._chunk, static_ready=True))
+            return self._chunk_ready
         if self.cfg.num_seeds > 1:
             return self.seeds_chunk_fn()
         if self.mesh is None:
             return self.chunk
         if not hasattr(self, "_chunk_sharded"):
-            from jax.sharding import NamedSharding, PartitionSpec as P
-
-            sh = self.shardings(self.state_template())
-            self._chunk_sharded = jax.jit(self._chunk, donate_argnums=0, in_shardings=(sh,),
-                                          out_shardings=(sh, NamedSharding(self.mesh, P())))
+            self._chunk_sharded = self._jit_layout(self._chunk)
         return self._chunk_sharded
+
+    def _jit_layout(self, chunk):
+        if self.cfg.num_seeds > 1:
+            return self._jit_seeds(chunk)
+        if self.mesh is None:
+            return jax.jit(chunk, donate_argnums=0)
+        from jax.sharding import NamedSharding, PartitionSpec as P
+
+        sh = self.shardings(self.state_template())
+        return jax.jit(chunk, donate_argnums=0, in_shardings=(sh,), out_shardings=(sh, NamedSharding(self.mesh, P())))
+
+    def ready_from_chunk(self) -> int | None:
+        """The first chunk whose every iteration is past min_replay (and updates: update_every
+        1), from which the loop may run `train_chunk_fn(ready=True)`; None if `ready_switch` is
+        off or some iterations skip their updates anyway."""
+        if not self.ready_switch or self.update_every != 1:
+            return None
+        # chunk c's first iteration is c·I + 1 (ts.iteration counts from 0)
+        first_ready_iter = -(-self.cfg.min_replay // self.cfg.num_envs)
+        return max(0, -(-(first_ready_iter - 1) // self.iters_per_chunk))
 
     def seed_state(self, ts: TrainState, i: int = 0) -> TrainState:
         """Seed i's own TrainState out of a stacked one (identity for a single-seed run)."""
@@ -330,7 +358,7 @@ class Trainer:
             carry = jax.lax.scan(lambda c, k: (scan(c, drawn(*k, blk)), None), carry, rest)[0]
         return carry, m
 
-    def _iteration(self, ts: TrainState):
+    def _iteration(self, ts: TrainState, static_ready: bool | None = None):
         key, k_env, k_upd = jax.random.split(ts.key, 3)
         env, opt, tr, out = self._env_step(ts, k_env)
         buf = replay.insert(ts.buffer, tr)
@@ -341,7 +369,7 @@ class Trainer:
         do_updates = lambda c: self._updates(c, k_upd)
 
         carry = (ts.sac, obj, buf)
-        if self.static_ready:
+        if self.static_ready if static_ready is None else static_ready:
             assert self.update_every == 1, "static_ready needs at least one update per iteration"
             (sac, obj, buf), m = do_updates(carry)
             ready = jnp.asarray(True)
@@ -357,9 +385,10 @@ class Trainer:
         ts = TrainState(sac, obj, env, opt, buf, key, it)
         return ts, (m, stats)
 
-    def _chunk(self, ts: TrainState):
-        """`iters_per_chunk` fused iterations; returns the state and the interval's metrics."""
-        ts, (m, s) = jax.lax.scan(lambda c, _: self._iteration(c), ts, None, self.iters_per_chunk)
+    def _chunk(self, ts: TrainState, static_ready: bool | None = None):
+        """`iters_per_chunk` fused iterations; returns the state and the interval's metrics.
+        static_ready: no readiness cond (default: `self.static_ready`)."""
+        ts, (m, s) = jax.lax.scan(lambda c, _: self._iteration(c, static_ready), ts, None, self.iters_per_chunk)
         w = s["updated"]
         nw = jnp.maximum(jnp.sum(w), 1.0)
         out = {k: jnp.sum(v * w) / nw for k, v in m.items()}
