@@ -81,8 +81,6 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p)
     add_update_args(p)
-    p.add_argument("--unroll", type=int, default=None,
-                   help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
     p.add_argument("--top", type=int, default=4, help="loops to list, the most kernels first")
     p.add_argument("--dump", default=None, help="also write the optimised HLO text here")
     p.add_argument("--json", default=None)

@@ -44,11 +44,9 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
         if warm >= cfg.min_replay + tr.steps_per_chunk:
             break
     jax.block_until_ready(m)
-    if static_ready:  # past min_replay now: recompile without the per-iteration readiness cond
-        tr.static_ready = True
+    if static_ready:  # past min_replay now: the training loop's program without the readiness cond
         t0 = time.time()
-        # a new function: jit's trace cache would hand back the cond version for tr._chunk
-        chunk = jax.jit(lambda s: tr._chunk(s), donate_argnums=0).lower(ts).compile()
+        chunk = tr.train_chunk_fn(ready=True).lower(ts).compile()
         compile_s += time.time() - t0
     t0 = time.time()
     ups = 0.0
@@ -144,8 +142,6 @@ def main(argv=None):
     add_update_args(p)
     p.add_argument("--static-ready", action="store_true",
                    help="time chunks compiled without the per-iteration readiness cond (after warm-up)")
-    p.add_argument("--unroll", type=int, default=None,
-                   help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
     p.add_argument("--variants", default=None,
                    help="A/B in one process, comma-separated; SAC's one pass: own (the discriminator's own "
                         "step), join (in SAC's critic ensemble), flat (own step, one parameter vector per "

@@ -457,8 +457,8 @@ def test_flat_parameters_with_the_gpu_path_for_every_objective(tmp_path, algo):
 
 def test_training_runs_the_intervals_past_min_replay_without_the_readiness_cond():
     """With `ready_switch` (the GPU default) the loop runs the logging intervals wholly past
-    min_replay with a second program that has no readiness `lax.cond` (`Trainer.static_ready`'s
-    path): it trains exactly as the cond does throughout."""
+    min_replay with a second program that has no readiness `lax.cond` (`_chunk`'s
+    static_ready): it trains exactly as the cond does throughout."""
     cfg = tiny(env="test_point_goal", utd=0.625)  # 2 intervals of 50 iterations; min_replay 64 = 8 iterations
     out = {}
     for switch in (False, True):

@@ -77,11 +77,9 @@ class Trainer:
         # updates per trip of the update loop: 2 on a GPU (+5 % at the peer config on an H100, batch
         # 11: adjacent updates' independent kernels overlap in one CUDA graph; 4 gave no more); 1 on the CPU
         self.update_unroll = 1 if jax.default_backend() == "cpu" else 2
-        # benchmarks: every iteration updates, no `lax.cond` on readiness (which makes the host read
-        # a predicate each iteration on a GPU); valid only past min_replay with update_every == 1
-        self.static_ready = False
         # the training loop runs the logging intervals wholly past min_replay with a second compiled
-        # chunk that has no readiness cond (`ready_from_chunk`): on a GPU (+10.7 % at the 1-env
+        # chunk that has no readiness `lax.cond` (which makes the host read a predicate each
+        # iteration on a GPU; `ready_from_chunk`, `train_chunk_fn(ready=True)`): on a GPU (+10.7 % at the 1-env
         # MountainCar setting, docs/PERFORMANCE.md batch 15); not on the CPU, where it was slower
         self.ready_switch = jax.default_backend() != "cpu"
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
@@ -358,7 +356,7 @@ class Trainer:
             carry = jax.lax.scan(lambda c, k: (scan(c, drawn(*k, blk)), None), carry, rest)[0]
         return carry, m
 
-    def _iteration(self, ts: TrainState, static_ready: bool | None = None):
+    def _iteration(self, ts: TrainState, static_ready: bool = False):
         key, k_env, k_upd = jax.random.split(ts.key, 3)
         env, opt, tr, out = self._env_step(ts, k_env)
         buf = replay.insert(ts.buffer, tr)
@@ -369,7 +367,7 @@ class Trainer:
         do_updates = lambda c: self._updates(c, k_upd)
 
         carry = (ts.sac, obj, buf)
-        if self.static_ready if static_ready is None else static_ready:
+        if static_ready:  # every iteration updates: valid only past min_replay
             assert self.update_every == 1, "static_ready needs at least one update per iteration"
             (sac, obj, buf), m = do_updates(carry)
             ready = jnp.asarray(True)
@@ -385,9 +383,9 @@ class Trainer:
         ts = TrainState(sac, obj, env, opt, buf, key, it)
         return ts, (m, stats)
 
-    def _chunk(self, ts: TrainState, static_ready: bool | None = None):
+    def _chunk(self, ts: TrainState, static_ready: bool = False):
         """`iters_per_chunk` fused iterations; returns the state and the interval's metrics.
-        static_ready: no readiness cond (default: `self.static_ready`)."""
+        static_ready: no readiness cond (only past min_replay, see `ready_from_chunk`)."""
         ts, (m, s) = jax.lax.scan(lambda c, _: self._iteration(c, static_ready), ts, None, self.iters_per_chunk)
         w = s["updated"]
         nw = jnp.maximum(jnp.sum(w), 1.0)
