@@ -80,7 +80,8 @@ class Trainer:
         # the training loop runs the logging intervals wholly past min_replay with a second compiled
         # chunk that has no readiness `lax.cond` (which makes the host read a predicate each
         # iteration on a GPU; `ready_from_chunk`, `train_chunk_fn(ready=True)`): on a GPU (+10.7 % at the 1-env
-        # MountainCar setting, docs/PERFORMANCE.md batch 15); not on the CPU, where it was slower
+        # MountainCar setting, docs/PERFORMANCE.md batch 15); not on the CPU (−6 % at halfcheetah, +20 % at
+        # mountain_car, and a second compile: PERFORMANCE §5)
         self.ready_switch = jax.default_backend() != "cpu"
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
