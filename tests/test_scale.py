@@ -131,6 +131,21 @@ def test_adam_layouts_benchmark_counts_both_layouts():
     assert all(r["kernels_per_step"] > 0 and r["us_per_step"] > 0 for r in rows.values())
 
 
+def test_sac_layouts_benchmark_times_every_part_of_both_layouts():
+    """benchmarks.sac_layouts times each part of the real SAC update in both layouts, and its flat
+    row really ran the flat layout (the policy is one parameter vector)."""
+    from benchmarks import sac_layouts
+
+    out = sac_layouts.main(["--hidden", "8", "--batch-size", "4", "--obs", "5", "--act", "2", "--steps", "2"])
+    rows = {r["layout"]: r for r in out["rows"]}
+    assert set(rows) == {"per_leaf", "flat"}
+    parts = {"whole", "critic", "actor", "both_grads", "adam"}
+    assert all(all(r[k] > 0 for k in parts) for r in rows.values())
+    assert rows["flat"]["policy_arrays"] == 1 and rows["per_leaf"]["policy_arrays"] > 1
+    with pytest.raises(SystemExit):
+        sac_layouts.main(["--steps", "0"])
+
+
 def test_num_seeds_run_stops_and_resumes_exactly(tmp_path):
     """A --num-seeds run stopped after one interval and resumed from its (stacked) checkpoint
     ends with the same per-seed metrics as the uninterrupted run."""
