@@ -13,13 +13,14 @@ it is lost parallelism.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import jax
 import jax.numpy as jnp
 import optax
 
-from benchmarks.common import emit
+from benchmarks.common import emit, hidden_of
 from jaxskills.rl.sac import SAC, Batch, SACConfig
 
 
@@ -73,7 +74,7 @@ def main(argv=None):
     a = p.parse_args(argv)
     if min(a.batch_size, a.obs, a.act, a.steps) < 1:
         p.error("--batch-size, --obs, --act and --steps must be >= 1")
-    h = tuple(int(v) for v in a.hidden.split(","))
+    h = hidden_of(a)
     k1, k2, k3 = jax.random.split(jax.random.PRNGKey(0), 3)
     B = a.batch_size
     b = Batch(jax.random.normal(k1, (B, a.obs)), jnp.zeros((B, a.act)), jnp.zeros(B), jnp.ones(B),
@@ -83,17 +84,12 @@ def main(argv=None):
     for flat in (False, True):
         sac = SAC(SACConfig(hidden=h), a.obs, a.act, flat=flat)
         st = sac.init(jax.random.PRNGKey(1))
-        row = {"layout": "flat" if flat else "per_leaf", "policy_arrays": len(jax.tree.leaves(st.policy))}
-        row.update({name: time_part(fn, st, a.steps) for name, fn in parts(sac, b, noise).items()})
-        print(f"{row['layout']:8s} " + "  ".join(f"{k} {row[k]:.3f}" for k in parts(sac, b, noise))
-              + " ms/update")
+        ms = {name: time_part(fn, st, a.steps) for name, fn in parts(sac, b, noise).items()}
+        row = {"layout": "flat" if flat else "per_leaf", "policy_arrays": len(jax.tree.leaves(st.policy)), **ms}
+        print(f"{row['layout']:8s} " + "  ".join(f"{k} {v:.3f}" for k, v in ms.items()) + " ms/update")
         rows.append(row)
-    return emit({"device": str(jax.devices()[0]), "cpus": len(_affinity()), "rows": rows, "config": vars(a)}, a.json)
-
-
-def _affinity():
-    import os
-    return os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return emit({"device": str(jax.devices()[0]), "cpus": cpus, "rows": rows, "config": vars(a)}, a.json)
 
 
 if __name__ == "__main__":
