@@ -18,12 +18,15 @@ from benchmarks.common import add_config_args, add_update_args, emit, hidden_of
 
 def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
             num_seeds: int = 1, sac_pass: str = "auto", unroll: int | None = None, flat_params: bool | None = None,
-            join_disc: bool = True, static_ready: bool = False):
+            join_disc: bool = True, static_ready: bool = False, overlap: bool | None = None, stream: int = 0):
     from jaxskills.train.trainer import Trainer
 
     if sac_pass != "auto":  # A/B of SAC's one-pass update vs the separate losses (the default)
         cfg = dataclasses.replace(cfg, sac_pass=sac_pass)
+    if overlap is not None:  # --overlap: the updates beside the env step
+        cfg = dataclasses.replace(cfg, overlap=overlap)
     tr = Trainer(cfg)
+    tr.update_stream = stream
     if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
         tr.update_unroll = unroll
     if flat_params is not None:  # else the config's (--flat-params)
@@ -62,7 +65,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
            "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
            "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
-           "join_disc": join_disc, "static_ready": static_ready}
+           "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap, "stream": stream}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()
@@ -112,6 +115,15 @@ VARIANTS = {  # the update's layouts, A/B in one process (--variants)
     "sep_flat": dict(sac_pass="separate", join_disc=False, flat_params=True),  # the GPU default since batch 14
     "join_flat_static": dict(sac_pass="one", join_disc=True, flat_params=True, static_ready=True),  # no readiness cond
     "sep_flat_static": dict(sac_pass="separate", join_disc=False, flat_params=True, static_ready=True),
+    # --overlap: the updates sample the buffer before this step's insert, independent of the env step
+    "sep_overlap": dict(sac_pass="separate", join_disc=False, flat_params=False, overlap=True),
+    "sep_flat_overlap": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True),
+    "sep_flat_overlap_static": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
+                                    static_ready=True),
+    # ... and the updates on a second CUDA stream (compute_on("gpu_stream:1"); GPU only)
+    "sep_flat_overlap_stream": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True, stream=1),
+    "sep_flat_overlap_stream_static": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
+                                           stream=1, static_ready=True),
 }
 
 
@@ -147,7 +159,9 @@ def main(argv=None):
                         "step), join (in SAC's critic ensemble), flat (own step, one parameter vector per "
                         "network), join_flat; SAC's losses one by one with the discriminator's own step: sep, "
                         "sep_flat (the GPU default); join_flat_static, sep_flat_static: without the "
-                        "per-iteration readiness cond; replaces --sac-pass/--no-join-disc/--flat-params")
+                        "per-iteration readiness cond; sep_overlap, sep_flat_overlap[_static]: --overlap; "
+                        "sep_flat_overlap_stream[_static]: the updates on a second CUDA stream; replaces "
+                        "--sac-pass/--no-join-disc/--flat-params")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = hidden_of(a)
@@ -158,7 +172,12 @@ def main(argv=None):
         for v in a.variants.split(","):
             if v not in VARIANTS:
                 p.error(f"--variants: unknown {v!r} (choose from {', '.join(VARIANTS)})")
-            r = measure(cfg, a.chunks, unroll=a.unroll, **{"sac_pass": a.sac_pass, **VARIANTS[v]})
+            try:
+                r = measure(cfg, a.chunks, unroll=a.unroll, **{"sac_pass": a.sac_pass, **VARIANTS[v]})
+            except Exception as e:  # one variant failing to compile or run (e.g. on a GPU) keeps the others
+                print(f"{v:10s} failed: {type(e).__name__}: {str(e).splitlines()[0][:300]}")
+                rows[v] = {"error": f"{type(e).__name__}: {e}"[:2000]}
+                continue
             print(f"{v:10s} {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
                   f"(compile {r['compile_s']:.1f}s) on {r['device']}")
             rows[v] = r

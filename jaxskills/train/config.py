@@ -40,6 +40,7 @@ class Config:
     num_seeds: int = 1  # train seeds seed .. seed+S-1 at once, vmapped inside one compiled step
     devices: int = 1  # split envs and batches over this many local devices (SPMD; 0: all of them)
     flat_params: Optional[bool] = None  # each network's parameters as one vector, one Adam kernel per network (default: on a GPU; off on the CPU, where it costs up to half the speed: the flat program loses the second core, PERFORMANCE "Session 6")
+    overlap: bool = False  # updates sample the buffer before this iteration's env step is inserted, so the two run side by side on a GPU (the freshest num_envs rows are sampled one iteration later; off: the original order)
     sac_pass: str = "auto"  # auto | one | separate: SAC's losses one by one (auto: on every backend; docs/PERFORMANCE.md batch 14) or in one forward/backward pass; same numbers
     # sizes
     num_envs: int = 1

@@ -5,6 +5,10 @@ One training iteration (all inside `lax.scan`, one compiled call per logging int
     policy(obs ⊕ Ω) → vmapped env.step → option bookkeeping (end? new Ω from the prior)
     → Transition (true s_{t+1}) → ring-buffer insert
     → U × [sample → r_I = objective.reward → SAC update → objective.update]
+
+With `--overlap` the U updates sample the buffer as it was before this step's insert (the freshest
+num_envs rows join one iteration later), so they do not wait for the env step and the two may run
+side by side on a GPU; the acting policy is the same (the parameters before this iteration's updates).
 """
 from __future__ import annotations
 
@@ -83,6 +87,8 @@ class Trainer:
         # MountainCar setting, docs/PERFORMANCE.md batch 15); not on the CPU (−6 % at halfcheetah, +20 % at
         # mountain_car, and a second compile: PERFORMANCE §5)
         self.ready_switch = jax.default_backend() != "cpu"
+        # with --overlap: the CUDA stream the updates are put on (0: XLA's scheduling alone; GPU only)
+        self.update_stream = 0
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
@@ -233,7 +239,7 @@ class Trainer:
         if not self.ready_switch or self.update_every != 1:
             return None
         # chunk c's first iteration is c·I + 1 (ts.iteration counts from 0)
-        first_ready_iter = -(-self.cfg.min_replay // self.cfg.num_envs)
+        first_ready_iter = -(-self.cfg.min_replay // self.cfg.num_envs) + int(self.cfg.overlap)
         return max(0, -(-(first_ready_iter - 1) // self.iters_per_chunk))
 
     def seed_state(self, ts: TrainState, i: int = 0) -> TrainState:
@@ -360,12 +366,25 @@ class Trainer:
     def _iteration(self, ts: TrainState, static_ready: bool = False):
         key, k_env, k_upd = jax.random.split(ts.key, 3)
         env, opt, tr, out = self._env_step(ts, k_env)
-        buf = replay.insert(ts.buffer, tr)
-        obj = self.objective.observe(ts.obj, tr)  # e.g. keep option-end rows
         it = ts.iteration + 1
-        ready = (it * self.cfg.num_envs >= self.cfg.min_replay) & (it % self.update_every == 0)
+        overlap = self.cfg.overlap
+        if overlap:  # the updates see the buffer before this step's rows: independent of the env step
+            buf, obj, rows = ts.buffer, ts.obj, ts.iteration * self.cfg.num_envs
+        else:
+            buf = replay.insert(ts.buffer, tr)
+            obj = self.objective.observe(ts.obj, tr)  # e.g. keep option-end rows
+            rows = it * self.cfg.num_envs
+        ready = (rows >= self.cfg.min_replay) & (it % self.update_every == 0)
 
         do_updates = lambda c: self._updates(c, k_upd)
+        if overlap and self.update_stream:  # a second CUDA stream: the env step runs beside the updates
+            from jax.experimental.compute_on import compute_on
+
+            inner = jax.jit(do_updates)
+
+            def do_updates(c):
+                with compute_on(f"gpu_stream:{self.update_stream}"):
+                    return inner(c)
 
         carry = (ts.sac, obj, buf)
         if static_ready:  # every iteration updates: valid only past min_replay
@@ -376,6 +395,9 @@ class Trainer:
             m_shape = jax.eval_shape(do_updates, carry)[1]
             skip = lambda c: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
             (sac, obj, buf), m = jax.lax.cond(ready, do_updates, skip, carry)
+        if overlap:
+            buf = replay.insert(buf, tr)
+            obj = self.objective.observe(obj, tr)
         done = out.done.astype(jnp.float32)
         stats = {"updated": ready.astype(jnp.float32), "episodes": jnp.sum(done),
                  "ep_return_sum": jnp.sum(done * out.ep_return),
