@@ -482,3 +482,26 @@ def test_training_runs_the_intervals_past_min_replay_without_the_readiness_cond(
 
     assert ready(min_replay=401) == 1 and ready(min_replay=409) == 2  # first ready iteration 51; 52
     assert ready(utd=0.0625) is None  # an update every 2nd iteration: the cond stays
+
+
+@pytest.mark.parametrize("algo", ["diayn", "vic"])
+def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
+    """--overlap: an iteration's updates sample the buffer (and VIC's option-end rows) as they were
+    before its env step, so they do not depend on it (perturbing the env's observation changes
+    the new rows but not the updates); without it the new rows are sampled at once. The rows join
+    one iteration later, so the first update comes one iteration later."""
+    out = {}
+    for overlap in (False, True):
+        tr = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, utd=0.5, option_length=10))
+        it = jax.jit(tr._iteration)
+        ts = tr.init()
+        for _ in range(10):  # min_replay 64 = 8 iterations of 8 envs: past it, either way
+            ts, _ = it(ts)
+        far = ts.replace(env=ts.env.replace(env=ts.env.env.replace(obs=ts.env.env.obs + 50.0)))
+        (a, _), (b, _) = it(ts), it(far)
+        same = [np.allclose(x, y) for x, y in zip(jax.tree.leaves((a.sac, a.obj)), jax.tree.leaves((b.sac, b.obj)))]
+        assert all(same) == overlap, (overlap, same)
+        assert not np.allclose(a.buffer.data, b.buffer.data)  # the new rows are inserted either way
+        _, m = tr.chunk(tr.init())  # one interval of 50 iterations
+        out[overlap] = float(m["updates"])
+    assert out[False] - out[True] == tr.updates_per_iter  # first ready iteration 8 vs 9
