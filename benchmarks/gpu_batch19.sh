@@ -9,6 +9,6 @@
 . "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills ${K19:-50}"
-t 200 python3 -m benchmarks.steps_per_sec $P --variants sep_flat,sep_flat_overlap,sep_flat_overlap_stream "$@" --json "$OUT/sps19_overlap.json"
+t 200 python3 -m benchmarks.steps_per_sec $P --variants sep_flat_static,sep_flat_overlap_static,sep_flat_overlap_stream_static "$@" --json "$OUT/sps19_overlap.json"
 t 130 env XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" python3 -m benchmarks.steps_per_sec $P --unroll 1 \
-  --variants sep_flat_overlap,sep_flat "$@" --json "$OUT/sps19_while.json"
+  --variants sep_flat_overlap_static,sep_flat_static "$@" --json "$OUT/sps19_while.json"
