@@ -505,3 +505,7 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
         _, m = tr.chunk(tr.init())  # one interval of 50 iterations
         out[overlap] = float(m["updates"])
     assert out[False] - out[True] == tr.updates_per_iter  # first ready iteration 8 vs 9
+    for overlap, first_full_chunk in ((False, 1), (True, 2)):  # min_replay 401: iteration 51 vs 52 of 50 a chunk
+        t = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, min_replay=401, option_length=10))
+        t.ready_switch = True
+        assert t.ready_from_chunk() == first_full_chunk
