@@ -495,11 +495,14 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
         tr = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, utd=0.5, option_length=10))
         it = jax.jit(tr._iteration)
         ts = tr.init()
-        for _ in range(10):  # min_replay 64 = 8 iterations of 8 envs: past it, either way
+        for _ in range(9):  # min_replay 64 = 8 iterations of 8 envs: past it, either way; options end next (t = 10)
             ts, _ = it(ts)
         far = ts.replace(env=ts.env.replace(env=ts.env.env.replace(obs=ts.env.env.obs + 50.0)))
         (a, _), (b, _) = it(ts), it(far)
-        same = [np.allclose(x, y) for x, y in zip(jax.tree.leaves((a.sac, a.obj)), jax.tree.leaves((b.sac, b.obj)))]
+        # what the updates change: SAC and the objective's networks (not the rows it keeps, e.g. VIC's ends)
+        nets = lambda t: jax.tree.leaves((t.sac, jax.tree.map(lambda x: None if isinstance(x, replay.ReplayState) else x, t.obj,
+                                                               is_leaf=lambda x: isinstance(x, replay.ReplayState))))
+        same = [np.allclose(x, y) for x, y in zip(nets(a), nets(b))]
         assert all(same) == overlap, (overlap, same)
         assert not np.allclose(a.buffer.data, b.buffer.data)  # the new rows are inserted either way
         _, m = tr.chunk(tr.init())  # one interval of 50 iterations
