@@ -52,6 +52,15 @@ def data_mesh(devices: int):
     return Mesh(np.array(jax.local_devices()[:n]), ("data",))
 
 
+def _on_stream(fn, stream: int):
+    """`fn` as one computation on CUDA stream `stream` (XLA's stream annotation; jax's
+    `compute_on`, named `compute_on2` before jax 0.11); ignored off the GPU."""
+    import jax.experimental.compute_on as con
+
+    wrap = getattr(con, "compute_on2", con.compute_on)
+    return wrap(fn, compute_type=f"gpu_stream:{stream}", out_memory_spaces=jax.memory.Space.Device)
+
+
 class Trainer:
     """Static description of a run (env, learner, objective); state lives in `TrainState`."""
 
@@ -378,13 +387,7 @@ class Trainer:
 
         do_updates = lambda c: self._updates(c, k_upd)
         if overlap and self.update_stream:  # a second CUDA stream: the env step runs beside the updates
-            from jax.experimental.compute_on import compute_on
-
-            inner = jax.jit(do_updates)
-
-            def do_updates(c):
-                with compute_on(f"gpu_stream:{self.update_stream}"):
-                    return inner(c)
+            do_updates = _on_stream(do_updates, self.update_stream)
 
         carry = (ts.sac, obj, buf)
         if static_ready:  # every iteration updates: valid only past min_replay
