@@ -18,7 +18,7 @@ from benchmarks.common import add_config_args, add_update_args, emit, hidden_of
 
 def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
             num_seeds: int = 1, sac_pass: str = "auto", unroll: int | None = None, flat_params: bool | None = None,
-            join_disc: bool = True, static_ready: bool = False, overlap: bool | None = None, stream: int = 0):
+            join_disc: bool = True, static_ready: bool = False, overlap: bool | None = None):
     from jaxskills.train.trainer import Trainer
 
     if sac_pass != "auto":  # A/B of SAC's one-pass update vs the separate losses (the default)
@@ -26,7 +26,6 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
     if overlap is not None:  # --overlap: the updates beside the env step
         cfg = dataclasses.replace(cfg, overlap=overlap)
     tr = Trainer(cfg)
-    tr.update_stream = stream
     if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
         tr.update_unroll = unroll
     if flat_params is not None:  # else the config's (--flat-params)
@@ -65,7 +64,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
            "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
            "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
-           "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap, "stream": stream}
+           "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()
@@ -120,10 +119,6 @@ VARIANTS = {  # the update's layouts, A/B in one process (--variants)
     "sep_flat_overlap": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True),
     "sep_flat_overlap_static": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
                                     static_ready=True),
-    # ... and the updates on a second CUDA stream (compute_on("gpu_stream:1"); GPU only)
-    "sep_flat_overlap_stream": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True, stream=1),
-    "sep_flat_overlap_stream_static": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
-                                           stream=1, static_ready=True),
 }
 
 
@@ -160,7 +155,7 @@ def main(argv=None):
                         "network), join_flat; SAC's losses one by one with the discriminator's own step: sep, "
                         "sep_flat (the GPU default); join_flat_static, sep_flat_static: without the "
                         "per-iteration readiness cond; sep_overlap, sep_flat_overlap[_static]: --overlap; "
-                        "sep_flat_overlap_stream[_static]: the updates on a second CUDA stream; replaces "
+                        "replaces "
                         "--sac-pass/--no-join-disc/--flat-params")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
@@ -180,7 +175,7 @@ def main(argv=None):
                 continue
             print(f"{v:10s} {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
                   f"(compile {r['compile_s']:.1f}s) on {r['device']}")
-            rows[v] = r
+            rows[v if v not in rows else f"{v}#{sum(k.split('#')[0] == v for k in rows) + 1}"] = r  # a repeat keeps both
         return emit({"variants": rows}, a.json)
     try:
         r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass, static_ready=a.static_ready,

@@ -106,7 +106,8 @@ def _fast(env):
     """Accelerator preset: many envs, bigger batch, lower UTD (README explains)."""
     p = _paper(env)
     p.update(num_envs=512, batch_size=512, utd=0.125, buffer_size=1_000_000,
-             min_replay=10_000, log_every=512 * 200)
+             min_replay=10_000, log_every=512 * 200,
+             overlap=True)  # updates beside the env step: +5–6 % on an H100 (PERFORMANCE session 7)
     return p
 
 

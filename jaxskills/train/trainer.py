@@ -52,15 +52,6 @@ def data_mesh(devices: int):
     return Mesh(np.array(jax.local_devices()[:n]), ("data",))
 
 
-def _on_stream(fn, stream: int):
-    """`fn` as one computation on CUDA stream `stream` (XLA's stream annotation; jax's
-    `compute_on`, named `compute_on2` before jax 0.11); ignored off the GPU."""
-    import jax.experimental.compute_on as con
-
-    wrap = getattr(con, "compute_on2", con.compute_on)
-    return wrap(fn, compute_type=f"gpu_stream:{stream}", out_memory_spaces=jax.memory.Space.Device)
-
-
 class Trainer:
     """Static description of a run (env, learner, objective); state lives in `TrainState`."""
 
@@ -96,8 +87,6 @@ class Trainer:
         # MountainCar setting, docs/PERFORMANCE.md batch 15); not on the CPU (−6 % at halfcheetah, +20 % at
         # mountain_car, and a second compile: PERFORMANCE §5)
         self.ready_switch = jax.default_backend() != "cpu"
-        # with --overlap: the CUDA stream the updates are put on (0: XLA's scheduling alone; GPU only)
-        self.update_stream = 0
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
@@ -386,8 +375,6 @@ class Trainer:
         ready = (rows >= self.cfg.min_replay) & (it % self.update_every == 0)
 
         do_updates = lambda c: self._updates(c, k_upd)
-        if overlap and self.update_stream:  # a second CUDA stream: the env step runs beside the updates
-            do_updates = _on_stream(do_updates, self.update_stream)
 
         carry = (ts.sac, obj, buf)
         if static_ready:  # every iteration updates: valid only past min_replay
