@@ -39,6 +39,8 @@ def add_update_args(p):
                    help="each network's parameters as one vector (one Adam kernel per network)")
     p.add_argument("--unroll", type=int, default=None,
                    help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
+    p.add_argument("--overlap", action="store_true",
+                   help="the updates sample the buffer before this iteration's env step (Config.overlap)")
     p.add_argument("--no-join-disc", action="store_true",
                    help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
 

@@ -88,7 +88,7 @@ def main(argv=None):
     h = hidden_of(a)
     cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, iters_per_chunk=10)
-    tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass))
+    tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass, overlap=a.overlap))
     tr.set_flat_params(a.flat_params)
     tr.join_disc = not a.no_join_disc
     if a.unroll is not None:

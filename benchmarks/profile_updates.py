@@ -21,6 +21,8 @@ def main(argv=None):
     p.add_argument("--iters-per-chunk", type=int, default=40)
     add_update_args(p)
     a = p.parse_args(argv)
+    if a.overlap:
+        p.error("--overlap runs the env step beside the updates: the split into their costs would not hold")
     h = hidden_of(a)
     n, u = a.num_envs, round(a.utd * a.num_envs)
     ms = {}

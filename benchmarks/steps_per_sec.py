@@ -179,7 +179,8 @@ def main(argv=None):
         return emit({"variants": rows}, a.json)
     try:
         r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass, static_ready=a.static_ready,
-                    unroll=a.unroll, flat_params=a.flat_params or None, join_disc=not a.no_join_disc)
+                    unroll=a.unroll, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
+                    overlap=a.overlap or None)
     except ValueError as e:  # a config the knobs can't take: one line, before compiling
         p.error(str(e))
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
