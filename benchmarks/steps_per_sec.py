@@ -155,8 +155,7 @@ def main(argv=None):
                         "network), join_flat; SAC's losses one by one with the discriminator's own step: sep, "
                         "sep_flat (the GPU default); join_flat_static, sep_flat_static: without the "
                         "per-iteration readiness cond; sep_overlap, sep_flat_overlap[_static]: --overlap; "
-                        "replaces "
-                        "--sac-pass/--no-join-disc/--flat-params")
+                        "replaces --sac-pass/--no-join-disc/--flat-params/--overlap")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = hidden_of(a)
