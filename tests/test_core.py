@@ -163,6 +163,24 @@ def test_vecenv_keeps_true_last_obs_and_separates_termination_from_truncation():
     np.testing.assert_array_equal(out.next_obs[:, 0], [4.0, 4.0])
 
 
+def test_vecenv_reset_by_select_equals_the_reset_cond():
+    """`reset_always` (compute the reset every step and select it where done: no cond) steps
+    exactly as the batch-level reset cond, through truncations (every 3rd step)."""
+    runs = []
+    for always in (False, True):
+        venv = make_env("mountain_car", episode_length=3, num_envs=3)
+        venv.reset_always = always
+        vs, step, seen = venv.reset(jax.random.PRNGKey(0)), jax.jit(venv.step), []
+        for i in range(7):
+            a = jax.random.uniform(jax.random.PRNGKey(100 + i), (3, venv.action_size), minval=-1, maxval=1)
+            vs, out = step(vs, a, jax.random.PRNGKey(i))
+            seen.append((vs, out))
+        runs.append(seen)
+    for x, y in zip(jax.tree.leaves(runs[0]), jax.tree.leaves(runs[1])):
+        np.testing.assert_array_equal(x, y)
+    assert bool(runs[1][2][1].truncated.all())  # a reset happened in the window
+
+
 def test_trainer_transitions_resample_z_at_every_reset_and_mask_bootstrap():
     cfg = tiny(env="test_counter", num_envs=256, num_skills=50, episode_length=6)  # term at t=4
     tr = Trainer(cfg)
