@@ -19,7 +19,7 @@ from benchmarks.common import add_config_args, add_update_args, emit, hidden_of
 def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
             num_seeds: int = 1, sac_pass: str = "auto", unroll: int | None = None, flat_params: bool | None = None,
             join_disc: bool = True, static_ready: bool = False, overlap: bool | None = None,
-            select_reset: bool = False):
+            select_reset: bool = False, interleave: bool = False):
     from jaxskills.train.trainer import Trainer
 
     if sac_pass != "auto":  # A/B of SAC's one-pass update vs the separate losses (the default)
@@ -28,6 +28,11 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
         cfg = dataclasses.replace(cfg, overlap=overlap)
     tr = Trainer(cfg)
     tr.venv.reset_always = select_reset  # the env resets by select, no cond (VecEnv.reset_always)
+    if interleave:  # the env's physics substeps inside the update loop (Trainer.interleave_env)
+        if not tr.interleave_ok():
+            raise ValueError(f"interleave needs --overlap, an env with substeps (got {tr.venv.n_substeps}) and "
+                             f">= 1 update per substep besides the first ({tr.updates_per_iter} updates)")
+        tr.interleave_env = True
     if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
         tr.update_unroll = unroll
     if flat_params is not None:  # else the config's (--flat-params)
@@ -66,7 +71,8 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
            "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
            "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
-           "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap, "select_reset": select_reset}
+           "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap, "select_reset": select_reset,
+           "interleave": interleave}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()
@@ -124,6 +130,11 @@ VARIANTS = {  # the update's layouts, A/B in one process (--variants)
     # ... and the env's resets by select, without the per-step reset cond (VecEnv.reset_always)
     "sep_flat_overlap_static_select": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
                                            static_ready=True, select_reset=True),
+    # ... and the env's physics substeps inside the update loop (Trainer.interleave_env)
+    "sep_flat_overlap_static_inter": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
+                                          static_ready=True, interleave=True),
+    "sep_flat_overlap_inter": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
+                                   interleave=True),
     "sep_flat_static_select": dict(sac_pass="separate", join_disc=False, flat_params=True, static_ready=True,
                                    select_reset=True),
 }
@@ -162,7 +173,7 @@ def main(argv=None):
                         "network), join_flat; SAC's losses one by one with the discriminator's own step: sep, "
                         "sep_flat (the GPU default); join_flat_static, sep_flat_static: without the "
                         "per-iteration readiness cond; sep_overlap, sep_flat_overlap[_static]: --overlap; *_select: the "
-                        "env's resets by select, without the reset cond; "
+                        "env's resets by select, without the reset cond; *_inter: the env's substeps inside the update loop; "
                         "replaces --sac-pass/--no-join-disc/--flat-params/--overlap")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)

@@ -30,6 +30,30 @@ class PointGoal(Env):
         return make_state(x, x, r, False, pos=x)
 
 
+class SubstepPoint(PointGoal):
+    """PointGoal whose step is 4 substeps of 0.025·a (a nonlinear clip each), exposed as
+    step_begin / substep / step_end like the brax adapter's physics substeps."""
+
+    name = "test_substep_point"
+    n_substeps = 4
+
+    def step_begin(self, s, a):
+        return s.inner
+
+    def substep(self, x, a):
+        return jnp.clip(x + 0.025 * a + 0.01 * jnp.sin(3.0 * x), -2, 2)
+
+    def step_end(self, s, a, x):
+        r = -jnp.linalg.norm(x - jnp.array([1.0, 1.0]))
+        return make_state(x, x, r, False, pos=x)
+
+    def step(self, s, a):
+        x = s.inner
+        for _ in range(self.n_substeps):
+            x = self.substep(x, a)
+        return self.step_end(s, a, x)
+
+
 class Counter(Env):
     """obs = [t, tag]; terminates when t reaches `stop`; reset obs has tag = 1 (else 0)."""
 
@@ -49,6 +73,7 @@ class Counter(Env):
 
 register("test_point_goal", lambda backend: PointGoal())
 register("test_counter", lambda backend: Counter())
+register("test_substep_point", lambda backend: SubstepPoint())
 
 
 def tiny(**kw):

@@ -530,3 +530,54 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
         t = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, min_replay=401, option_length=10))
         t.ready_switch = True
         assert t.ready_from_chunk() == first_full_chunk
+
+
+def test_interleaved_env_substeps_train_like_stepping_the_env_first():
+    """`interleave_env` (with --overlap) runs the env's physics substeps inside the update loop,
+    one beside every (U − 1) // n_substeps updates: the same training as the env step first, with
+    the readiness cond (its skip branch steps the physics alone) and without. To float rounding,
+    which training amplifies (a 1e-7 change of the env state grows to 7e-4 in the parameters over
+    the next interval), so each check is short."""
+    cfg = tiny(env="test_substep_point", overlap=True, utd=1.125)  # U = 9 updates, 4 substeps: 2 per substep
+    trs, out, loops = [], [], []
+    for inter in (False, True):
+        tr = Trainer(cfg)
+        assert tr.interleave_ok()
+        tr.interleave_env = inter
+        ts, _ = tr.chunk(tr.init())  # interval 0: updates from iteration 9 on, under the readiness cond
+        trs.append(tr)
+        out.append(jax.device_get(ts))
+        loops.append(str(jax.make_jaxpr(partial(tr._chunk, static_ready=True))(ts)))
+    close = lambda x, y: [np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+                          for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y))]
+    close(out[0], out[1])
+    static = []
+    for tr in trs:  # without the cond, from the same state
+        ts, step = jax.tree.map(jnp.asarray, out[0]), jax.jit(partial(tr._iteration, static_ready=True))
+        for _ in range(5):
+            ts, _ = step(ts)
+        static.append(ts)
+    close(static[0], static[1])
+    # the U − 1 = 8 updates after the first: one loop of 8, or 4 trips of 2 updates and a substep
+    assert "length=8" in loops[0] and "length=8" not in loops[1] and "length=4" in loops[1]
+    assert not Trainer(tiny(env="test_point_goal", overlap=True)).interleave_ok()  # no substeps
+    assert not Trainer(tiny(env="test_substep_point", utd=1.125)).interleave_ok()  # no --overlap
+
+
+def test_brax_env_in_substeps_equals_its_step():
+    """The brax adapter's step in parts (step_begin, n_frames substeps, step_end) is its step;
+    an env that changes the action before its physics (inverted_pendulum scales it) has none."""
+    assert make_env("inverted_pendulum", "spring", 5, 2).n_substeps == 0
+    venv = make_env("halfcheetah", "spring", 5, 2)
+    vs = venv.reset(jax.random.PRNGKey(0))
+    a = jax.random.uniform(jax.random.PRNGKey(1), (2, venv.action_size), minval=-1, maxval=1)
+
+    def parts(vs, a, k):
+        c = venv.step_begin(vs, a)
+        c = jax.lax.fori_loop(0, venv.n_substeps, lambda i, c: venv.substep(c, a), c)
+        return venv.step_end(vs, a, c, k)
+
+    assert venv.n_substeps > 1
+    ref, got = jax.jit(venv.step)(vs, a, jax.random.PRNGKey(2)), jax.jit(parts)(vs, a, jax.random.PRNGKey(2))
+    for x, y in zip(jax.tree.leaves(ref), jax.tree.leaves(got)):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)

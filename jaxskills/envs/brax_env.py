@@ -58,6 +58,44 @@ class BraxEnv(Env):
         s = self._env.step(bs, action)
         return self._wrap(s)
 
+    # the step in parts (VecEnv.step_begin / substep / step_end): brax steps its pipeline
+    # n_frames times per env step (`PipelineEnv.pipeline_step`, a lax.scan); the parts run those
+    # substeps one at a time, then let the env's own step compute obs, reward and metrics from
+    # the final pipeline state (brax 0.14.2's PipelineEnv attributes)
+    @property
+    def n_substeps(self) -> int:
+        """n_frames, or 0 where the env changes the action before its physics (no split)."""
+        if not hasattr(self, "_n_substeps"):
+            self._n_substeps = int(self._env._n_frames)
+            s = jax.eval_shape(self.reset, jax.random.PRNGKey(0))
+            a = jax.ShapeDtypeStruct((self.action_size,), jnp.float32)
+            try:
+                jax.eval_shape(self.step_end, s, a, s.inner)
+            except NotImplementedError:
+                self._n_substeps = 0
+        return self._n_substeps
+
+    def step_begin(self, state: EnvState, action: jax.Array):
+        return state.inner
+
+    def substep(self, ps, action: jax.Array):
+        e = self._env
+        return e._pipeline.step(e.sys, ps, action, e._debug)
+
+    def step_end(self, state: EnvState, action: jax.Array, ps) -> EnvState:
+        e = self._env
+
+        def substepped(ps0, a):
+            if a is not action:  # the env changed the action before its physics: the parts would differ
+                raise NotImplementedError(f"{self.name}: its step transforms the action; no substep split")
+            return ps
+
+        e.pipeline_step = substepped  # this trace only
+        try:
+            return self.step(state, action)
+        finally:
+            del e.pipeline_step
+
     def _metrics_template(self):
         if not hasattr(self, "_mkeys"):
             s = jax.eval_shape(self._env.reset, jax.random.PRNGKey(0))

@@ -59,7 +59,25 @@ class VecEnv:
 
     def step(self, vs: VecState, action: jax.Array, key: jax.Array):
         """Step all envs; reset the done ones. Returns (new VecState, StepOut)."""
-        s = jax.vmap(self.env.step)(vs.env, action)
+        return self._after_step(vs, jax.vmap(self.env.step)(vs.env, action), key)
+
+    # the same step in parts, for envs that step their physics in substeps (`Env.n_substeps`):
+    # step_end(vs, a, substep^n(step_begin(vs, a)), key) == step(vs, a, key); the trainer runs the
+    # substeps inside its update loop (--overlap), where a GPU runs them beside the updates
+    @property
+    def n_substeps(self) -> int:
+        return int(getattr(self.env, "n_substeps", 0))
+
+    def step_begin(self, vs: VecState, action: jax.Array):
+        return jax.vmap(self.env.step_begin)(vs.env, action)
+
+    def substep(self, carry, action: jax.Array):
+        return jax.vmap(self.env.substep)(carry, action)
+
+    def step_end(self, vs: VecState, action: jax.Array, carry, key: jax.Array):
+        return self._after_step(vs, jax.vmap(self.env.step_end)(vs.env, action, carry), key)
+
+    def _after_step(self, vs: VecState, s, key: jax.Array):
         t = vs.t + 1
         terminated = s.terminated
         truncated = (t >= self.episode_length) & ~terminated

@@ -87,6 +87,10 @@ class Trainer:
         # MountainCar setting, docs/PERFORMANCE.md batch 15); not on the CPU (−6 % at halfcheetah, +20 % at
         # mountain_car, and a second compile: PERFORMANCE §5)
         self.ready_switch = jax.default_backend() != "cpu"
+        # with --overlap: run the env's physics substeps inside the update loop, a substep beside
+        # every (U − 1) // n_substeps updates (one CUDA graph per trip, where CONCURRENT may run
+        # them side by side); same numbers as stepping the env first. Off until measured on a GPU.
+        self.interleave_env = False
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
@@ -254,15 +258,26 @@ class Trainer:
     # --- acting in the env ---------------------------------------------------------------
     def _env_step(self, ts: TrainState, key, explore=True):
         """One vmapped env step with option bookkeeping; returns (new env, new opt, Transition)."""
-        obj, o = self.objective, ts.opt
+        a, k_env, k_z = self._act(ts, key, explore)
+        env, out = self.venv.step(ts.env, a[..., :self.act_size], k_env)
+        return self._after_env_step(ts, a, env, out, k_z)
+
+    def _act(self, ts: TrainState, key, explore=True):
+        """The policy's action on the current obs ⊕ Ω (uniform for the first random_steps)."""
+        o = ts.opt
         k_act, k_env, k_z, k_rand = jax.random.split(key, 4)
-        obs = ts.env.env.obs
-        x = obj.policy_input(obs, o.z, o.t)
+        x = self.objective.policy_input(ts.env.env.obs, o.z, o.t)
         a = self.sac.act(ts.sac.policy, x, k_act, deterministic=not explore)
         if explore and self.cfg.random_steps > 0:
             rand = jax.random.uniform(k_rand, a.shape, minval=-1.0, maxval=1.0)
             a = jnp.where(ts.iteration * self.cfg.num_envs < self.cfg.random_steps, rand, a)
-        env, out = self.venv.step(ts.env, a[..., :self.act_size], k_env)
+        return a, k_env, k_z
+
+    def _after_env_step(self, ts: TrainState, a, env, out, k_z):
+        """Option bookkeeping after the env step: the Transition (true s_{t+1}), a new Ω where
+        an episode or the option ended."""
+        obj, o = self.objective, ts.opt
+        obs = ts.env.env.obs
         t = o.t + 1
         own_end = obj.option_ends(ts.obj, o.replace(t=t), out.next_obs, a)
         mem = jax.vmap(obj.update_memory)(o.memory, out.next_obs, t)
@@ -324,7 +339,18 @@ class Trainer:
         U, f = self.updates_per_iter, self._floats_per_update(buf)
         return max([d for d in range(1, U + 1) if U % d == 0 and d * f <= self.presample_floats] or [0])
 
-    def _updates(self, carry, key):
+    def interleave_ok(self) -> bool:
+        """Whether `interleave_env` can run: --overlap, an env that steps in substeps, at least one
+        update per substep, and the iteration's batches drawn at once."""
+        S, U = self.venv.n_substeps, self.updates_per_iter
+        buf = jax.eval_shape(self._init, jax.random.PRNGKey(0)).buffer
+        return bool(self.cfg.overlap and S >= 1 and (U - 1) // S >= 1 and self._update_block(buf) == U)
+
+    def _substeps(self, phys):
+        act, p = phys
+        return act, jax.lax.fori_loop(0, self.venv.n_substeps, lambda i, q: self.venv.substep(q, act), p)
+
+    def _updates(self, carry, key, phys=None):
         """The iteration's U updates. The batches, SAC's inputs and its noise are drawn for all U
         at once (the buffer does not change during the updates; one gather, one RNG call), or, past
         `presample_floats` (256 MB), for blocks of updates (the largest divisor of U that fits; per
@@ -354,6 +380,22 @@ class Trainer:
             xs = drawn(kbs[0], kns[0], kus[0], blk)
         first = jax.tree.map(lambda v: v[0], xs)
         carry, m = self._update(carry, first)
+        if phys is not None:  # the env's physics substeps inside the update loop (`interleave_env`)
+            assert blk == U, "interleave_env needs the iteration's batches drawn at once"
+            (act, p), S = phys, self.venv.n_substeps
+            k = (U - 1) // S  # updates per substep; the rest run after, as usual
+            part = jax.tree.map(lambda v: v[1:1 + S * k].reshape((S, k) + v.shape[1:]), xs)
+
+            def trip(c, x):  # k updates and one physics substep: independent chains of kernels
+                c_upd, q = c
+                for j in range(k):
+                    c_upd = self._update(c_upd, jax.tree.map(lambda v: v[j], x))[0]
+                return (c_upd, self.venv.substep(q, act)), None
+
+            (carry, p), _ = jax.lax.scan(trip, (carry, p), part)
+            if 1 + S * k < U:
+                carry = scan(carry, jax.tree.map(lambda v: v[1 + S * k:], xs))
+            return carry, m, (act, p)
         if U > 1 and blk != 1:
             carry = scan(carry, jax.tree.map(lambda v: v[1:], xs))
         if 1 <= blk < U:
@@ -363,7 +405,12 @@ class Trainer:
 
     def _iteration(self, ts: TrainState, static_ready: bool = False):
         key, k_env, k_upd = jax.random.split(ts.key, 3)
-        env, opt, tr, out = self._env_step(ts, k_env)
+        if self.interleave_env:  # the env's substeps run inside the update loop (below)
+            a, k_step, k_z = self._act(ts, k_env)
+            act = a[..., :self.act_size]
+            phys = (act, self.venv.step_begin(ts.env, act))
+        else:
+            env, opt, tr, out = self._env_step(ts, k_env)
         it = ts.iteration + 1
         overlap = self.cfg.overlap
         if overlap:  # the updates see the buffer before this step's rows: independent of the env step
@@ -375,16 +422,29 @@ class Trainer:
         ready = (rows >= self.cfg.min_replay) & (it % self.update_every == 0)
 
         do_updates = lambda c: self._updates(c, k_upd)
-
+        skip_carry = lambda c: c
         carry = (ts.sac, obj, buf)
+        if self.interleave_env:
+            assert overlap, "interleave_env needs --overlap (the updates must not wait for the env step)"
+
+            def do_updates(c):
+                c, m, ph = self._updates(c[:3], k_upd, c[3])
+                return (*c, ph), m
+
+            skip_carry = lambda c: (*c[:3], self._substeps(c[3]))
+            carry = (*carry, phys)
         if static_ready:  # every iteration updates: valid only past min_replay
             assert self.update_every == 1, "static_ready needs at least one update per iteration"
-            (sac, obj, buf), m = do_updates(carry)
+            carry, m = do_updates(carry)
             ready = jnp.asarray(True)
         else:
             m_shape = jax.eval_shape(do_updates, carry)[1]
-            skip = lambda c: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
-            (sac, obj, buf), m = jax.lax.cond(ready, do_updates, skip, carry)
+            skip = lambda c: (skip_carry(c), jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
+            carry, m = jax.lax.cond(ready, do_updates, skip, carry)
+        sac, obj, buf = carry[:3]
+        if self.interleave_env:
+            env, out = self.venv.step_end(ts.env, act, carry[3][1], k_step)
+            env, opt, tr, out = self._after_env_step(ts, a, env, out, k_z)
         if overlap:
             buf = replay.insert(buf, tr)
             obj = self.objective.observe(obj, tr)
