@@ -1,27 +1,31 @@
 #!/usr/bin/env bash
-# GPU batch 22 (≈ 9 min, one call): WHILE/CONDITIONAL command buffers (the update loop and spring's
-# substep loop as CUDA-graph nodes, the env's reset cond as a conditional node). Session 7 saw, one
-# process each on one H100, 50 skills, cond-less programs: default flags 35,998 (sep_flat_static) /
-# 37,792 (--overlap); +WHILE with the update loop not unrolled 38,514 / 37,979 / 38,671 (overlap).
-# XLA_FLAGS are per process, so: default flags with the env's resets by select (no reset cond: a GPU
-# cond makes the host wait for its predicate) against the cond, in one process; +WHILE with the update
-# loop unrolled ×2 (the trainer's GPU default; never run under WHILE); then issue 7's 10M-step run
-# (`gpu_batch13.sh`; the `fast` preset has --overlap) under +WHILE if ×2 ran there, else under the
-# default flags. Extra flags go to steps_per_sec. Needs .whl at /tmp/site.
+# GPU batch 22 (≈ 9 min, one call), after session 7 (--overlap +5–6 % side by side; +WHILE command
+# buffers ≈ +3–7 %, one process each). 50 skills, 256 envs, cond-less programs, halfcheetah `spring`:
+# 1. default flags, one process: --overlap; + --interleave (spring's 16 physics substeps inside the
+#    update loop, one beside every 3 updates: independent kernels in one CUDA graph, which CONCURRENT
+#    may run side by side; prediction ≈ +15–25 %); + the env's resets by select (no per-step reset cond).
+# 2. +WHILE,+CONDITIONAL with the update loop unrolled ×2 (the trainer's GPU default; never run so).
+# 3. issue 7's 10M-step run (`gpu_batch13.sh`; `fast` has --overlap) with --interleave if it won in 1,
+#    under +WHILE if 2 ran faster than 1's --overlap. Extra flags go to steps_per_sec. Needs .whl at /tmp/site.
 . "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 W="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL"
 P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 50"
-t 110 python3 -m benchmarks.steps_per_sec $P --variants sep_flat_overlap_static,sep_flat_overlap_static_select "$@" --json "$OUT/sps22_default.json"
+t 170 python3 -m benchmarks.steps_per_sec $P --variants sep_flat_overlap_static,sep_flat_overlap_static_inter,sep_flat_overlap_static_select "$@" --json "$OUT/sps22_default.json"
 t 75 env XLA_FLAGS="$W" python3 -m benchmarks.steps_per_sec $P --unroll 2 --variants sep_flat_overlap_static "$@" --json "$OUT/sps22_while2.json"
-OK=$(python3 - "$OUT/sps22_while2.json" <<'PY'
+read -r FLAG XF <<<"$(python3 - "$OUT/sps22_default.json" "$OUT/sps22_while2.json" <<'PY'
 import json, sys
-try:
-    v = json.load(open(sys.argv[1]))["variants"]["sep_flat_overlap_static"]
-    print("yes" if "error" not in v and v.get("finite") else "")
-except Exception:
-    print("")
+def sps(path, k):
+    try:
+        return json.load(open(path))["variants"][k].get("env_steps_per_sec", 0)
+    except Exception:
+        return 0
+base = sps(sys.argv[1], "sep_flat_overlap_static")
+flag = "--interleave" if sps(sys.argv[1], "sep_flat_overlap_static_inter") > base else "-"
+print(flag, "while" if sps(sys.argv[2], "sep_flat_overlap_static") > base else "-")
 PY
-)
-if [ -n "$OK" ]; then echo "### 10M-step run under $W"; XLA_FLAGS="$W" T13=${T13:-320} bash "$(dirname "$0")/gpu_batch13.sh"
-else echo "### 10M-step run, default flags (+WHILE with unroll 2 did not run)"; T13=${T13:-320} bash "$(dirname "$0")/gpu_batch13.sh"; fi
+)"
+[ "$FLAG" = "-" ] && FLAG=""
+echo "### 10M-step run: flags '$FLAG', XLA: ${XF}"
+if [ "$XF" = "while" ]; then XLA_FLAGS="$W" T13=${T13:-300} bash "$(dirname "$0")/gpu_batch13.sh" $FLAG
+else T13=${T13:-300} bash "$(dirname "$0")/gpu_batch13.sh" $FLAG; fi

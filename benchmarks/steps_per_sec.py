@@ -26,13 +26,10 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
         cfg = dataclasses.replace(cfg, sac_pass=sac_pass)
     if overlap is not None:  # --overlap: the updates beside the env step
         cfg = dataclasses.replace(cfg, overlap=overlap)
+    if interleave:  # --interleave: the env's physics substeps inside the update loop
+        cfg = dataclasses.replace(cfg, interleave=True)
     tr = Trainer(cfg)
     tr.venv.reset_always = select_reset  # the env resets by select, no cond (VecEnv.reset_always)
-    if interleave:  # the env's physics substeps inside the update loop (Trainer.interleave_env)
-        if not tr.interleave_ok():
-            raise ValueError(f"interleave needs --overlap, an env with substeps (got {tr.venv.n_substeps}) and "
-                             f">= 1 update per substep besides the first ({tr.updates_per_iter} updates)")
-        tr.interleave_env = True
     if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
         tr.update_unroll = unroll
     if flat_params is not None:  # else the config's (--flat-params)
@@ -72,7 +69,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
            "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
            "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap, "select_reset": select_reset,
-           "interleave": interleave}
+           "interleave": tr.interleave_env}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()

@@ -533,7 +533,7 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
 
 
 def test_interleaved_env_substeps_train_like_stepping_the_env_first():
-    """`interleave_env` (with --overlap) runs the env's physics substeps inside the update loop,
+    """--interleave (with --overlap) runs the env's physics substeps inside the update loop,
     one beside every (U − 1) // n_substeps updates: the same training as the env step first, with
     the readiness cond (its skip branch steps the physics alone) and without. To float rounding,
     which training amplifies (a 1e-7 change of the env state grows to 7e-4 in the parameters over
@@ -541,9 +541,8 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     cfg = tiny(env="test_substep_point", overlap=True, utd=1.125)  # U = 9 updates, 4 substeps: 2 per substep
     trs, out, loops = [], [], []
     for inter in (False, True):
-        tr = Trainer(cfg)
-        assert tr.interleave_ok()
-        tr.interleave_env = inter
+        tr = Trainer(dataclasses.replace(cfg, interleave=inter))  # --interleave
+        assert tr.interleave_ok() and tr.interleave_env == inter
         ts, _ = tr.chunk(tr.init())  # interval 0: updates from iteration 9 on, under the readiness cond
         trs.append(tr)
         out.append(jax.device_get(ts))
@@ -560,8 +559,11 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     close(static[0], static[1])
     # the U − 1 = 8 updates after the first: one loop of 8, or 4 trips of 2 updates and a substep
     assert "length=8" in loops[0] and "length=8" not in loops[1] and "length=4" in loops[1]
-    assert not Trainer(tiny(env="test_point_goal", overlap=True)).interleave_ok()  # no substeps
-    assert not Trainer(tiny(env="test_substep_point", utd=1.125)).interleave_ok()  # no --overlap
+    with pytest.raises(ValueError, match="--interleave: test_point_goal .* has 0 physics substeps"):
+        Trainer(tiny(env="test_point_goal", overlap=True, interleave=True))
+    with pytest.raises(ValueError, match="--interleave needs --overlap"):
+        Trainer(tiny(env="test_substep_point", utd=1.125, interleave=True))
+    assert not Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25)).interleave_ok()  # 2 updates, 4 substeps
 
 
 def test_brax_env_in_substeps_equals_its_step():

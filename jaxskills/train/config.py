@@ -41,6 +41,7 @@ class Config:
     devices: int = 1  # split envs and batches over this many local devices (SPMD; 0: all of them)
     flat_params: Optional[bool] = None  # each network's parameters as one vector, one Adam kernel per network (default: on a GPU; off on the CPU, where it costs up to half the speed: the flat program loses the second core, PERFORMANCE "Session 6")
     overlap: bool = False  # updates sample the buffer before this iteration's env step is inserted, so the two run side by side on a GPU (the freshest num_envs rows are sampled one iteration later; off: the original order)
+    interleave: bool = False  # with --overlap: the env's physics substeps run inside the update loop, beside the updates (same numbers to float rounding; a GPU speed experiment, PERFORMANCE session 7; brax envs that pass the action straight to the physics)
     sac_pass: str = "auto"  # auto | one | separate: SAC's losses one by one (auto: on every backend; docs/PERFORMANCE.md batch 14) or in one forward/backward pass; same numbers
     # sizes
     num_envs: int = 1
@@ -185,6 +186,7 @@ def validate(cfg: Config) -> None:
         need(cfg.num_envs % nd == 0 and cfg.batch_size % nd == 0,
              f"--devices {nd}: --num-envs ({cfg.num_envs}) and --batch-size ({cfg.batch_size}) must be multiples of it")
         need(cfg.num_seeds == 1, f"--devices {cfg.devices} with --num-seeds {cfg.num_seeds}: use one of them")
+    need(cfg.overlap or not cfg.interleave, "--interleave needs --overlap (the updates must not wait for the env step)")
     need(cfg.sac_pass in SAC_PASSES, f"--sac-pass: unknown '{cfg.sac_pass}'; choose one of: {', '.join(SAC_PASSES)}")
     need(cfg.num_seeds == 1 or not cfg.skills_from,
          f"--num-seeds {cfg.num_seeds}: finetune / controller runs start from one skill run's networks; use --num-seeds 1")

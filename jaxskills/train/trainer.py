@@ -87,14 +87,22 @@ class Trainer:
         # MountainCar setting, docs/PERFORMANCE.md batch 15); not on the CPU (−6 % at halfcheetah, +20 % at
         # mountain_car, and a second compile: PERFORMANCE §5)
         self.ready_switch = jax.default_backend() != "cpu"
-        # with --overlap: run the env's physics substeps inside the update loop, a substep beside
-        # every (U − 1) // n_substeps updates (one CUDA graph per trip, where CONCURRENT may run
-        # them side by side); same numbers as stepping the env first. Off until measured on a GPU.
+        # --interleave (with --overlap): run the env's physics substeps inside the update loop, a
+        # substep beside every (U − 1) // n_substeps updates (one CUDA graph per trip, where
+        # CONCURRENT may run them side by side); same numbers as stepping the env first
         self.interleave_env = False
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
         self.set_flat_params(resolve_auto(cfg).flat_params)
+        if cfg.interleave:
+            if not self.interleave_ok():
+                raise ValueError(
+                    f"--interleave: {cfg.env} ({cfg.backend}) has {self.venv.n_substeps} physics substeps to run beside "
+                    f"{self.updates_per_iter} updates per iteration; needs an env that steps in substeps (brax envs that "
+                    "pass the action straight to the physics), >= 1 update per substep besides the first, and the "
+                    "iteration's batches drawn at once")
+            self.interleave_env = True
 
     def set_flat_params(self, on: bool):
         """Store SAC's networks and the discriminator each as one parameter vector (`FlatLayout`:
