@@ -271,6 +271,16 @@ def test_cli_bad_input_is_one_line_before_compilation(tmp_path):
     assert "compiled" not in r.stderr and not (tmp_path / "r").exists()
 
 
+def test_an_env_that_cannot_interleave_is_a_config_error_before_the_run_dir(tmp_path):
+    """--interleave where the env has no physics substeps: one ConfigError (the CLI's one-line
+    exit 2), raised before the run dir is made."""
+    from jaxskills.train.loop import ConfigError
+
+    with pytest.raises(ConfigError, match="--interleave: test_point_goal"):
+        train(tiny(env="test_point_goal", overlap=True, interleave=True), str(tmp_path / "r"), quiet=True)
+    assert not (tmp_path / "r").exists()
+
+
 def test_trainer_one_pass_sac_equals_separate_losses_over_a_chunk():
     """The GPU's one-pass SAC update inside the fused trainer step (with 2 vmapped seeds) follows
     the CPU's loss-by-loss path: same parameters after a chunk, to float tolerance."""

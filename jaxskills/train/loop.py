@@ -198,6 +198,10 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
 
     _check_loop_args(cfg, checkpoint_every, keep_checkpoints, checkpoint_minutes)
     cfg = resolve_auto(cfg)  # config.json records the layout this machine trains in
+    try:  # before the run dir: what only the built env can tell (e.g. --interleave's substeps)
+        tr = trainer or Trainer(cfg)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     cdict = config_dict(cfg)
     logger = ckpt = info = None
     if run_dir:
@@ -220,7 +224,6 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             sess.update(status=status, ended=time.strftime("%Y-%m-%dT%H:%M:%S%z"), **kw)
             _write_json(os.path.join(run_dir, "run_info.json"), info)
 
-    tr = trainer or Trainer(cfg)
     spc = tr.steps_per_chunk
     prog = Progress(tr.num_chunks * spc, quiet)
     ts = tr.init_state(cfg.seed)  # --num-seeds > 1: the seeds stacked on a leading axis
