@@ -522,9 +522,10 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
     for overlap in (False, True):
         tr = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, utd=0.5, option_length=10))
         it = jax.jit(tr._iteration)
-        ts = tr.init()
+        ts, updated = tr.init(), []
         for _ in range(9):  # min_replay 64 = 8 iterations of 8 envs: past it, either way; options end next (t = 10)
-            ts, _ = it(ts)
+            ts, (_, stats) = it(ts)
+            updated.append(bool(stats["updated"]))
         far = ts.replace(env=ts.env.replace(env=ts.env.env.replace(obs=ts.env.env.obs + 50.0)))
         (a, _), (b, _) = it(ts), it(far)
         # what the updates change: SAC and the objective's networks (not the rows it keeps, e.g. VIC's ends)
@@ -533,9 +534,8 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
         same = [np.allclose(x, y) for x, y in zip(nets(a), nets(b))]
         assert all(same) == overlap, (overlap, same)
         assert not np.allclose(a.buffer.data, b.buffer.data)  # the new rows are inserted either way
-        _, m = tr.chunk(tr.init())  # one interval of 50 iterations
-        out[overlap] = float(m["updates"])
-    assert out[False] - out[True] == tr.updates_per_iter  # first ready iteration 8 vs 9
+        out[overlap] = updated.index(True) + 1  # the first iteration that updates
+    assert out == {False: 8, True: 9}
     for overlap, first_full_chunk in ((False, 1), (True, 2)):  # min_replay 401: iteration 51 vs 52 of 50 a chunk
         t = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, min_replay=401, option_length=10))
         t.ready_switch = True
