@@ -9,6 +9,7 @@ One training iteration (all inside `lax.scan`, one compiled call per logging int
 With `--overlap` the U updates sample the buffer as it was before this step's insert (the freshest
 num_envs rows join one iteration later), so they do not wait for the env step and the two may run
 side by side on a GPU; the acting policy is the same (the parameters before this iteration's updates).
+`--interleave` then runs the env's physics substeps inside the update loop (`_updates`' trips).
 """
 from __future__ import annotations
 
