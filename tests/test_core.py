@@ -536,6 +536,10 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
         assert not np.allclose(a.buffer.data, b.buffer.data)  # the new rows are inserted either way
         out[overlap] = updated.index(True) + 1  # the first iteration that updates
     assert out == {False: 8, True: 9}
+    from jaxskills.train.config import make_config
+
+    assert make_config("fast", "halfcheetah").overlap  # the accelerator preset; the others keep the original order
+    assert not make_config("paper", "halfcheetah").overlap and not make_config("demo", "halfcheetah").overlap
     for overlap, first_full_chunk in ((False, 1), (True, 2)):  # min_replay 401: iteration 51 vs 52 of 50 a chunk
         t = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, min_replay=401, option_length=10))
         t.ready_switch = True
