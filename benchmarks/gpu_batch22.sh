@@ -3,7 +3,8 @@
 # buffers ≈ +3–7 %, one process each). 50 skills, 256 envs, cond-less programs, halfcheetah `spring`:
 # 1. default flags, one process: --overlap; + --interleave (spring's 16 physics substeps inside the
 #    update loop, one beside every 3 updates: independent kernels in one CUDA graph, which CONCURRENT
-#    may run side by side; prediction ≈ +15–25 %); + the env's resets by select (no per-step reset cond).
+#    may run side by side; prediction ≈ +15–25 %). (The resets by select, `*_select`, wait for a later
+#    batch: ≈ +1 % predicted, and this call is full.)
 # 2. +WHILE,+CONDITIONAL with the update loop unrolled ×2 (the trainer's GPU default; never run so).
 # 3. issue 7's 10M-step run (`gpu_batch13.sh`; `fast` has --overlap) with --interleave if it won in 1,
 #    under +WHILE if 2 ran faster than 1's --overlap. Extra flags go to steps_per_sec. Needs .whl at /tmp/site.
@@ -11,7 +12,7 @@
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 W="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL"
 P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 50"
-t 170 python3 -m benchmarks.steps_per_sec $P --variants sep_flat_overlap_static,sep_flat_overlap_static_inter,sep_flat_overlap_static_select "$@" --json "$OUT/sps22_default.json"
+t 150 python3 -m benchmarks.steps_per_sec $P --variants sep_flat_overlap_static,sep_flat_overlap_static_inter "$@" --json "$OUT/sps22_default.json"
 t 75 env XLA_FLAGS="$W" python3 -m benchmarks.steps_per_sec $P --unroll 2 --variants sep_flat_overlap_static "$@" --json "$OUT/sps22_while2.json"
 read -r FLAG XF <<<"$(python3 - "$OUT/sps22_default.json" "$OUT/sps22_while2.json" <<'PY'
 import json, sys
