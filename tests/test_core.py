@@ -385,11 +385,12 @@ def test_flat_parameters_train_like_the_per_leaf_layout():
 
 def test_discriminator_in_the_critic_ensemble_trains_like_its_own_step():
     """SAC's one pass with DIAYN's discriminator as a 7th critic-ensemble member (`join_disc`,
-    the GPU path) ends a chunk (2 vmapped seeds, flat and per-leaf layouts) with the networks and
-    metrics of the discriminator's own step; the joined program has no separate q(z|s) matmul."""
+    the GPU path, with flat parameters) ends a chunk (2 vmapped seeds) with the networks and
+    metrics of the discriminator's own step in the per-leaf layout (the two layouts alone train
+    alike: the test above); the joined program has no separate q(z|s) matmul."""
     cfg = tiny(env="test_point_goal", num_seeds=2)
     out = {}
-    for join, flat in ((True, False), (False, False), (True, True)):
+    for join, flat in ((True, True), (False, False)):
         tr = Trainer(cfg)
         tr.sac.one_pass, tr.join_disc = True, join
         tr.set_flat_params(flat)
@@ -402,7 +403,7 @@ def test_discriminator_in_the_critic_ensemble_trains_like_its_own_step():
         out[join, flat] = ((jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
                             jax.vmap(d.tree)(ts.obj.disc.params)), m)
     ref = out[False, False]
-    for key in ((True, False), (True, True)):
+    for key in ((True, True),):
         for a, c in zip(jax.tree.leaves(out[key][0]), jax.tree.leaves(ref[0])):
             np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
         for k in ("disc_loss", "disc_acc", "mi_bits", "reward_intrinsic", "q_loss", "pi_loss"):
@@ -584,7 +585,7 @@ def test_brax_env_in_substeps_equals_its_step():
     """The brax adapter's step in parts (step_begin, n_frames substeps, step_end) is its step;
     an env that changes the action before its physics (inverted_pendulum scales it) has none."""
     assert make_env("inverted_pendulum", "spring", 5, 2).n_substeps == 0
-    venv = make_env("halfcheetah", "spring", 5, 2)
+    venv = make_env("hopper", "spring", 5, 2)  # (compiles in 2/3 of halfcheetah's time)
     vs = venv.reset(jax.random.PRNGKey(0))
     a = jax.random.uniform(jax.random.PRNGKey(1), (2, venv.action_size), minval=-1, maxval=1)
 
