@@ -416,20 +416,26 @@ def test_discriminator_in_the_critic_ensemble_trains_like_its_own_step():
 
 
 def test_xla_gpu_defaults_added_unless_set_or_opted_out():
-    """Importing jaxskills adds XLA's concurrent command-buffer scheduling to XLA_FLAGS (GPU only;
-    it must be there before JAX starts its backend), keeps a user's own value of that flag and
-    other flags, and leaves XLA_FLAGS alone with JAXSKILLS_XLA_DEFAULTS=0."""
+    """Importing jaxskills adds XLA's concurrent command-buffer scheduling and the while/cond
+    command buffers to XLA_FLAGS (GPU only; they must be there before JAX starts its backend),
+    keeps a user's own value of either flag and other flags, and leaves XLA_FLAGS alone with
+    JAXSKILLS_XLA_DEFAULTS=0."""
     import os
 
     from jaxskills import XLA_GPU_DEFAULTS, _add_xla_defaults
 
-    assert XLA_GPU_DEFAULTS[0] in os.environ["XLA_FLAGS"]  # this process imported jaxskills
+    assert XLA_GPU_DEFAULTS == ("--xla_gpu_command_buffer_scheduling_mode=CONCURRENT",
+                                "--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL")
+    assert all(f in os.environ["XLA_FLAGS"].split() for f in XLA_GPU_DEFAULTS)  # this process imported jaxskills
     env = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"}
     _add_xla_defaults(env)
-    assert env["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=false " + XLA_GPU_DEFAULTS[0]
-    env = {"XLA_FLAGS": "--xla_gpu_command_buffer_scheduling_mode=LHS"}
+    assert env["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=false " + " ".join(XLA_GPU_DEFAULTS)
+    env = {"XLA_FLAGS": "--xla_gpu_command_buffer_scheduling_mode=LHS --xla_gpu_enable_command_buffer="}
     _add_xla_defaults(env)
-    assert env["XLA_FLAGS"] == "--xla_gpu_command_buffer_scheduling_mode=LHS"
+    assert env["XLA_FLAGS"] == "--xla_gpu_command_buffer_scheduling_mode=LHS --xla_gpu_enable_command_buffer="
+    env = {"XLA_FLAGS": "--xla_gpu_enable_command_buffer_x=1"}  # a flag whose name only starts alike
+    _add_xla_defaults(env)
+    assert env["XLA_FLAGS"].split()[1:] == list(XLA_GPU_DEFAULTS)
     env = {"JAXSKILLS_XLA_DEFAULTS": "0"}
     _add_xla_defaults(env)
     assert "XLA_FLAGS" not in env
