@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import time
 
 import jax
@@ -69,7 +70,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
            "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
            "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap, "select_reset": select_reset,
-           "interleave": tr.interleave_env}
+           "interleave": tr.interleave_env, "xla_flags": os.environ.get("XLA_FLAGS", "")}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()

@@ -85,6 +85,8 @@ def test_reference_run_layout(reference):
     s = info["sessions"][-1]
     assert info["config"]["env"] == "point_maze" and s["status"] == "finished" and s["end_step"] == 2400
     assert s["versions"]["jax"] == jax.__version__ and "git_commit" in s
+    from jaxskills import XLA_GPU_DEFAULTS  # the run's XLA flags, with the GPU defaults import jaxskills added
+    assert all(f in s["xla_flags"].split() for f in XLA_GPU_DEFAULTS)
     assert sorted(int(n) for n in os.listdir(os.path.join(reference, "checkpoints"))) == [1440, 1920, 2400]
     assert "return" in ev and "compile_seconds" not in ev
     # the session's clock: training calls and checkpoint saves apart from compiling

@@ -97,7 +97,9 @@ def session_info() -> dict:
     dirty = None if commit is None else bool(_git("status", "--porcelain", "--untracked-files=no"))
     return {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git_commit": commit, "git_dirty": dirty,
             "versions": vers, "python": sys.version.split()[0], "host": socket.gethostname(),
-            "devices": [str(d) for d in jax.devices()], "argv": sys.argv, "status": "running"}
+            "devices": [str(d) for d in jax.devices()], "argv": sys.argv,
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),  # with the GPU defaults `import jaxskills` adds
+            "status": "running"}
 
 
 def _looks_like_run_dir(d):
