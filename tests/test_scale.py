@@ -34,6 +34,24 @@ def test_num_seeds_equal_single_seed_runs(tmp_path):
     assert ev["return"] == ev["per_seed"][0]["return"]
 
 
+def test_interleave_with_vmapped_seeds_trains_like_the_env_step_first():
+    """--interleave (physics substeps inside the update loop) under --num-seeds 2: each seed's
+    interval metrics are those of the same seeds with the env stepped first (to float rounding)."""
+    from jaxskills.train.trainer import Trainer
+
+    rows = {}
+    for inter in (False, True):  # U = 9 updates, 4 substeps: 2 updates beside each
+        cfg = tiny(env="test_substep_point", overlap=True, utd=1.125, num_seeds=2, total_steps=400, interleave=inter)
+        tr = Trainer(cfg)
+        assert tr.interleave_env == inter
+        _, _, rows[inter], _ = train(cfg, quiet=True, evaluate=False, trainer=tr)
+    assert rows[True][-1]["updates"] > 0
+    for key in ("disc_loss", "q_loss", "pi_loss", "ep_return"):
+        a, b = rows[False][-1][key + "_seeds"], rows[True][-1][key + "_seeds"]
+        assert a[0] != a[1], key  # two different seeds
+        np.testing.assert_allclose(b, a, rtol=1e-3, atol=1e-4, err_msg=key)
+
+
 def test_bad_scale_flags_fail_in_one_line():
     from jaxskills.train.config import validate
 
