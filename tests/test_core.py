@@ -385,7 +385,7 @@ def test_flat_parameters_train_like_the_per_leaf_layout():
 
 def test_discriminator_in_the_critic_ensemble_trains_like_its_own_step():
     """SAC's one pass with DIAYN's discriminator as a 7th critic-ensemble member (`join_disc`,
-    the GPU path, with flat parameters) ends a chunk (2 vmapped seeds) with the networks and
+    `--sac-pass one`, with flat parameters as on a GPU) ends a chunk (2 vmapped seeds) with the networks and
     metrics of the discriminator's own step in the per-leaf layout (the two layouts alone train
     alike: the test above); the joined program has no separate q(z|s) matmul."""
     cfg = tiny(env="test_point_goal", num_seeds=2)
