@@ -5,7 +5,7 @@
 . "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name --format=csv,noheader
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
-A="--preset fast --num-envs 64 --total-steps 20000 --log-every 10000 --checkpoint-every 0 --eval-episodes 1 --quiet"
+A="--preset fast --num-envs 64 --total-steps 20000 --log-every 10000 --checkpoint-every 0 --eval-episodes 1 --quiet --overwrite"
 timeout 110 python3 -m experiments.vic_halfcheetah $A --run-dir /tmp/s_vic > "$OUT/smoke_vic.txt" 2>&1 &
 timeout 110 python3 -m experiments.valor_halfcheetah $A --run-dir /tmp/s_valor > "$OUT/smoke_valor.txt" 2>&1 &
 timeout 110 python3 -m experiments.diayn_halfcheetah $A --num-seeds 2 --run-dir /tmp/s_seeds > "$OUT/smoke_seeds.txt" 2>&1 &
