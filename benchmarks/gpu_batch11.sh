@@ -9,7 +9,7 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 t 280 python3 -m benchmarks.peers --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --hidden 256,256 \
   --num-skills 5 --peers brax_sac,qdax_diayn --peer-steps 200000 --peer-epochs 2 --json "$OUT/peers11.json"
 python3 -c "import json; d = json.load(open('$OUT/peers11.json')); print('XLA_FLAGS seen:', d.get('xla_flags'))"
-P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 5"
+P="$PEER --num-skills 5"
 run() { local name=$1 flags=$2; shift 2; echo "### $name: XLA_FLAGS=$flags $*"
   XLA_FLAGS="$flags" timeout 60 python3 -m benchmarks.steps_per_sec $P "$@" --json "$OUT/sps11_$name.json" 2>&1 | f; }
 C="--xla_gpu_command_buffer_scheduling_mode=CONCURRENT"

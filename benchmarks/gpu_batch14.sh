@@ -8,7 +8,7 @@
 # Then `gpu_batch15.sh` (peers again) with whichever layout wins as the default. Needs .whl at /tmp/site.
 . "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256"
+P="$PEER"
 t 100 python3 -m benchmarks.steps_per_sec $P --num-skills 5 --variants join_flat,sep_flat --json "$OUT/sps14_variants5.json"
 t 100 python3 -m benchmarks.steps_per_sec $P --num-skills 50 --variants join_flat,sep_flat --json "$OUT/sps14_variants50.json"
 t 60 python3 -m benchmarks.steps_per_sec $P --num-skills 100 --json "$OUT/sps14_skills100.json"

@@ -12,6 +12,6 @@ for k in 5 50; do
   t 110 python3 -m benchmarks.profile_updates --env halfcheetah --backend spring --num-envs 256 --utd 0.25 \
     --batch-size 256 --hidden 256,256 --num-skills $k --episode-length 1000 --iters-per-chunk 50 "$@"
 done
-P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 5"
+P="$PEER --num-skills 5"
 t 70 python3 -m benchmarks.steps_per_sec $P --unroll 1 "$@" --json "$OUT/sps16_unroll1.json"
 t 70 env XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" python3 -m benchmarks.steps_per_sec $P --unroll 1 "$@" --json "$OUT/sps16_while.json"

@@ -7,7 +7,7 @@
 # Needs .whl at /tmp/site.
 . "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 50"
+P="$PEER --num-skills 50"
 t 200 python3 -m benchmarks.steps_per_sec $P --variants sep_flat_static,sep_flat_overlap_static --json "$OUT/sps20_overlap.json"
 FLAG=$(python3 - "$OUT/sps20_overlap.json" <<'PY'
 import json, sys

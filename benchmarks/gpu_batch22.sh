@@ -12,7 +12,7 @@
 . "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 W="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL"
-P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 50"
+P="$PEER --num-skills 50"
 t 150 python3 -m benchmarks.steps_per_sec $P --variants sep_flat_overlap_static,sep_flat_overlap_static_inter "$@" --json "$OUT/sps22_default.json"
 t 75 env XLA_FLAGS="$W" python3 -m benchmarks.steps_per_sec $P --unroll 2 --variants sep_flat_overlap_static "$@" --json "$OUT/sps22_while2.json"
 [ -n "$NO_RUN" ] && exit 0  # NO_RUN=1: the A/Bs only (≈ 4 min), for a call with little device time left

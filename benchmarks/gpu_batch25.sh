@@ -9,10 +9,9 @@
 # Needs .whl at /tmp/site and .whlq at /tmp/siteq (docs/PERFORMANCE.md's install line).
 . "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-echo "XLA_FLAGS after import jaxskills: $(python3 -c 'import jaxskills, os; print(os.environ["XLA_FLAGS"])')"
 t 280 python3 -m benchmarks.peers --sac-pass separate --backend spring --num-envs 256 --batch-size 256 --utd 0.25 \
   --hidden 256,256 --num-skills 5 --peers brax_sac,qdax_diayn --peer-steps 200000 --peer-epochs 2 "$@" --json "$OUT/peers25.json"
-P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 50"
+P="$PEER --num-skills 50"
 t 150 python3 -m benchmarks.steps_per_sec $P --variants sep_flat_overlap_static,sep_flat_overlap_static_inter "$@" --json "$OUT/sps25_inter.json"
 # 3. the update loop unrolled ×4 under the new default (×2 is the trainer's GPU default; with the
 #    loops inside the CUDA graphs, a longer trip may no longer pay for itself)

@@ -9,7 +9,7 @@
 # At most 8 files under $OUT. Needs .whl at /tmp/site and .whlq at /tmp/siteq.
 . "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-P="--env halfcheetah --backend spring --batch-size 256 --hidden 256,256 --iters-per-chunk 100 --chunks 3 --utd 0.25 --num-envs 256 --num-skills 5"
+P="$PEER --num-skills 5"
 t 150 python3 -m benchmarks.steps_per_sec $P --variants own,join,join_flat --json "$OUT/variants8.json"
 t 210 python3 -m benchmarks.peers --backend spring --num-envs 256 --batch-size 256 --utd 0.25 --hidden 256,256 \
   --num-skills 5 --flat-params --peers brax_sac,qdax_diayn --peer-steps 200000 --peer-epochs 2 --json "$OUT/peers8.json"
