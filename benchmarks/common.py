@@ -41,6 +41,10 @@ def add_update_args(p):
                    help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
     p.add_argument("--overlap", action="store_true",
                    help="the updates sample the buffer before this iteration's env step (Config.overlap)")
+    p.add_argument("--interleave", action="store_true",
+                   help="the env's physics substeps inside the update loop (Config.interleave; implies --overlap)")
+    p.add_argument("--static-ready", action="store_true",
+                   help="measure the cond-less program past min_replay (the one a GPU run trains with)")
     p.add_argument("--no-join-disc", action="store_true",
                    help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
 

@@ -146,14 +146,15 @@ def main(argv=None):
     p.add_argument("--peers", default="brax_sac")
     p.add_argument("--peer-steps", type=int, default=600_000, help="env steps of each peer run")
     p.add_argument("--peer-epochs", type=int, default=4)
-    add_update_args(p)  # ours: --sac-pass, --flat-params, --unroll, --overlap, --no-join-disc (defaults: the trainer's)
+    add_update_args(p)  # ours: --sac-pass, --flat-params, --unroll, --overlap, --interleave, --static-ready, --no-join-disc (defaults: the trainer's)
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
     h = hidden_of(a)
     cfg = bench_config(a.env, a.backend, "diayn", a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
     ours = measure(cfg, chunks=3, sac_pass=a.sac_pass, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
-                   unroll=a.unroll, overlap=a.overlap or None)
+                   unroll=a.unroll, overlap=(a.overlap or a.interleave) or None,
+                   interleave=a.interleave, static_ready=a.static_ready)
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
     out = {"config": vars(a), "device": str(jax.devices()[0]), "ours": ours, "peers": {},
            "xla_flags": os.environ.get("XLA_FLAGS", "")}

@@ -587,6 +587,20 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     assert not Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25)).interleave_ok()  # 2 updates, 4 substeps
 
 
+def test_auto_interleave_is_on_only_where_it_can_run_on_one_gpu(monkeypatch):
+    """interleave=None (the `fast` preset): the trainer interleaves where `interleave_ok`, on a
+    GPU with one device, and quietly steps the env first elsewhere (no error, unlike --interleave)."""
+    from jaxskills.train.config import make_config
+
+    assert make_config("fast", "halfcheetah").interleave is None and make_config("paper").interleave is False
+    auto = lambda **kw: Trainer(dataclasses.replace(tiny(overlap=True, **kw), interleave=None)).interleave_env
+    assert not auto(env="test_substep_point", utd=1.125)  # the CPU: off
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert auto(env="test_substep_point", utd=1.125)  # a GPU, an env with substeps, 9 updates
+    assert not auto(env="test_point_goal")  # no physics substeps: off, no error
+    assert not auto(env="test_substep_point", utd=0.25)  # 2 updates for 4 substeps: off
+
+
 def test_brax_env_in_substeps_equals_its_step():
     """The brax adapter's step in parts (step_begin, n_frames substeps, step_end) is its step;
     an env that changes the action before its physics (inverted_pendulum scales it) has none."""

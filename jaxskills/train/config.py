@@ -41,7 +41,7 @@ class Config:
     devices: int = 1  # split envs and batches over this many local devices (SPMD; 0: all of them)
     flat_params: Optional[bool] = None  # each network's parameters as one vector, one Adam kernel per network (default: on a GPU; off on the CPU, where it costs up to half the speed: the flat program loses the second core, PERFORMANCE "Session 6")
     overlap: bool = False  # updates sample the buffer before this iteration's env step is inserted, so the two run side by side on a GPU (the freshest num_envs rows are sampled one iteration later; off: the original order)
-    interleave: bool = False  # with --overlap: the env's physics substeps run inside the update loop, beside the updates (same numbers to float rounding; a GPU speed experiment, PERFORMANCE session 7; brax envs that pass the action straight to the physics)
+    interleave: Optional[bool] = False  # with --overlap: the env's physics substeps run inside the update loop, beside the updates (same numbers to float rounding; +11 % on an H200 under the default XLA flags, PERFORMANCE session 9; brax envs that pass the action straight to the physics). None (the `fast` preset): on where it can run, on a GPU with one device
     sac_pass: str = "auto"  # auto | one | separate: SAC's losses one by one (auto: on every backend; docs/PERFORMANCE.md batch 14) or in one forward/backward pass; same numbers
     # sizes
     num_envs: int = 1
@@ -108,7 +108,8 @@ def _fast(env):
     p = _paper(env)
     p.update(num_envs=512, batch_size=512, utd=0.125, buffer_size=1_000_000,
              min_replay=10_000, log_every=512 * 200,
-             overlap=True)  # updates beside the env step: +5–6 % on an H100 (PERFORMANCE session 7)
+             overlap=True,  # updates beside the env step: +5–6 % on an H100 (PERFORMANCE session 7)
+             interleave=None)  # physics substeps inside the update loop where it can run, on a GPU: +11 % (session 9)
     return p
 
 

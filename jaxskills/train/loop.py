@@ -214,7 +214,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             with open(info_path) as f:
                 info["sessions"] = json.load(f).get("sessions", [])
         _write_json(os.path.join(run_dir, "config.json"), cdict)  # on resume: new total_steps
-        info["sessions"].append(session_info())
+        info["sessions"].append({**session_info(), "interleave": tr.interleave_env})  # what --interleave resolved to
         _write_json(info_path, info)
     sess = info["sessions"][-1] if info else {}
 

@@ -96,7 +96,10 @@ class Trainer:
         # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
         self.set_flat_params(resolve_auto(cfg).flat_params)
-        if cfg.interleave:
+        if cfg.interleave is None:  # auto (the `fast` preset): where it can run, on one GPU
+            self.interleave_env = (jax.default_backend() != "cpu" and cfg.devices == 1
+                                   and self.interleave_ok())
+        elif cfg.interleave:
             if not self.interleave_ok():
                 raise ValueError(
                     f"--interleave: {cfg.env} ({cfg.backend}) has {self.venv.n_substeps} physics substeps to run beside "
