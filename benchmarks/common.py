@@ -44,7 +44,7 @@ def add_update_args(p):
     p.add_argument("--interleave", action="store_true",
                    help="the env's physics substeps inside the update loop (Config.interleave; implies --overlap)")
     p.add_argument("--static-ready", action="store_true",
-                   help="measure the cond-less program past min_replay (the one a GPU run trains with)")
+                   help="time chunks compiled without the per-iteration readiness cond (after warm-up; what a GPU run trains with past min_replay)")
     p.add_argument("--no-join-disc", action="store_true",
                    help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
 

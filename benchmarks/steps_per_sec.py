@@ -163,8 +163,6 @@ def main(argv=None):
     p.add_argument("--unfused", action="store_true", help="also time a Python loop over a jitted iteration")
     p.add_argument("--num-seeds", type=int, default=1, help="also time S seeds vmapped in one step")
     add_update_args(p)
-    p.add_argument("--static-ready", action="store_true",
-                   help="time chunks compiled without the per-iteration readiness cond (after warm-up)")
     p.add_argument("--variants", default=None,
                    help="A/B in one process, comma-separated; SAC's one pass: own (the discriminator's own "
                         "step), join (in SAC's critic ensemble), flat (own step, one parameter vector per "
@@ -196,7 +194,7 @@ def main(argv=None):
     try:
         r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass, static_ready=a.static_ready,
                     unroll=a.unroll, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
-                    overlap=a.overlap or None)
+                    overlap=(a.overlap or a.interleave) or None, interleave=a.interleave)
     except ValueError as e:  # a config the knobs can't take: one line, before compiling
         p.error(str(e))
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
