@@ -587,6 +587,20 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     assert not Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25)).interleave_ok()  # 2 updates, 4 substeps
 
 
+@pytest.mark.parametrize("algo", ["vic", "valor"])
+def test_interleave_trains_vic_and_valor_like_the_env_step_first(algo):
+    """The `fast` preset interleaves on a GPU for every algorithm: VIC's option chaining and
+    VALOR's episode-end decoder see the same env steps with the physics inside the update loop."""
+    out = []
+    for inter in (False, True):
+        tr = Trainer(tiny(env="test_substep_point", algo=algo, overlap=True, utd=1.125, option_length=10,
+                          interleave=inter))
+        assert tr.interleave_env == inter
+        out.append(jax.device_get(tr.chunk(tr.init())[0]))
+    for a, b in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
 def test_auto_interleave_is_on_only_where_it_can_run_on_one_gpu(monkeypatch):
     """interleave=None (the `fast` preset): the trainer interleaves where `interleave_ok`, on a
     GPU with one device, and quietly steps the env first elsewhere (no error, unlike --interleave)."""
