@@ -1,7 +1,15 @@
 """Shared fixtures: tiny pure-JAX envs registered for tests, small configs."""
+import atexit
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+# one persistent compilation cache per test session (fresh each time, removed at exit), shared with
+# the CLI subprocesses: many tests compile the same tiny programs (−28 % on tests/test_scale.py)
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache = tempfile.mkdtemp(prefix="jaxskills-tests-xla-")
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 
 import jax
 import jax.numpy as jnp
