@@ -6,7 +6,7 @@ import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 # one persistent compilation cache per test session (fresh each time, removed at exit), shared with
-# the CLI subprocesses: many tests compile the same tiny programs (−28 % on tests/test_scale.py)
+# the CLI subprocesses: many tests compile the same tiny programs (fresh-clone CI 1157 → 741 s)
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache = tempfile.mkdtemp(prefix="jaxskills-tests-xla-")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
