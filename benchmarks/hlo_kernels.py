@@ -88,12 +88,14 @@ def main(argv=None):
     h = hidden_of(a)
     cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, iters_per_chunk=10)
-    tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass, overlap=a.overlap))
+    tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass, overlap=a.overlap or a.interleave,
+                                     interleave=a.interleave))
     tr.set_flat_params(a.flat_params)
     tr.join_disc = not a.no_join_disc
     if a.unroll is not None:
         tr.update_unroll = a.unroll
-    hlo = tr.chunk.lower(tr.init()).compile().as_text()
+    chunk = tr.train_chunk_fn(ready=True) if a.static_ready else tr.chunk  # --static-ready: the cond-less program
+    hlo = chunk.lower(tr.init()).compile().as_text()
     if a.dump:
         with open(a.dump, "w") as f:
             f.write(hlo)

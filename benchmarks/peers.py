@@ -153,8 +153,8 @@ def main(argv=None):
     cfg = bench_config(a.env, a.backend, "diayn", a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
     ours = measure(cfg, chunks=3, sac_pass=a.sac_pass, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
-                   unroll=a.unroll, overlap=(a.overlap or a.interleave) or None,
-                   interleave=a.interleave, static_ready=a.static_ready)
+                   unroll=a.unroll, overlap=a.overlap or None, interleave=a.interleave,
+                   static_ready=a.static_ready)
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
     out = {"config": vars(a), "device": str(jax.devices()[0]), "ours": ours, "peers": {},
            "xla_flags": os.environ.get("XLA_FLAGS", "")}

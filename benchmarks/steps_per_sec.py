@@ -27,8 +27,8 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
         cfg = dataclasses.replace(cfg, sac_pass=sac_pass)
     if overlap is not None:  # --overlap: the updates beside the env step
         cfg = dataclasses.replace(cfg, overlap=overlap)
-    if interleave:  # --interleave: the env's physics substeps inside the update loop
-        cfg = dataclasses.replace(cfg, interleave=True)
+    if interleave:  # --interleave: the env's physics substeps inside the update loop (needs --overlap)
+        cfg = dataclasses.replace(cfg, overlap=True, interleave=True)
     tr = Trainer(cfg)
     tr.venv.reset_always = select_reset  # the env resets by select, no cond (VecEnv.reset_always)
     if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
@@ -194,7 +194,7 @@ def main(argv=None):
     try:
         r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass, static_ready=a.static_ready,
                     unroll=a.unroll, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
-                    overlap=(a.overlap or a.interleave) or None, interleave=a.interleave)
+                    overlap=a.overlap or None, interleave=a.interleave)
     except ValueError as e:  # a config the knobs can't take: one line, before compiling
         p.error(str(e))
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
