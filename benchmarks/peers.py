@@ -3,6 +3,11 @@
     python -m benchmarks.peers --env halfcheetah --backend spring --num-envs 256 --batch-size 256 \
         --utd 0.25 --hidden 256,256 --num-skills 5 [--peers brax_sac,qdax_diayn,sb3_sac] [--json PATH]
 
+XLA flags (--peer-flags): `ours` (default) runs every peer under the flags `import jaxskills` sets
+(CONCURRENT command-buffer scheduling, WHILE/CONDITIONAL command buffers), so the ratio is of the
+code alone; `own` runs each peer in its own process under the XLA_FLAGS this process started with
+(brax's SAC too), i.e. what a user of that peer gets out of the box.
+
 Peers (installed apart from the package: benchmarks/requirements-peers.txt):
 - brax_sac: brax 0.14.2's own SAC trainer. It calls `jax.device_put_replicated`, removed in
   jax 0.10; `_shim_device_put_replicated` restores that one function (stack the PyTree once per
@@ -24,6 +29,8 @@ import argparse
 import json
 import os
 import statistics
+import subprocess
+import sys
 import time
 
 import jax
@@ -47,6 +54,10 @@ def brax_sac(a, hidden):
     from brax.training.agents.sac import train as sac
     import functools
 
+    if a.peer_flags == "own" and a.only_peer != "brax_sac":  # in a process of its own, under the user's flags
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        cmd = [sys.executable, "-m", "benchmarks.peers", *_without_json(a.argv), "--only-peer", "brax_sac"]
+        return _run_runner("brax_sac", None, [], a, os.environ.get("PYTHONPATH"), cmd=cmd, cwd=root)
     shim = _shim_device_put_replicated()
     env = envs.get_environment(a.env, backend=a.backend)
     sps, t0 = [], time.time()
@@ -71,18 +82,39 @@ def brax_sac(a, hidden):
             "progress": stamps}
 
 
-def _run_runner(name, py, args, pythonpath=None):
-    """Run benchmarks/<name>.py under another venv's python `py` (jaxskills' PYTHONPATH removed, or
-    replaced by `pythonpath`) and return its last stdout line as a dict with env_steps_per_sec."""
-    import os
-    import subprocess
+def _without_json(argv):
+    out, skip = [], False
+    for x in argv:
+        if skip:
+            skip = False
+        elif x == "--json":
+            skip = True
+        elif not x.startswith("--json="):
+            out.append(x)
+    return out
 
-    script = os.path.join(os.path.dirname(os.path.abspath(__file__)), f"{name}.py")
-    cmd = [py, script, *[str(x) for x in args]]
+
+def peer_env(a, pythonpath=None) -> dict:
+    """The environment of a peer's process: jaxskills' PYTHONPATH removed (or replaced by
+    `pythonpath`); under --peer-flags own, XLA_FLAGS as this process started (before `import
+    jaxskills` added its defaults) and JAXSKILLS_XLA_DEFAULTS=0."""
+    import jaxskills
+
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # keep jaxskills' venv out
     if pythonpath:
         env["PYTHONPATH"] = pythonpath
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if a.peer_flags == "own":
+        env["XLA_FLAGS"], env["JAXSKILLS_XLA_DEFAULTS"] = jaxskills.USER_XLA_FLAGS, "0"
+    return env
+
+
+def _run_runner(name, py, args, a, pythonpath=None, cmd=None, cwd=None):
+    """Run benchmarks/<name>.py under another venv's python `py` (or `cmd`) in `peer_env` and
+    return its last stdout line as a dict with env_steps_per_sec."""
+    script = os.path.join(os.path.dirname(os.path.abspath(__file__)), f"{name}.py")
+    cmd = cmd or [py, script, *[str(x) for x in args]]
+    env = peer_env(a, pythonpath)
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd)
     lines = [x for x in p.stdout.strip().splitlines() if x.strip()]
     err = [x for x in p.stderr.strip().splitlines() if x.strip()]
     if p.returncode != 0 or not lines:
@@ -94,7 +126,8 @@ def _run_runner(name, py, args, pythonpath=None):
     if "env_steps_per_sec" not in r:
         raise RuntimeError(f"{name}.py JSON lacks env_steps_per_sec: {lines[-1][:200]}")
     r["cmd"] = cmd
-    r["python"] = py
+    r["python"] = py or cmd[0]
+    r["xla_flags"] = env.get("XLA_FLAGS", "")
     return r
 
 
@@ -102,8 +135,6 @@ def qdax_diayn(a, hidden):
     """QDax 0.5.0's DIAYN via benchmarks/qdax_diayn.py, in a subprocess under $QDAX_PYTHON (QDax pins
     its own jax, so it lives in its own venv). QDax assigns one fixed skill per env, so num_envs is
     rounded to a multiple of num_skills; updates per iteration = round(utd * num_envs)."""
-    import os
-
     k = a.num_skills
     n = max(k, int(round(a.num_envs / k)) * k)
     args = ["--env", a.env, "--backend", a.backend, "--num-envs", n, "--num-skills", k,
@@ -112,7 +143,7 @@ def qdax_diayn(a, hidden):
             "--steps", a.peer_steps, "--warmup-steps", max(a.batch_size, 8192),
             "--buffer-size", 100_000, "--iters-per-call", a.iters_per_chunk]
     # $QDAX_PYTHONPATH: e.g. wheels unpacked with --target on a GPU machine
-    return _run_runner("qdax_diayn", os.environ.get("QDAX_PYTHON", "/tmp/qdaxenv/bin/python"), args,
+    return _run_runner("qdax_diayn", os.environ.get("QDAX_PYTHON", "/tmp/qdaxenv/bin/python"), args, a,
                        os.environ.get("QDAX_PYTHONPATH"))
 
 
@@ -124,22 +155,19 @@ def sb3_sac(a, hidden):
     vectorized step), network sizes, warm-up and buffer, not an identical-physics comparison
     (--env and --backend do not apply). Warm-up (random actions, no updates) is untimed. Torch
     threads: $SB3_THREADS (default 2); more threads than free cores makes torch's updates crawl."""
-    import os
-
     args = ["--num-envs", a.num_envs, "--batch-size", a.batch_size,
             "--gradient-steps", int(round(a.utd * a.num_envs)), "--hidden", ",".join(str(x) for x in hidden),
             "--episode-length", a.episode_length, "--steps", a.peer_steps,
             "--learning-starts", max(a.batch_size, 8192), "--buffer-size", 100_000,
             "--threads", os.environ.get("SB3_THREADS", "2")]  # torch threads: 2 = this CPU's cores
-    return _run_runner("sb3_sac", os.environ.get("SB3_PYTHON", "/tmp/sb3env/bin/python"), args)
+    return _run_runner("sb3_sac", os.environ.get("SB3_PYTHON", "/tmp/sb3env/bin/python"), args, a)
 
 
 PEERS = {"brax_sac": brax_sac, "qdax_diayn": qdax_diayn, "sb3_sac": sb3_sac}
 
 
-def main(argv=None):
-    from benchmarks.steps_per_sec import bench_config, measure
-
+def parse_args(argv=None):
+    """The command line (a.argv: the arguments as given, for a peer's child process)."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p, algo=False)
     p.add_argument("--iters-per-chunk", type=int, default=200)
@@ -147,16 +175,34 @@ def main(argv=None):
     p.add_argument("--peer-steps", type=int, default=600_000, help="env steps of each peer run")
     p.add_argument("--peer-epochs", type=int, default=4)
     add_update_args(p)  # ours: --sac-pass, --flat-params, --unroll, --overlap, --interleave, --static-ready, --no-join-disc (defaults: the trainer's)
+    p.add_argument("--peer-flags", choices=("ours", "own"), default="ours",
+                   help="XLA flags of the peers: ours (those `import jaxskills` sets, for all) or own (the XLA_FLAGS "
+                        "this process started with, each peer in its own process: what its users get)")
+    p.add_argument("--only-peer", choices=tuple(PEERS), default=None,
+                   help="run just this peer here and print its result as one JSON line (--peer-flags own uses it)")
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
+    a.argv = list(sys.argv[1:] if argv is None else argv)
+    return a
+
+
+def main(argv=None):
+    from benchmarks.steps_per_sec import bench_config, measure
+
+    a = parse_args(argv)
     h = hidden_of(a)
+    if a.only_peer:
+        r = PEERS[a.only_peer](a, h)
+        r = {**r, "xla_flags": os.environ.get("XLA_FLAGS", "")}
+        print(json.dumps(r), flush=True)
+        return r
     cfg = bench_config(a.env, a.backend, "diayn", a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
     ours = measure(cfg, chunks=3, sac_pass=a.sac_pass, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
                    unroll=a.unroll, overlap=a.overlap or None, interleave=a.interleave,
                    static_ready=a.static_ready)
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
-    out = {"config": vars(a), "device": str(jax.devices()[0]), "ours": ours, "peers": {},
+    out = {"config": {k: v for k, v in vars(a).items() if k != "argv"}, "device": str(jax.devices()[0]), "ours": ours, "peers": {},
            "xla_flags": os.environ.get("XLA_FLAGS", "")}
     # each result as soon as it is in (a run cut by a time limit keeps what it measured)
     print(f"jaxskills_diayn {ours['env_steps_per_sec']:,.0f} env steps/s", flush=True)
@@ -168,10 +214,11 @@ def main(argv=None):
             r = {"error": f"{type(e).__name__}: {e}"}
         out["peers"][name] = r
         if "env_steps_per_sec" in r:
+            r.setdefault("xla_flags", os.environ.get("XLA_FLAGS", ""))  # in this process: ours
             rows[name] = r["env_steps_per_sec"]
             print(f"{name} {r['env_steps_per_sec']:,.0f} env steps/s", flush=True)
         _save(out, a.json)
-    print(f"{'who':18s} {'env steps/s':>12s} {'ours / who':>10s}   ({out['device']})")
+    print(f"{'who':18s} {'env steps/s':>12s} {'ours / who':>10s}   ({out['device']}; peers under {a.peer_flags} XLA flags)")
     for k, v in rows.items():
         print(f"{k:18s} {v:12,.0f} {rows['jaxskills_diayn'] / v:10.2f}")
     for k, r in out["peers"].items():

@@ -67,7 +67,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "utd": cfg.utd, "num_skills": cfg.num_skills, "hidden": list(cfg.hidden),
            "iters_per_chunk": tr.iters_per_chunk, "compile_s": compile_s,
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
-           "device": str(jax.devices()[0]), "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
+           "device": str(jax.devices()[0]), "card": jax.devices()[0].device_kind, "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
            "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
            "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap, "select_reset": select_reset,
            "interleave": tr.interleave_env, "xla_flags": os.environ.get("XLA_FLAGS", "")}

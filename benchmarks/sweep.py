@@ -13,6 +13,7 @@ from __future__ import annotations
 from benchmarks.common import add_config_args, hidden_of
 
 import argparse
+import dataclasses
 import json
 
 AXES = ("num_envs", "num_skills", "batch_size", "utd", "num_seeds")
@@ -38,7 +39,11 @@ def point(a, value):
     cfg = bench_config(a.env, a.backend, "diayn", n, kw["num_skills"], kw["batch_size"], kw["utd"], h,
                        a.episode_length, iters, buffer_size=max(100_000, 2 * kw["batch_size"], n),
                        min_replay=max(kw["batch_size"], n))
-    r = measure(cfg, chunks=a.chunks, num_seeds=seeds)
+    static = False
+    if a.fast:  # as a `--preset fast` GPU run trains: overlap, interleave where it can run, no readiness cond
+        cfg = dataclasses.replace(cfg, overlap=True, interleave=None)
+        static = upd >= 1  # the cond-less program needs >= 1 update per iteration
+    r = measure(cfg, chunks=a.chunks, num_seeds=seeds, static_ready=static)
     r["swept"] = {a.axis: value}
     return r
 
@@ -53,7 +58,7 @@ def plot(rows, axis, path):
     ax.loglog(x, [r[key] for r in ok], "o-", label="env steps/s")
     ax.loglog(x, [r["updates_per_sec"] for r in ok], "s--", label="updates/s (one seed)")
     ax.set_xlabel(axis)
-    ax.set_title(f"{ok[0]['env']} {ok[0]['backend']} on {ok[0]['device']}" if ok else axis, fontsize=9)
+    ax.set_title(f"{ok[0]['env']} {ok[0]['backend']} on {ok[0].get('card', ok[0]['device'])}" if ok else axis, fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -68,6 +73,9 @@ def main(argv=None):
     p.add_argument("--steps-per-chunk", type=int, default=25_600, help="env steps per timed compiled call")
     p.add_argument("--chunks", type=int, default=2)
     p.add_argument("--out", default="sweep")
+    p.add_argument("--fast", action="store_true",
+                   help="each point as a `--preset fast` GPU run trains it: --overlap, --interleave where it can run "
+                        "(auto), no readiness cond where >= 1 update per iteration (each row records what ran)")
     a = p.parse_args(argv)
     rows = []
     for v in a.values.split(","):

@@ -27,4 +27,6 @@ def _add_xla_defaults(environ=_os.environ):
     environ["XLA_FLAGS"] = flags
 
 
+# XLA_FLAGS as this process started, before the defaults above (benchmarks.peers --peer-flags own)
+USER_XLA_FLAGS = _os.environ.get("XLA_FLAGS", "")
 _add_xla_defaults()

@@ -109,15 +109,18 @@ def test_spmd_two_devices_matches_one():
 
 def test_benchmark_sweep_writes_json_and_plot(tmp_path):
     """benchmarks.sweep (GPU scaling sweeps) runs end to end on a cheap env; an impossible point
-    is recorded with its error instead of ending the sweep."""
+    is recorded with its error instead of ending the sweep. --fast: each point as a `fast` run
+    trains it (overlap; no readiness cond where >= 1 update per iteration: 4 envs at UTD 0.25, not 2)."""
     from benchmarks.sweep import main
 
     out = str(tmp_path / "sw")
-    rows = main(["--axis", "num_envs", "--values", "4,0", "--env", "maze_open", "--backend", "generalized",
+    rows = main(["--axis", "num_envs", "--values", "2,4,0", "--env", "maze_open", "--backend", "generalized",
                  "--num-skills", "4", "--hidden", "16", "--batch-size", "32", "--steps-per-chunk", "400",
-                 "--chunks", "1", "--out", out])
-    assert rows[0]["env_steps_per_sec"] > 0 and rows[0]["updates_per_sec"] > 0 and "error" in rows[1]
-    assert json.load(open(out + ".json"))[0]["swept"] == {"num_envs": 4}
+                 "--chunks", "1", "--fast", "--out", out])
+    assert rows[1]["env_steps_per_sec"] > 0 and rows[1]["updates_per_sec"] > 0 and "error" in rows[2]
+    assert [r["static_ready"] for r in rows[:2]] == [False, True] and rows[0]["overlap"] and rows[1]["overlap"]
+    assert not rows[1]["interleave"]  # auto: off on the CPU
+    assert json.load(open(out + ".json"))[1]["swept"] == {"num_envs": 4}
     assert os.path.getsize(out + ".png") > 1000
 
 
@@ -199,6 +202,36 @@ def test_peers_writes_ours_before_any_peer_runs(tmp_path):
     assert calls and calls[0]["ours"]["env_steps_per_sec"] > 0 and calls[0]["peers"] == {}
     saved = json.load(open(path))
     assert "not installed here" in saved["peers"]["fake"]["error"] and saved == json.loads(json.dumps(out))
+
+
+def test_peers_own_flags_run_each_peer_under_the_users_xla_flags(monkeypatch, capsys):
+    """--peer-flags own: a peer's process gets XLA_FLAGS as this process started (without the
+    defaults `import jaxskills` adds) and JAXSKILLS_XLA_DEFAULTS=0; brax's SAC then runs in a child
+    `benchmarks.peers --only-peer brax_sac` (no --json: the parent writes the file), which skips ours."""
+    import argparse
+    import sys
+    import jaxskills
+    from benchmarks import peers
+
+    probe = [sys.executable, "-c", "import json, os; print(json.dumps({'env_steps_per_sec': 1.0, "
+             "'f': os.environ.get('XLA_FLAGS', ''), 'd': os.environ.get('JAXSKILLS_XLA_DEFAULTS')}))"]
+    own = peers._run_runner("probe", None, [], argparse.Namespace(peer_flags="own"), cmd=probe)
+    assert own["f"] == jaxskills.USER_XLA_FLAGS and "command_buffer_scheduling_mode" not in own["f"]
+    assert own["d"] == "0" and own["xla_flags"] == own["f"]
+    ours = peers._run_runner("probe", None, [], argparse.Namespace(peer_flags="ours"), cmd=probe)
+    assert "command_buffer_scheduling_mode=CONCURRENT" in ours["f"] and ours["d"] is None
+
+    seen = []
+    monkeypatch.setattr(peers, "_run_runner", lambda *x, **k: seen.append(k["cmd"]) or {"env_steps_per_sec": 2.0})
+    argv = ["--num-envs", "8", "--json", "p.json", "--peer-flags", "own"]
+    peers.brax_sac(peers.parse_args(argv), (16,))
+    assert seen[0][1:3] == ["-m", "benchmarks.peers"] and "--json" not in seen[0] and "p.json" not in seen[0]
+    assert seen[0][-2:] == ["--only-peer", "brax_sac"] and "--peer-flags" in seen[0]
+
+    monkeypatch.setitem(peers.PEERS, "fake", lambda a, h: {"env_steps_per_sec": 3.0, "hidden": list(h)})
+    r = peers.main(["--hidden", "16,8", "--only-peer", "fake"])  # no ours: returns at once
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert r == line and line["hidden"] == [16, 8] and "xla_flags" in line
 
 
 def test_benchmark_fusion_ratio_reports_both_unfused_loops():
