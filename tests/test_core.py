@@ -613,6 +613,11 @@ def test_auto_interleave_is_on_only_where_it_can_run_on_one_gpu(monkeypatch):
     assert auto(env="test_substep_point", utd=1.125)  # a GPU, an env with substeps, 9 updates
     assert not auto(env="test_point_goal")  # no physics substeps: off, no error
     assert not auto(env="test_substep_point", utd=0.25)  # 2 updates for 4 substeps: off
+    assert auto(env="test_substep_point", utd=1.125, devices=0)  # all local devices = this one: on
+    import jaxskills.train.trainer as trainer_mod  # two devices (a mesh): off, as SPMD is untested interleaved
+    monkeypatch.setattr(jax, "local_device_count", lambda: 2)
+    monkeypatch.setattr(trainer_mod, "data_mesh", lambda d: "a mesh of 2")
+    assert not auto(env="test_substep_point", utd=1.125, devices=2)
 
 
 def test_brax_env_in_substeps_equals_its_step():

@@ -96,8 +96,9 @@ class Trainer:
         # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
         self.set_flat_params(resolve_auto(cfg).flat_params)
-        if cfg.interleave is None:  # auto (the `fast` preset): where it can run, on one GPU
-            self.interleave_env = (jax.default_backend() != "cpu" and cfg.devices == 1
+        if cfg.interleave is None:  # auto (the `fast` preset): where it can run, on one GPU (no mesh:
+            # --devices 1, or 0 where there is one local device)
+            self.interleave_env = (jax.default_backend() != "cpu" and self.mesh is None
                                    and self.interleave_ok())
         elif cfg.interleave:
             if not self.interleave_ok():
