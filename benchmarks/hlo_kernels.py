@@ -4,7 +4,10 @@
 
 On a GPU each top-level instruction of a computation that is not control flow or bookkeeping (a
 fusion, a cuBLAS custom call, a copy, ...) is one kernel launch; where a step is launch-bound its
-time is about (kernels × launch cost). Compiles the trainer's chunk, finds the while loops in the
+time is about (kernels × launch cost). Where independent kernels run side by side (CONCURRENT
+command buffers) the bound is the critical path instead: the longest chain of dependent kernels
+through a loop body (`critical_path`; a nested loop counts its body's path × its trips, a
+conditional its longest branch). Compiles the trainer's chunk, finds the while loops in the
 optimised HLO and prints the update loop's body (the scan over an iteration's updates after the
 first, found by its trip count U − 1), then the other loops with the most kernels, each with a
 breakdown by kind. A kernel count, not a timing.
@@ -61,6 +64,60 @@ def kernels(lines) -> collections.Counter:
     return c
 
 
+_NAME = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=")
+
+
+def critical_path(comps, name, memo=None) -> int:
+    """Kernels on the longest chain of dependent kernels through computation `name` (parameter to
+    any output): a kernel counts 1, bookkeeping 0, a while loop its body's path × its known trips
+    (1 if unknown), a conditional its longest branch, a call its callee's path."""
+    return path_of(comps, name, memo)[0]
+
+
+def path_of(comps, name, memo=None):
+    """(critical_path, its chain): the chain as [(instruction, op, kernels it adds, op_name tail)],
+    first to last, nested loops and conditionals as one entry each."""
+    memo = {} if memo is None else memo
+    if name in memo:
+        return memo[name]
+    memo[name] = (0, [])  # (a cycle can't happen in HLO; guards a malformed text)
+    depth, prev, info = {}, {}, {}
+    for line in comps.get(name, []):
+        m, n = _INSTR.match(line), _NAME.match(line)
+        if not (m and n):
+            continue
+        op, args = m.group(3), m.group(4)
+        preds = [x for x in re.findall(r"%([\w.\-]+)", args) if x in depth]
+        if op == "while":
+            b = re.search(r"body=%?([\w.\-]+)", line)
+            t = re.search(r'known_trip_count"?:\{"n":"(\d+)"', line)
+            w = path_of(comps, b.group(1), memo)[0] * (int(t.group(1)) if t else 1) if b else 0
+        elif op == "conditional":
+            br = re.findall(r"(?:true_computation|false_computation)=%?([\w.\-]+)", line)
+            br += re.findall(r"%([\w.\-]+)", (re.search(r"branch_computations=\{([^}]*)\}", line) or [None, ""])[1])
+            w = max([path_of(comps, c, memo)[0] for c in br] or [0])
+        elif op == "call":
+            c = re.search(r"to_apply=%?([\w.\-]+)", line)
+            w = path_of(comps, c.group(1), memo)[0] if c else 0
+        else:
+            w = 0 if op in FREE else 1
+        x = n.group(1)
+        prev[x] = max(preds, key=depth.get) if preds else None
+        depth[x] = (depth[prev[x]] if prev[x] else 0) + w
+        meta = re.search(r'op_name="([^"]*)"', line)
+        info[x] = (op, w, meta.group(1).split("/")[-1] if meta else "")
+    if not depth:
+        memo[name] = (0, [])
+        return memo[name]
+    end, chain = max(depth, key=depth.get), []
+    while end:
+        if info[end][1]:
+            chain.append((end, *info[end]))
+        end = prev[end]
+    memo[name] = (depth[max(depth, key=depth.get)], chain[::-1])
+    return memo[name]
+
+
 def loop_bodies(comps) -> list:
     """(body name, kernel Counter, trip count or None) of every while loop, in the order found."""
     out = []
@@ -83,6 +140,7 @@ def main(argv=None):
     add_update_args(p)
     p.add_argument("--top", type=int, default=4, help="loops to list, the most kernels first")
     p.add_argument("--dump", default=None, help="also write the optimised HLO text here")
+    p.add_argument("--path", action="store_true", help="also list the update loop's critical path, kernel by kernel")
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
     h = hidden_of(a)
@@ -99,7 +157,8 @@ def main(argv=None):
     if a.dump:
         with open(a.dump, "w") as f:
             f.write(hlo)
-    bodies = loop_bodies(computations(hlo))
+    comps = computations(hlo)
+    bodies = loop_bodies(comps)
     out = {"device": str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
            "flat_params": a.flat_params, "join_disc": tr.join_disc, "loops": []}
     # the update loop: the scan over an iteration's updates after the first (U − 1 updates, in
@@ -111,12 +170,20 @@ def main(argv=None):
     out["update_unroll"] = u
     for name, c, n in bodies[:a.top]:
         upd, k = n in trips, sum(c.values())
-        row = {"body": name, "update_loop": upd, "trips": n, "kernels": k, "by_kind": dict(c.most_common())}
+        cp, chain = path_of(comps, name)
+        row = {"body": name, "update_loop": upd, "trips": n, "kernels": k, "critical_path": cp,
+               "by_kind": dict(c.most_common())}
         if upd:
             row["kernels_per_update"] = k / u
+            row["critical_path_per_update"] = cp / u
+            row["path"] = [f"{op}:{what}" if what else op for _, op, _, what in chain]
         out["loops"].append(row)
         what = f"the update loop ({u} updates a trip)" if upd else name[:40]
-        print(f"{k:5d} kernels in {what} ({n} trips): " + ", ".join(f"{k} {v}" for k, v in c.most_common(8)))
+        print(f"{k:5d} kernels in {what} ({n} trips), {cp} on its critical path: "
+              + ", ".join(f"{k} {v}" for k, v in c.most_common(8)))
+        if upd and a.path:
+            for i, (x, op, w, what) in enumerate(chain):
+                print(f"  {i + 1:3d} {op:12s} {x[:36]:36s} {what}" + (f" (+{w})" if w > 1 else ""))
     return emit(out, a.json)
 
 

@@ -136,12 +136,61 @@ def test_hlo_kernel_count_finds_the_update_loop_and_the_discriminators_kernels(t
     assert diayn["update_loop"] and sac["update_loop"] and diayn["trips"] == 32 // 4 - 1
     assert any(k.startswith(("dot", "custom-call", "fusion:kCustom", "fusion:kOutput")) for k in diayn["by_kind"])
     assert diayn["kernels"] > sac["kernels"] > 10
+    assert 0 < diayn["critical_path"] < diayn["kernels"]  # the discriminator's chain runs beside SAC's
     assert json.load(open(tmp_path / "k.json"))["loops"][0]["kernels"] == diayn["kernels"]
     # unrolled ×2 (the GPU default): 7 updates after the first = 3 trips of 2 (+ 1 outside the loop)
     two = main(args + ["--unroll", "2"])["loops"][0]
     assert two["update_loop"] and two["trips"] == 3 and two["kernels_per_update"] == two["kernels"] / 2
     assert two["kernels"] > diayn["kernels"]
 
+
+def test_critical_path_is_the_longest_chain_of_dependent_kernels():
+    """benchmarks.hlo_kernels.path_of: two kernels side by side count once, a chain counts each,
+    a nested loop its body's path × its trips, a conditional its longest branch."""
+    from benchmarks.hlo_kernels import computations, path_of
+
+    hlo = """HloModule m
+
+%body (p: (s32[], f32[4])) -> (s32[], f32[4]) {
+  %p = (s32[], f32[4]) parameter(0)
+  %x = f32[4] get-tuple-element(%p), index=1
+  %a = f32[4] fusion(%x), kind=kLoop, calls=%f
+  %b = f32[4] fusion(%a), kind=kLoop, calls=%f
+  %i = s32[] get-tuple-element(%p), index=0
+  ROOT %t = (s32[], f32[4]) tuple(%i, %b)
+}
+
+%br1 (q: f32[4]) -> f32[4] {
+  %q = f32[4] parameter(0)
+  ROOT %c = f32[4] fusion(%q), kind=kLoop, calls=%f
+}
+
+%br2 (q: f32[4]) -> f32[4] {
+  %q = f32[4] parameter(0)
+  %c = f32[4] fusion(%q), kind=kLoop, calls=%f
+  %d = f32[4] fusion(%c), kind=kLoop, calls=%f
+  ROOT %e = f32[4] fusion(%d), kind=kLoop, calls=%f
+}
+
+ENTRY %main (x: f32[4], k: pred[]) -> f32[4] {
+  %x = f32[4] parameter(0)
+  %k = pred[] parameter(1)
+  %u = f32[4] fusion(%x), kind=kLoop, calls=%f, metadata={op_name="jit(f)/exp"}
+  %v = f32[4] fusion(%x), kind=kLoop, calls=%f
+  %w = f32[4] fusion(%u, %v), kind=kLoop, calls=%f, metadata={op_name="jit(f)/add"}
+  %z = s32[] constant(0)
+  %tp = (s32[], f32[4]) tuple(%z, %w)
+  %l = (s32[], f32[4]) while(%tp), condition=%cond, body=%body, backend_config={"known_trip_count":{"n":"3"}}
+  %y = f32[4] get-tuple-element(%l), index=1
+  ROOT %r = f32[4] conditional(%k, %y, %y), true_computation=%br1, false_computation=%br2
+}
+"""
+    comps = computations(hlo)
+    assert path_of(comps, "body")[0] == 2 and path_of(comps, "br2")[0] == 3
+    n, chain = path_of(comps, "main")
+    assert n == 2 + 2 * 3 + 3  # u (or v) -> w, the loop 3 x 2, the longer branch
+    assert [(op, w) for _, op, w, _ in chain] == [("fusion", 1), ("fusion", 1), ("while", 6), ("conditional", 3)]
+    assert chain[0][3] in ("exp", "") and chain[1][3] == "add"
 
 def test_adam_layouts_benchmark_counts_both_layouts():
     """benchmarks.adam_layouts times and counts the per-leaf and the flat optimiser layouts."""
