@@ -45,6 +45,8 @@ def add_update_args(p):
                    help="the env's physics substeps inside the update loop (Config.interleave; implies --overlap)")
     p.add_argument("--static-ready", action="store_true",
                    help="time chunks compiled without the per-iteration readiness cond (after warm-up; what a GPU run trains with past min_replay)")
+    p.add_argument("--bias-in-dot", action="store_true",
+                   help="each layer's bias inside its matmul, [1, x] [b; W] (Trainer.set_bias_in_dot; same parameters)")
     p.add_argument("--no-join-disc", action="store_true",
                    help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
 

@@ -148,8 +148,11 @@ def main(argv=None):
                        a.episode_length, iters_per_chunk=10)
     tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass, overlap=a.overlap or a.interleave,
                                      interleave=a.interleave))
-    tr.set_flat_params(a.flat_params)
+    if a.flat_params:  # else the trainer's layout (flat on a GPU)
+        tr.set_flat_params(True)
     tr.join_disc = not a.no_join_disc
+    if a.bias_in_dot:
+        tr.set_bias_in_dot(True)
     if a.unroll is not None:
         tr.update_unroll = a.unroll
     chunk = tr.train_chunk_fn(ready=True) if a.static_ready else tr.chunk  # --static-ready: the cond-less program
@@ -160,13 +163,17 @@ def main(argv=None):
     comps = computations(hlo)
     bodies = loop_bodies(comps)
     out = {"device": str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
-           "flat_params": a.flat_params, "join_disc": tr.join_disc, "loops": []}
+           "flat_params": tr.sac.flat, "interleave": tr.interleave_env, "bias_in_dot": a.bias_in_dot, "join_disc": tr.join_disc, "loops": []}
     # the update loop: the scan over an iteration's updates after the first (U − 1 updates, in
     # (U − 1) // u trips of u updates each when unrolled ×u; the remainder runs outside the loop)
     U, u = tr.updates_per_iter, tr.update_unroll
-    trips = {(U - 1) // u, U // u}
+    first, extra = (U - 1) // u, ""
+    trips = {first, U // u}
+    if tr.interleave_env:  # --interleave: S trips of (U − 1) // S updates and one physics substep each
+        first = tr.venv.n_substeps
+        u, trips, extra = (U - 1) // first, {first}, " + 1 physics substep"
     # (U − 1 first: a physics loop may also take U trips, e.g. spring's substeps)
-    bodies.sort(key=lambda b: (b[2] != (U - 1) // u, b[2] not in trips, -sum(b[1].values())))
+    bodies.sort(key=lambda b: (b[2] != first, b[2] not in trips, -sum(b[1].values())))
     out["update_unroll"] = u
     for name, c, n in bodies[:a.top]:
         upd, k = n in trips, sum(c.values())
@@ -178,7 +185,7 @@ def main(argv=None):
             row["critical_path_per_update"] = cp / u
             row["path"] = [f"{op}:{what}" if what else op for _, op, _, what in chain]
         out["loops"].append(row)
-        what = f"the update loop ({u} updates a trip)" if upd else name[:40]
+        what = f"the update loop ({u} updates{extra} a trip)" if upd else name[:40]
         print(f"{k:5d} kernels in {what} ({n} trips), {cp} on its critical path: "
               + ", ".join(f"{k} {v}" for k, v in c.most_common(8)))
         if upd and a.path:

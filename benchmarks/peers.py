@@ -200,7 +200,7 @@ def main(argv=None):
                        a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
     ours = measure(cfg, chunks=3, sac_pass=a.sac_pass, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
                    unroll=a.unroll, overlap=a.overlap or None, interleave=a.interleave,
-                   static_ready=a.static_ready)
+                   static_ready=a.static_ready, bias_in_dot=a.bias_in_dot)
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
     out = {"config": {k: v for k, v in vars(a).items() if k != "argv"}, "device": str(jax.devices()[0]), "ours": ours, "peers": {},
            "xla_flags": os.environ.get("XLA_FLAGS", "")}

@@ -620,6 +620,35 @@ def test_auto_interleave_is_on_only_where_it_can_run_on_one_gpu(monkeypatch):
     assert not auto(env="test_substep_point", utd=1.125, devices=2)
 
 
+@pytest.mark.parametrize("sac_pass", ["separate", "one"])
+def test_bias_in_dot_trains_like_the_add(monkeypatch, sac_pass):
+    """Trainer.set_bias_in_dot: every layer of the policy, the twin critic and DIAYN's discriminator
+    computes x W + b as [1, x] [b; W]; same parameter trees, and a chunk of training (SAC's losses one
+    by one, or the one pass with the discriminator in the critic ensemble) gives the same parameters
+    to float rounding."""
+    import jaxskills.rl.networks as nets
+
+    calls = []
+    real = nets.dot_with_bias
+    monkeypatch.setattr(nets, "dot_with_bias", lambda x, w, b: calls.append(w.shape) or real(x, w, b))
+    ref, alt = Trainer(tiny(sac_pass=sac_pass, num_skills=5)), Trainer(tiny(sac_pass=sac_pass, num_skills=5))
+    alt.set_bias_in_dot(True)
+    a, b = ref.init(), alt.init()
+    assert jax.tree.structure(a) == jax.tree.structure(b)
+    calls.clear()  # (alt's init ran its layers too)
+    a, _ = ref.chunk(a)
+    assert not calls
+    b, _ = alt.chunk(b)
+    h, K = tiny().hidden[0], 5
+    assert {(h, 2 * alt.act_size)} <= set(calls)  # the policy's output layer
+    assert any(len(s) == 3 for s in calls)  # the twin critic's batched layers
+    assert (h, K) in calls or any(len(s) == 3 and s[-1] == K for s in calls)  # the discriminator (own or joined)
+    moved = jax.tree.map(lambda x, y: float(jnp.max(jnp.abs(x - y))), ref.init().sac.policy, a.sac.policy)
+    assert max(jax.tree.leaves(moved)) > 1e-3  # it trained
+    for x, y in zip(jax.tree.leaves((a.sac, a.obj)), jax.tree.leaves((b.sac, b.obj))):
+        np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5)
+
+
 def test_brax_env_in_substeps_equals_its_step():
     """The brax adapter's step in parts (step_begin, n_frames substeps, step_end) is its step;
     an env that changes the action before its physics (inverted_pendulum scales it) has none."""

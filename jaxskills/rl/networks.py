@@ -11,15 +11,47 @@ import numpy as np
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as in haarnoja/sac
 
 
-class MLP(nn.Module):
-    hidden: Sequence[int]
-    out: int
+def dot_with_bias(x, w, b):
+    """x w + b as one matmul, [1, x] [b; w] (x [..., in], w [..., in, out], b [..., out]; leading
+    axes of w and b are ensemble members, matched by x's first axis). On a GPU the bias then comes
+    out of the gemm kernel itself (XLA fuses the concatenations into its operands) instead of a
+    separate add kernel on every layer's critical path. Same numbers up to rounding (on a GPU the
+    bias joins the matmul's TF32 inputs)."""
+    ones = jnp.ones(x.shape[:-1] + (1,), x.dtype)
+    xw = jnp.concatenate([ones, x], -1)
+    wb = jnp.concatenate([b[..., None, :], w], -2)
+    if w.ndim == 2:
+        return xw @ wb
+    return jnp.einsum("mbi,mio->mbo", xw, wb)
+
+
+class BiasDense(nn.Module):
+    """flax's `nn.Dense` (same parameters, names and initialisers: LeCun-normal kernel, zero bias)
+    computed by `dot_with_bias`."""
+
+    features: int
 
     @nn.compact
     def __call__(self, x):
-        for h in self.hidden:
-            x = nn.relu(nn.Dense(h)(x))
-        return nn.Dense(self.out)(x)
+        k = self.param("kernel", nn.initializers.lecun_normal(), (x.shape[-1], self.features))
+        b = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        return dot_with_bias(x, k, b)
+
+
+class MLP(nn.Module):
+    """ReLU MLP. bias_in_dot: each layer's bias inside its matmul (`dot_with_bias`), same
+    parameters (the trainer's A/B knob for the GPU, `Trainer.set_bias_in_dot`)."""
+
+    hidden: Sequence[int]
+    out: int
+    bias_in_dot: bool = False
+
+    @nn.compact
+    def __call__(self, x):
+        dense = BiasDense if self.bias_in_dot else nn.Dense
+        for i, h in enumerate(self.hidden):
+            x = nn.relu(dense(h, name=f"Dense_{i}")(x))
+        return dense(self.out, name=f"Dense_{len(self.hidden)}")(x)
 
 
 class Policy(nn.Module):
@@ -27,10 +59,11 @@ class Policy(nn.Module):
 
     hidden: Sequence[int]
     action_size: int
+    bias_in_dot: bool = False
 
     @nn.compact
     def __call__(self, x):
-        h = MLP(self.hidden, 2 * self.action_size)(x)
+        h = MLP(self.hidden, 2 * self.action_size, self.bias_in_dot)(x)
         mean, log_std = jnp.split(h, 2, axis=-1)
         return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
 
@@ -42,6 +75,7 @@ class EnsembleMLP:
 
     def __init__(self, hidden: Sequence[int], out: int, members: int):
         self.sizes, self.members = tuple(hidden) + (out,), members
+        self.bias_in_dot = False  # each layer's bias inside its batched matmul (`dot_with_bias`)
 
     def init(self, key, in_size: int):
         layers, n_in = [], in_size
@@ -56,7 +90,10 @@ class EnsembleMLP:
     def apply(self, params, x):
         """x [M, B, in] (member m on its own rows) → [M, B, out]."""
         for i, layer in enumerate(params):
-            x = jnp.einsum("mbi,mio->mbo", x, layer["w"]) + layer["b"][:, None]
+            if self.bias_in_dot:
+                x = dot_with_bias(x, layer["w"], layer["b"])
+            else:
+                x = jnp.einsum("mbi,mio->mbo", x, layer["w"]) + layer["b"][:, None]
             if i < len(params) - 1:
                 x = nn.relu(x)
         return x

@@ -110,6 +110,12 @@ class SAC:
         self._pi_layout = FlatLayout(jax.eval_shape(self.policy_net.init, k0, o))
         self._q_layout = FlatLayout(jax.eval_shape(self.q_net.init, k0, o, a))
 
+    def set_bias_in_dot(self, on: bool):
+        """The policy's and the twin critic's biases inside their matmuls (`dot_with_bias`); same
+        parameters. Call before compiling."""
+        self.policy_net = self.policy_net.clone(bias_in_dot=on)
+        self.q_net.net.bias_in_dot = on
+
     def pi(self, p):
         """The policy's parameter PyTree (unravelled if stored flat)."""
         return self._pi_layout.unravel(p) if hasattr(p, "shape") else p

@@ -117,6 +117,16 @@ class Trainer:
         if disc is not None:
             disc.flat = on
 
+    def set_bias_in_dot(self, on: bool):
+        """Each layer's bias inside its matmul (`networks.dot_with_bias`) in SAC's policy and twin
+        critic and an MLP discriminator: one kernel a layer on a GPU instead of a matmul and an add.
+        Same parameters, same numbers up to rounding; call before compiling. An A/B knob
+        (`benchmarks ... --bias-in-dot`), off by default until measured on a GPU."""
+        self.sac.set_bias_in_dot(on)
+        disc = getattr(self.objective, "disc", None)
+        if disc is not None:
+            disc.set_bias_in_dot(on)
+
     @property
     def steps_per_chunk(self) -> int:
         return self.iters_per_chunk * self.cfg.num_envs
