@@ -13,10 +13,11 @@ LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as in haarnoja/sac
 
 def dot_with_bias(x, w, b):
     """x w + b as one matmul, [1, x] [b; w] (x [..., in], w [..., in, out], b [..., out]; leading
-    axes of w and b are ensemble members, matched by x's first axis). On a GPU the bias then comes
-    out of the gemm kernel itself (XLA fuses the concatenations into its operands) instead of a
-    separate add kernel on every layer's critical path. Same numbers up to rounding (on a GPU the
-    bias joins the matmul's TF32 inputs)."""
+    axes of w and b are ensemble members, matched by x's first axis). Meant for a GPU, where XLA
+    emits the bias add as a kernel of its own after each gemm, on the update's critical path: if XLA
+    fuses these concatenations into the gemm's operands, the bias comes out of the gemm itself (not
+    measured yet: docs/PERFORMANCE.md §5). Same numbers up to rounding (on a GPU the bias then joins
+    the matmul's TF32 inputs)."""
     ones = jnp.ones(x.shape[:-1] + (1,), x.dtype)
     xw = jnp.concatenate([ones, x], -1)
     wb = jnp.concatenate([b[..., None, :], w], -2)

@@ -119,8 +119,8 @@ class Trainer:
 
     def set_bias_in_dot(self, on: bool):
         """Each layer's bias inside its matmul (`networks.dot_with_bias`) in SAC's policy and twin
-        critic and an MLP discriminator: one kernel a layer on a GPU instead of a matmul and an add.
-        Same parameters, same numbers up to rounding; call before compiling. An A/B knob
+        critic and an MLP discriminator: on a GPU, meant to make a layer one kernel instead of a gemm and
+        a bias add. Same parameters, same numbers up to rounding; call before compiling. An A/B knob
         (`benchmarks ... --bias-in-dot`), off by default until measured on a GPU."""
         self.sac.set_bias_in_dot(on)
         disc = getattr(self.objective, "disc", None)
