@@ -621,11 +621,11 @@ def test_auto_interleave_is_on_only_where_it_can_run_on_one_gpu(monkeypatch):
 
 
 @pytest.mark.parametrize("sac_pass", ["separate", "one"])
-def test_bias_in_dot_trains_like_the_add(monkeypatch, sac_pass):
+def test_bias_in_dot_keeps_the_parameters_and_the_numbers(monkeypatch, sac_pass):
     """Trainer.set_bias_in_dot: every layer of the policy, the twin critic and DIAYN's discriminator
-    computes x W + b as [1, x] [b; W]; same parameter trees, and a chunk of training (SAC's losses one
-    by one, or the one pass with the discriminator in the critic ensemble) gives the same parameters
-    to float rounding."""
+    computes x W + b as [1, x] [b; W] in the trainer's chunk (traced; the one pass joins the
+    discriminator to the critic ensemble); same parameter trees, and SAC's update and the
+    discriminator's loss give the same numbers to float rounding."""
     import jaxskills.rl.networks as nets
 
     calls = []
@@ -633,20 +633,34 @@ def test_bias_in_dot_trains_like_the_add(monkeypatch, sac_pass):
     monkeypatch.setattr(nets, "dot_with_bias", lambda x, w, b: calls.append(w.shape) or real(x, w, b))
     ref, alt = Trainer(tiny(sac_pass=sac_pass, num_skills=5)), Trainer(tiny(sac_pass=sac_pass, num_skills=5))
     alt.set_bias_in_dot(True)
-    a, b = ref.init(), alt.init()
-    assert jax.tree.structure(a) == jax.tree.structure(b)
-    calls.clear()  # (alt's init ran its layers too)
-    a, _ = ref.chunk(a)
+    ts = ref.init()
+    jax.eval_shape(ref.chunk, ts)
     assert not calls
-    b, _ = alt.chunk(b)
+    assert jax.tree.structure(alt.init()) == jax.tree.structure(ts)
+    calls.clear()  # (alt's init ran its layers too)
+    jax.eval_shape(alt.chunk, ts)
     h, K = tiny().hidden[0], 5
-    assert {(h, 2 * alt.act_size)} <= set(calls)  # the policy's output layer
-    assert any(len(s) == 3 for s in calls)  # the twin critic's batched layers
+    assert (h, 2 * alt.act_size) in calls  # the policy's output layer
+    assert any(len(s) == 3 for s in calls), sorted(set(calls))  # the twin critic (or the one pass ensemble), batched
     assert (h, K) in calls or any(len(s) == 3 and s[-1] == K for s in calls)  # the discriminator (own or joined)
-    moved = jax.tree.map(lambda x, y: float(jnp.max(jnp.abs(x - y))), ref.init().sac.policy, a.sac.policy)
-    assert max(jax.tree.leaves(moved)) > 1e-3  # it trained
-    for x, y in zip(jax.tree.leaves((a.sac, a.obj)), jax.tree.leaves((b.sac, b.obj))):
-        np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5)
+
+    B, obs, act = 16, 5, 2
+    cfg = SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1)
+    sac, sac_b = SAC(cfg, obs, act, one_pass=sac_pass == "one"), SAC(cfg, obs, act, one_pass=sac_pass == "one")
+    sac_b.set_bias_in_dot(True)
+    st = sac.init(jax.random.PRNGKey(0))
+    st = st.replace(q=jax.tree.map(lambda x: x + 0.05, st.q), policy=jax.tree.map(lambda x: x + 0.05, st.policy))
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    b = Batch(jax.random.normal(k[0], (B, obs)), jnp.tanh(jax.random.normal(k[1], (B, act))),
+              jax.random.normal(k[2], (B,)), jnp.ones(B), jax.random.normal(k[3], (B, obs)))
+    (want, m), (got, m_b) = jax.jit(sac.update)(st, b, k[0]), jax.jit(sac_b.update)(st, b, k[0])
+    for x, y in zip(jax.tree.leaves((want, m)), jax.tree.leaves((got, m_b))):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(jax.tree.leaves(want.q)[0], jax.tree.leaves(st.q)[0])  # it stepped
+    d, d_b = ref.objective.disc, alt.objective.disc
+    p = jax.tree.map(lambda x: x + 0.05, d.init(jax.random.PRNGKey(2)).params)
+    x, z = jax.random.normal(k[1], (B,) + d.in_shape), jnp.arange(B) % K
+    np.testing.assert_allclose(d_b.loss(p, x, z)[0], d.loss(p, x, z)[0], rtol=1e-5)
 
 
 def test_brax_env_in_substeps_equals_its_step():
