@@ -11,3 +11,4 @@ t 200 python3 -m benchmarks.sweep --fast --axis num_envs --values 256,2048,8192 
   --out "$OUT/sweep29_envs"
 t 200 python3 -m benchmarks.sweep --fast --axis num_skills --values 5,50,100 --num-envs 256 --steps-per-chunk 25600 \
   --out "$OUT/sweep29_skills"
+python3 -m benchmarks.sweep --axis num_envs --merge "$OUT/sweep29_envs_small.json,$OUT/sweep29_envs.json" --out "$OUT/sweep29_envs_all"

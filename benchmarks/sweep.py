@@ -2,6 +2,7 @@
 
     python -m benchmarks.sweep --axis num_envs --values 1,4,16,64,256,1024,4096,8192 --out sweep_envs
     python -m benchmarks.sweep --axis num_skills --values 5,10,25,50,100 --num-envs 256 --out sweep_skills
+    python -m benchmarks.sweep --axis num_envs --merge small.json,big.json --out sweep_envs   # join sweeps
 
 Everything not swept is the peer config (halfcheetah, `spring`, batch 256, UTD 0.25, 256×256).
 Each point is `benchmarks.steps_per_sec.measure` (its own compile, reported apart). Writes
@@ -68,7 +69,10 @@ def plot(rows, axis, path):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--axis", choices=AXES, required=True)
-    p.add_argument("--values", required=True, help="comma-separated values of --axis")
+    p.add_argument("--values", default=None, help="comma-separated values of --axis")
+    p.add_argument("--merge", default=None,
+                   help="comma-separated JSON files of earlier sweeps along --axis: join their rows (sorted by the "
+                        "swept value) into OUT.json and OUT.png, measuring nothing")
     add_config_args(p, num_skills=50, algo=False)
     p.add_argument("--steps-per-chunk", type=int, default=25_600, help="env steps per timed compiled call")
     p.add_argument("--chunks", type=int, default=2)
@@ -77,6 +81,18 @@ def main(argv=None):
                    help="each point as a `--preset fast` GPU run trains it: --overlap, --interleave where it can run "
                         "(auto), no readiness cond where >= 1 update per iteration (each row records what ran)")
     a = p.parse_args(argv)
+    if (a.values is None) == (a.merge is None):
+        p.error("give --values (to measure) or --merge (to join earlier sweeps), not both")
+    if a.merge:
+        rows = [r for f in a.merge.split(",") for r in json.load(open(f))]
+        if any(a.axis not in r.get("swept", {}) for r in rows):
+            p.error(f"--merge: every row must be a sweep along --axis {a.axis}")
+        rows.sort(key=lambda r: r["swept"][a.axis])
+        with open(a.out + ".json", "w") as f:
+            json.dump(rows, f, indent=1)
+        plot(rows, a.axis, a.out + ".png")
+        print(f"wrote {a.out}.json and {a.out}.png ({len(rows)} points)")
+        return rows
     rows = []
     for v in a.values.split(","):
         v = float(v) if a.axis == "utd" else int(v)

@@ -121,6 +121,10 @@ def test_benchmark_sweep_writes_json_and_plot(tmp_path):
     assert [r["static_ready"] for r in rows[:2]] == [False, True] and rows[0]["overlap"] and rows[1]["overlap"]
     assert not rows[1]["interleave"]  # auto: off on the CPU
     assert json.load(open(out + ".json"))[1]["swept"] == {"num_envs": 4}
+    with open(str(tmp_path / "big.json"), "w") as f:  # --merge joins sweeps, sorted, measuring nothing
+        json.dump([{**rows[1], "swept": {"num_envs": 64}}], f)
+    both = main(["--axis", "num_envs", "--merge", f"{tmp_path / 'big.json'},{out}.json", "--out", out + "_all"])
+    assert [r["swept"]["num_envs"] for r in both] == [0, 2, 4, 64] and os.path.getsize(out + "_all.png") > 1000
     assert os.path.getsize(out + ".png") > 1000
 
 
