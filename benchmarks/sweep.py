@@ -82,7 +82,7 @@ def main(argv=None):
                         "(auto), no readiness cond where >= 1 update per iteration (each row records what ran)")
     a = p.parse_args(argv)
     if (a.values is None) == (a.merge is None):
-        p.error("give --values (to measure) or --merge (to join earlier sweeps), not both")
+        p.error("give one of --values (to measure) and --merge (to join earlier sweeps)")
     if a.merge:
         rows = [r for f in a.merge.split(",") for r in json.load(open(f))]
         if any(a.axis not in r.get("swept", {}) for r in rows):
