@@ -169,9 +169,9 @@ def main(argv=None):
     U, u = tr.updates_per_iter, tr.update_unroll
     first, extra = (U - 1) // u, ""
     trips = {first, U // u}
-    if tr.interleave_env:  # --interleave: S trips of (U − 1) // S updates and one physics substep each
+    if tr.interleave_env:  # --interleave: S trips of k updates and one physics substep each
         first = tr.venv.n_substeps
-        u, trips, extra = (U - 1) // first, {first}, " + 1 physics substep"
+        u, trips, extra = tr.interleave_per_substep(), {first}, " + 1 physics substep"
     # (U − 1 first: a physics loop may also take U trips, e.g. spring's substeps)
     bodies.sort(key=lambda b: (b[2] != first, b[2] not in trips, -sum(b[1].values())))
     out["update_unroll"] = u

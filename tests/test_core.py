@@ -555,8 +555,9 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
 
 def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     """--interleave (with --overlap) runs the env's physics substeps inside the update loop,
-    one beside every (U − 1) // n_substeps updates: the same training as the env step first, with
-    the readiness cond (its skip branch steps the physics alone) and without. To float rounding,
+    one beside every min((U − 1) // n_substeps, interleave_max) updates: the same training as the
+    env step first, with the readiness cond (its skip branch steps the physics alone) and without,
+    and with fewer updates per substep (the rest after, in the usual loop). To float rounding,
     which training amplifies (a 1e-7 change of the env state grows to 7e-4 in the parameters over
     the next interval), so each check is short."""
     cfg = tiny(env="test_substep_point", overlap=True, utd=1.125)  # U = 9 updates, 4 substeps: 2 per substep
@@ -580,6 +581,14 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     close(static[0], static[1])
     # the U − 1 = 8 updates after the first: one loop of 8, or 4 trips of 2 updates and a substep
     assert "length=8" in loops[0] and "length=8" not in loops[1] and "length=4" in loops[1]
+    capped = Trainer(dataclasses.replace(cfg, interleave=True))
+    capped.interleave_max = 1  # 4 trips of 1 update and a substep, then the other 4 updates
+    assert capped.interleave_per_substep() == 1 and trs[1].interleave_per_substep() == 2
+    ts, step = jax.tree.map(jnp.asarray, out[0]), jax.jit(partial(capped._iteration, static_ready=True))
+    for _ in range(5):
+        ts, _ = step(ts)
+    close(static[0], ts)
+    assert str(jax.make_jaxpr(partial(capped._chunk, static_ready=True))(ts)).count("length=4") >= 2
     with pytest.raises(ValueError, match="--interleave: test_point_goal .* has 0 physics substeps"):
         Trainer(tiny(env="test_point_goal", overlap=True, interleave=True))
     with pytest.raises(ValueError, match="--interleave needs --overlap"):

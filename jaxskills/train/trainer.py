@@ -89,9 +89,13 @@ class Trainer:
         # mountain_car, and a second compile: PERFORMANCE §5)
         self.ready_switch = jax.default_backend() != "cpu"
         # --interleave (with --overlap): run the env's physics substeps inside the update loop, a
-        # substep beside every (U − 1) // n_substeps updates (one CUDA graph per trip, where
-        # CONCURRENT may run them side by side); same numbers as stepping the env first
+        # substep beside every k = min((U − 1) // n_substeps, interleave_max) updates (one CUDA graph
+        # per trip, where CONCURRENT may run them side by side; the other updates run after, in the
+        # usual loop); same numbers as stepping the env first. The k updates of a trip are unrolled:
+        # uncapped, 2048 envs (512 updates, spring's 16 substeps) put 31 in a trip and compiled in 121 s
+        # (H100, docs/PERFORMANCE.md session 10); 256 envs have 3
         self.interleave_env = False
+        self.interleave_max = 4
         self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
         # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
         self.join_disc = True
@@ -369,6 +373,10 @@ class Trainer:
         buf = jax.eval_shape(self._init, jax.random.PRNGKey(0)).buffer
         return bool(self.cfg.overlap and S >= 1 and (U - 1) // S >= 1 and self._update_block(buf) == U)
 
+    def interleave_per_substep(self) -> int:
+        """k: updates beside each physics substep under `interleave_env` (the rest run after)."""
+        return min((self.updates_per_iter - 1) // max(self.venv.n_substeps, 1), self.interleave_max)
+
     def _substeps(self, phys):
         act, p = phys
         return act, jax.lax.fori_loop(0, self.venv.n_substeps, lambda i, q: self.venv.substep(q, act), p)
@@ -406,7 +414,7 @@ class Trainer:
         if phys is not None:  # the env's physics substeps inside the update loop (`interleave_env`)
             assert blk == U, "interleave_env needs the iteration's batches drawn at once"
             (act, p), S = phys, self.venv.n_substeps
-            k = (U - 1) // S  # updates per substep; the rest run after, as usual
+            k = self.interleave_per_substep()  # updates per substep; the rest run after, as usual
             part = jax.tree.map(lambda v: v[1:1 + S * k].reshape((S, k) + v.shape[1:]), xs)
 
             def trip(c, x):  # k updates and one physics substep: independent chains of kernels
