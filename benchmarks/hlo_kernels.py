@@ -6,7 +6,7 @@ On a GPU each top-level instruction of a computation that is not control flow or
 fusion, a cuBLAS custom call, a copy, ...) is one kernel launch; where a step is launch-bound its
 time is about (kernels × launch cost). Where independent kernels run side by side (CONCURRENT
 command buffers) the bound is the critical path instead: the longest chain of dependent kernels
-through a loop body (`critical_path`; a nested loop counts its body's path × its trips, a
+through a loop body (`path_of`; a nested loop counts its body's path × its trips, a
 conditional its longest branch). Compiles the trainer's chunk, finds the while loops in the
 optimised HLO and prints the update loop's body (the scan over an iteration's updates after the
 first, found by its trip count U − 1), then the other loops with the most kernels, each with a
@@ -67,16 +67,19 @@ def kernels(lines) -> collections.Counter:
 _NAME = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=")
 
 
-def critical_path(comps, name, memo=None) -> int:
-    """Kernels on the longest chain of dependent kernels through computation `name` (parameter to
-    any output): a kernel counts 1, bookkeeping 0, a while loop its body's path × its known trips
-    (1 if unknown), a conditional its longest branch, a call its callee's path."""
-    return path_of(comps, name, memo)[0]
+def _while_of(line):
+    """(body computation name or None, known trip count or None) of a `while` instruction's line."""
+    b = re.search(r"body=%?([\w.\-]+)", line)
+    n = re.search(r'known_trip_count"?:\{"n":"(\d+)"', line)
+    return (b.group(1) if b else None), (int(n.group(1)) if n else None)
 
 
 def path_of(comps, name, memo=None):
-    """(critical_path, its chain): the chain as [(instruction, op, kernels it adds, op_name tail)],
-    first to last, nested loops and conditionals as one entry each."""
+    """(critical path, its chain) of computation `name`: the kernels on the longest chain of
+    dependent kernels (parameter to any output; a kernel counts 1, bookkeeping 0, a while loop its
+    body's path × its known trips (1 if unknown), a conditional its longest branch, a call its
+    callee's path), and that chain as [(instruction, op, kernels it adds, op_name tail)], first to
+    last, nested loops and conditionals as one entry each."""
     memo = {} if memo is None else memo
     if name in memo:
         return memo[name]
@@ -89,9 +92,8 @@ def path_of(comps, name, memo=None):
         op, args = m.group(3), m.group(4)
         preds = [x for x in re.findall(r"%([\w.\-]+)", args) if x in depth]
         if op == "while":
-            b = re.search(r"body=%?([\w.\-]+)", line)
-            t = re.search(r'known_trip_count"?:\{"n":"(\d+)"', line)
-            w = path_of(comps, b.group(1), memo)[0] * (int(t.group(1)) if t else 1) if b else 0
+            body, trips = _while_of(line)
+            w = path_of(comps, body, memo)[0] * (trips or 1) if body else 0
         elif op == "conditional":
             br = re.findall(r"(?:true_computation|false_computation)=%?([\w.\-]+)", line)
             br += re.findall(r"%([\w.\-]+)", (re.search(r"branch_computations=\{([^}]*)\}", line) or [None, ""])[1])
@@ -124,10 +126,9 @@ def loop_bodies(comps) -> list:
     for lines in comps.values():
         for line in lines:
             if " while(" in line:
-                b = re.search(r"body=%?([\w.\-]+)", line)
-                n = re.search(r'known_trip_count"?:\{"n":"(\d+)"', line)
-                if b and b.group(1) in comps:
-                    out.append((b.group(1), kernels(comps[b.group(1)]), int(n.group(1)) if n else None))
+                body, trips = _while_of(line)
+                if body in comps:
+                    out.append((body, kernels(comps[body]), trips))
     return out
 
 

@@ -49,15 +49,15 @@ def _shim_device_put_replicated():
 
 
 def brax_sac(a, hidden):
+    if a.peer_flags == "own" and a.only_peer != "brax_sac":  # in a process of its own, under the user's flags
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        cmd = [sys.executable, "-m", "benchmarks.peers", *_without_json(a.argv), "--only-peer", "brax_sac"]
+        return _run_runner("brax_sac", None, [], a, os.environ.get("PYTHONPATH"), cmd=cmd, cwd=root)
     from brax import envs
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as sac
     import functools
 
-    if a.peer_flags == "own" and a.only_peer != "brax_sac":  # in a process of its own, under the user's flags
-        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        cmd = [sys.executable, "-m", "benchmarks.peers", *_without_json(a.argv), "--only-peer", "brax_sac"]
-        return _run_runner("brax_sac", None, [], a, os.environ.get("PYTHONPATH"), cmd=cmd, cwd=root)
     shim = _shim_device_put_replicated()
     env = envs.get_environment(a.env, backend=a.backend)
     sps, t0 = [], time.time()

@@ -49,6 +49,11 @@ def point(a, value):
     return r
 
 
+def _write_json(rows, out):
+    with open(out + ".json", "w") as f:
+        json.dump(rows, f, indent=1)
+
+
 def plot(rows, axis, path):
     from jaxskills.analysis.plots import plt
 
@@ -83,31 +88,27 @@ def main(argv=None):
     a = p.parse_args(argv)
     if (a.values is None) == (a.merge is None):
         p.error("give one of --values (to measure) and --merge (to join earlier sweeps)")
-    if a.merge:
+    if a.merge:  # join earlier sweeps, measuring nothing
         rows = [r for f in a.merge.split(",") for r in json.load(open(f))]
         if any(a.axis not in r.get("swept", {}) for r in rows):
             p.error(f"--merge: every row must be a sweep along --axis {a.axis}")
         rows.sort(key=lambda r: r["swept"][a.axis])
-        with open(a.out + ".json", "w") as f:
-            json.dump(rows, f, indent=1)
-        plot(rows, a.axis, a.out + ".png")
-        print(f"wrote {a.out}.json and {a.out}.png ({len(rows)} points)")
-        return rows
-    rows = []
-    for v in a.values.split(","):
-        v = float(v) if a.axis == "utd" else int(v)
-        try:
-            r = point(a, v)
-        except Exception as e:  # noqa: BLE001 - record and go on (OOM at the big end)
-            r = {"swept": {a.axis: v}, "error": f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"}
-        rows.append(r)
-        msg = r.get("error") or (f"{r.get('seeds_env_steps_per_sec', r['env_steps_per_sec']):,.0f} env steps/s, "
-                                 f"{r['updates_per_sec']:,.0f} updates/s, compile {r['compile_s']:.1f}s")
-        print(f"{a.axis}={v}: {msg}", flush=True)
-        with open(a.out + ".json", "w") as f:
-            json.dump(rows, f, indent=1)
+    else:
+        rows = []
+        for v in a.values.split(","):
+            v = float(v) if a.axis == "utd" else int(v)
+            try:
+                r = point(a, v)
+            except Exception as e:  # noqa: BLE001 - record and go on (OOM at the big end)
+                r = {"swept": {a.axis: v}, "error": f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"}
+            rows.append(r)
+            msg = r.get("error") or (f"{r.get('seeds_env_steps_per_sec', r['env_steps_per_sec']):,.0f} env steps/s, "
+                                     f"{r['updates_per_sec']:,.0f} updates/s, compile {r['compile_s']:.1f}s")
+            print(f"{a.axis}={v}: {msg}", flush=True)
+            _write_json(rows, a.out)  # after each point: a sweep cut by a time limit keeps what it measured
+    _write_json(rows, a.out)
     plot(rows, a.axis, a.out + ".png")
-    print(f"wrote {a.out}.json and {a.out}.png")
+    print(f"wrote {a.out}.json and {a.out}.png ({len(rows)} points)")
     return rows
 
 
