@@ -16,17 +16,32 @@ XLA_GPU_DEFAULTS = ("--xla_gpu_command_buffer_scheduling_mode=CONCURRENT",
                     "--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL")
 
 
-def _add_xla_defaults(environ=_os.environ):
-    if environ.get("JAXSKILLS_XLA_DEFAULTS", "1") == "0":
-        return
-    flags = environ.get("XLA_FLAGS", "")
+def _with_defaults(flags):
     have = {tok.split("=")[0] for tok in flags.split()}
     for f in XLA_GPU_DEFAULTS:
         if f.split("=")[0] not in have:
             flags = f"{flags} {f}".strip()
-    environ["XLA_FLAGS"] = flags
+    return flags
 
 
-# XLA_FLAGS as this process started, before the defaults above (benchmarks.peers --peer-flags own)
-USER_XLA_FLAGS = _os.environ.get("XLA_FLAGS", "")
+def _add_xla_defaults(environ=_os.environ):
+    if environ.get("JAXSKILLS_XLA_DEFAULTS", "1") == "0":
+        return
+    environ["XLA_FLAGS"] = _with_defaults(environ.get("XLA_FLAGS", ""))
+
+
+def _user_xla_flags(environ=_os.environ):
+    """XLA_FLAGS as the user set them, before the defaults above (benchmarks.peers --peer-flags
+    own). A child process inherits the defaults its jaxskills parent added (pytest-xdist workers,
+    subprocesses), so the user's value travels in JAXSKILLS_USER_XLA_FLAGS; it is trusted only
+    while XLA_FLAGS is still what the defaults made of it (a child given other flags keeps those)."""
+    flags = environ.get("XLA_FLAGS", "")
+    inherited = environ.get("JAXSKILLS_USER_XLA_FLAGS")
+    if inherited is not None and flags == _with_defaults(inherited):
+        flags = inherited
+    environ["JAXSKILLS_USER_XLA_FLAGS"] = flags
+    return flags
+
+
+USER_XLA_FLAGS = _user_xla_flags()
 _add_xla_defaults()

@@ -441,6 +441,28 @@ def test_xla_gpu_defaults_added_unless_set_or_opted_out():
     assert "XLA_FLAGS" not in env
 
 
+def test_user_xla_flags_survive_a_child_that_inherits_the_defaults():
+    """USER_XLA_FLAGS (what --peer-flags own hands a peer) is the user's XLA_FLAGS also in a child
+    of a process that imported jaxskills (it inherits the defaults in XLA_FLAGS: pytest-xdist
+    workers); a child started with other XLA_FLAGS keeps those."""
+    from jaxskills import XLA_GPU_DEFAULTS, _add_xla_defaults, _user_xla_flags
+
+    user = "--xla_cpu_multi_thread_eigen=false"
+    parent = {"XLA_FLAGS": user}
+    assert _user_xla_flags(parent) == user
+    _add_xla_defaults(parent)
+    child = dict(parent)  # a subprocess of the parent
+    assert child["XLA_FLAGS"] != user and _user_xla_flags(child) == user
+    _add_xla_defaults(child)
+    assert child["XLA_FLAGS"] == parent["XLA_FLAGS"]
+    grandchild = dict(child)
+    assert _user_xla_flags(grandchild) == user
+    other = {**parent, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}  # given its own flags
+    assert _user_xla_flags(other) == "--xla_force_host_platform_device_count=2"
+    assert _user_xla_flags({**parent, "XLA_FLAGS": " ".join(XLA_GPU_DEFAULTS)}) == " ".join(XLA_GPU_DEFAULTS)
+    assert _user_xla_flags({}) == ""
+
+
 def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
     """--flat-params defaults to the backend (off on this CPU) and config.json records the
     concrete value; a config.json from before the field reads back as per-leaf; a SAC state in
