@@ -613,6 +613,13 @@ def _sections(s, imgs, gifs, cfg, rows):
 
 
 # --- command line -----------------------------------------------------------------------------
+def _defaulted(group, defaults, specs):
+    """Options (flag, type, help) whose default is defaults[flag's name], shown in the help."""
+    for flag, typ, help in specs:
+        group.add_argument(flag, type=typ, default=defaults[flag[2:].replace("-", "_")],
+                           help=f"{help} (default: %(default)s)".lstrip())
+
+
 def build_parser():
     d = DEFAULTS
     p = argparse.ArgumentParser(prog="python -m jaxskills.report", description=__doc__,
@@ -625,56 +632,35 @@ def build_parser():
     a("--seed-index", type=int, default=d["seed_index"],
       help="which seed of a --num-seeds run to report (default: %(default)s)")
     g = p.add_argument_group("frames")
-    g.add_argument("--frame-height", type=int, default=d["frame_height"], help="(default: %(default)s)")
-    g.add_argument("--frame-width", type=int, default=d["frame_width"], help="(default: %(default)s)")
-    g.add_argument("--row-frames", type=int, default=d["row_frames"],
-                   help="frames per skill row in skills.png (default: %(default)s)")
-    g.add_argument("--row-skills", type=int, default=d["row_skills"],
-                   help="rows in skills.png: the first N skills, 0 = all (default: %(default)s)")
-    g.add_argument("--grid-skills", type=int, default=d["grid_skills"],
-                   help="skills sampled for final_poses.png (default: %(default)s)")
-    g.add_argument("--gif-skills", type=int, default=d["gif_skills"],
-                   help="GIFs for the first N skills, 0 = none (default: %(default)s)")
-    g.add_argument("--gif-frames", type=int, default=d["gif_frames"],
-                   help="frames per GIF, evenly over the episode (default: %(default)s)")
-    g.add_argument("--gif-fps", type=int, default=d["gif_fps"], help="(default: %(default)s)")
+    _defaulted(g, d, [("--frame-height", int, ""), ("--frame-width", int, ""),
+                      ("--row-frames", int, "frames per skill row in skills.png"),
+                      ("--row-skills", int, "rows in skills.png: the first N skills, 0 = all"),
+                      ("--grid-skills", int, "skills sampled for final_poses.png"),
+                      ("--gif-skills", int, "GIFs for the first N skills, 0 = none"),
+                      ("--gif-frames", int, "frames per GIF, evenly over the episode"), ("--gif-fps", int, "")])
     g.add_argument("--no-frames", action="store_true", help="skip rendering (numbers and plots only)")
     g = p.add_argument_group("classification")
-    g.add_argument("--static-frac", type=float, default=d["static_frac"],
-                   help="static: judged over the last fraction of the episode (default: %(default)s)")
-    g.add_argument("--static-step", type=float, default=d["static_step"],
-                   help="static: mean RMS per-step obs change below this (default: %(default)s)")
-    g.add_argument("--static-dev", type=float, default=d["static_dev"],
-                   help="static: max RMS deviation from the segment mean below this (default: %(default)s)")
+    _defaulted(g, d, [("--static-frac", float, "static: judged over the last fraction of the episode"),
+                      ("--static-step", float, "static: mean RMS per-step obs change below this"),
+                      ("--static-dev", float, "static: max RMS deviation from the segment mean below this")])
     g.add_argument("--untrained", choices=("random", "init", "both"), default=d["untrained"],
                    help="untrained controllers: uniform random actions, the freshly initialised "
                         "policy (every skill), or both (default: %(default)s)")
-    g.add_argument("--untrained-episodes", type=int, default=d["untrained_episodes"],
-                   help="random-action episodes (default: %(default)s)")
-    g.add_argument("--untrained-steps", type=int, default=d["untrained_steps"],
-                   help="first k steps of each untrained episode (default: %(default)s)")
-    g.add_argument("--untrained-quantile", type=float, default=d["untrained_quantile"],
-                   help="threshold = this quantile of the reference's own NN distances (default: %(default)s)")
+    _defaulted(g, d, [("--untrained-episodes", int, "random-action episodes"),
+                      ("--untrained-steps", int, "first k steps of each untrained episode"),
+                      ("--untrained-quantile", float, "threshold = this quantile of the reference's own NN distances")])
     g.add_argument("--untrained-threshold", type=float, default=None,
                    help="fixed NN distance threshold in std units (default: from the quantile)")
-    g.add_argument("--escape-steps", type=int, default=d["escape_steps"],
-                   help="T: steps each escape attempt runs from the settled state (default: %(default)s)")
-    g.add_argument("--escape-random", type=int, default=d["escape_random"],
-                   help="random policies per settled state (default: %(default)s)")
+    _defaulted(g, d, [("--escape-steps", int, "T: steps each escape attempt runs from the settled state"),
+                      ("--escape-random", int, "random policies per settled state")])
     g.add_argument("--no-escape-skills", dest="escape_skills", action="store_false",
                    help="do not try the agent's skills from the settled states (K x K rollouts)")
-    g.add_argument("--escape-batch", type=int, default=d["escape_batch"],
-                   help="rollouts per compiled batch in the escape tests (default: %(default)s)")
-    g.add_argument("--thr-position", type=float, default=d["thr_position"],
-                   help="escape: horizontal torso move (m) (default: %(default)s)")
-    g.add_argument("--thr-height", type=float, default=d["thr_height"],
-                   help="escape: torso height change (m) (default: %(default)s)")
-    g.add_argument("--thr-orientation", type=float, default=d["thr_orientation"],
-                   help="escape: torso rotation (rad) (default: %(default)s)")
-    g.add_argument("--torso", type=int, default=d["torso"],
-                   help="brax body index of the torso, x.pos[i] (0 = MuJoCo body 1) (default: %(default)s)")
-    g.add_argument("--cell", type=float, default=d["cell"],
-                   help="coverage cell size (default: %(default)s)")
+    _defaulted(g, d, [("--escape-batch", int, "rollouts per compiled batch in the escape tests"),
+                      ("--thr-position", float, "escape: horizontal torso move (m)"),
+                      ("--thr-height", float, "escape: torso height change (m)"),
+                      ("--thr-orientation", float, "escape: torso rotation (rad)"),
+                      ("--torso", int, "brax body index of the torso, x.pos[i] (0 = MuJoCo body 1)"),
+                      ("--cell", float, "coverage cell size")])
     a("--quiet", action="store_true", help="no progress on stderr")
     return p
 
