@@ -10,13 +10,19 @@ through a loop body (`path_of`; a nested loop counts its body's path × its trip
 conditional its longest branch). Compiles the trainer's chunk, finds the while loops in the
 optimised HLO and prints the update loop's body (the scan over an iteration's updates after the
 first, found by its trip count U − 1), then the other loops with the most kernels, each with a
-breakdown by kind. A kernel count, not a timing.
+breakdown by kind. A kernel count, not a timing. `--hlo FILE` reads a stored program instead (a
+GPU dump read on the CPU), e.g. batch 14's: 97 kernels a trip, 54 (27 an update) on the path:
+
+    python -m benchmarks.hlo_kernels --env halfcheetah --backend spring --num-envs 256 --utd 0.25 \
+      --batch-size 256 --hidden 256,256 --num-skills 5 --sac-pass one --flat-params --unroll 2 \
+      --path --hlo docs/gpu_results14/hlo14_5.txt.gz
 """
 from __future__ import annotations
 
 import argparse
 import collections
 import dataclasses
+import gzip
 import re
 
 import jax
@@ -141,6 +147,10 @@ def main(argv=None):
     add_update_args(p)
     p.add_argument("--top", type=int, default=4, help="loops to list, the most kernels first")
     p.add_argument("--dump", default=None, help="also write the optimised HLO text here")
+    p.add_argument("--hlo", default=None,
+                   help="read the optimised HLO from this file (a --dump, .gz too, e.g. one a GPU call "
+                        "brought back) instead of compiling; the other flags must be the dump's (a GPU dump: "
+                        "--unroll 2 unless --interleave, as a GPU trainer unrolls)")
     p.add_argument("--path", action="store_true", help="also list the update loop's critical path, kernel by kernel")
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
@@ -157,13 +167,17 @@ def main(argv=None):
     if a.unroll is not None:
         tr.update_unroll = a.unroll
     chunk = tr.train_chunk_fn(ready=True) if a.static_ready else tr.chunk  # --static-ready: the cond-less program
-    hlo = chunk.lower(tr.init()).compile().as_text()
+    if a.hlo:
+        with (gzip.open if a.hlo.endswith(".gz") else open)(a.hlo, "rt") as f:
+            hlo = f.read()
+    else:
+        hlo = chunk.lower(tr.init()).compile().as_text()
     if a.dump:
         with open(a.dump, "w") as f:
             f.write(hlo)
     comps = computations(hlo)
     bodies = loop_bodies(comps)
-    out = {"device": str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
+    out = {"device": f"read from {a.hlo}" if a.hlo else str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
            "flat_params": tr.sac.flat, "interleave": tr.interleave_env, "bias_in_dot": a.bias_in_dot, "join_disc": tr.join_disc, "loops": []}
     # the update loop: the scan over an iteration's updates after the first (U − 1 updates, in
     # (U − 1) // u trips of u updates each when unrolled ×u; the remainder runs outside the loop)

@@ -1,4 +1,5 @@
 """Many seeds in one compiled step (--num-seeds) and SPMD over several devices (--devices)."""
+import gzip
 import json
 import os
 import subprocess
@@ -135,8 +136,12 @@ def test_hlo_kernel_count_finds_the_update_loop_and_the_discriminators_kernels(t
 
     args = ["--env", "maze_open", "--backend", "generalized", "--num-envs", "32", "--num-skills", "4",
             "--hidden", "16", "--batch-size", "32", "--episode-length", "50", "--top", "1"]
-    diayn = main(args + ["--json", str(tmp_path / "k.json")])["loops"][0]
+    diayn = main(args + ["--json", str(tmp_path / "k.json"), "--dump", str(tmp_path / "k.hlo")])["loops"][0]
     sac = main(args + ["--algo", "sac"])["loops"][0]
+    with open(tmp_path / "k.hlo", "rb") as f, gzip.open(tmp_path / "k.hlo.gz", "wb") as g:
+        g.write(f.read())  # --hlo: the same numbers from a stored dump, without compiling
+    assert main(args + ["--hlo", str(tmp_path / "k.hlo.gz"), "--path"])["loops"][0] == diayn
+    assert main(args + ["--algo", "sac", "--hlo", str(tmp_path / "k.hlo")])["loops"][0] == diayn
     assert diayn["update_loop"] and sac["update_loop"] and diayn["trips"] == 32 // 4 - 1
     assert any(k.startswith(("dot", "custom-call", "fusion:kCustom", "fusion:kOutput")) for k in diayn["by_kind"])
     assert diayn["kernels"] > sac["kernels"] > 10
