@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# GPU batch 31 (≈ 9 min, one call; needs .whl at /tmp/site): the per-update critical path.
+# GPU batch 31 (≈ 10 min, one call; needs .whl at /tmp/site): the per-update critical path.
 # Under CONCURRENT command buffers independent kernels run side by side, so an update is bound by its
 # longest chain of dependent kernels. `benchmarks.hlo_kernels --path` lists that chain for the program
 # a `fast` GPU run trains (interleaved, cond-less, 5 skills, peer config), then with each layer's bias
@@ -11,9 +11,10 @@ nvidia-smi --query-gpu=name --format=csv,noheader
 H="--env halfcheetah --backend spring --num-envs 256 --utd 0.25 --batch-size 256 --hidden 256,256 --num-skills 5 --static-ready --interleave --path --top 1"
 t 100 python3 -m benchmarks.hlo_kernels $H --json "$OUT/hlo31.json" --dump /tmp/hlo31.txt
 t 100 python3 -m benchmarks.hlo_kernels $H --bias-in-dot --json "$OUT/hlo31_bias.json" --dump /tmp/hlo31_bias.txt
+t 100 python3 -m benchmarks.hlo_kernels $H --split-critic-input --json "$OUT/hlo31_split.json"
 gzip -c /tmp/hlo31.txt > "$OUT/hlo31.txt.gz"; gzip -c /tmp/hlo31_bias.txt > "$OUT/hlo31_bias.txt.gz"
-V=sep_flat_overlap_static_inter,sep_flat_overlap_static_inter_bias
-t 150 python3 -m benchmarks.steps_per_sec $PEER --num-skills 5 --variants $V,$V --json "$OUT/sps31_bias5.json"
-t 120 python3 -m benchmarks.steps_per_sec $PEER --num-skills 50 --variants $V --json "$OUT/sps31_bias50.json"
+# (+ session 11's --split-critic-input: the critic's [s, a] concatenation off the actor's path)
+V=sep_flat_overlap_static_inter,sep_flat_overlap_static_inter_bias,sep_flat_overlap_static_inter_split
+t 240 python3 -m benchmarks.steps_per_sec $PEER --num-skills 5 --variants $V,$V --json "$OUT/sps31_bias5.json"
 t 150 python3 -m benchmarks.steps_per_sec $PEER --num-envs 2048 --num-skills 50 --iters-per-chunk 20 \
   --variants sep_flat_overlap_static,sep_flat_overlap_static_inter --json "$OUT/sps31_2048.json"

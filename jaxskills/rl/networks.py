@@ -88,9 +88,9 @@ class EnsembleMLP:
             n_in = n_out
         return layers
 
-    def apply(self, params, x):
-        """x [M, B, in] (member m on its own rows) → [M, B, out]."""
-        for i, layer in enumerate(params):
+    def apply(self, params, x, first: int = 0):
+        """x [M, B, in] (member m on its own rows) → [M, B, out] (from layer `first` on)."""
+        for i, layer in enumerate(params[first:], first):
             if self.bias_in_dot:
                 x = dot_with_bias(x, layer["w"], layer["b"])
             else:
@@ -99,19 +99,36 @@ class EnsembleMLP:
                 x = nn.relu(x)
         return x
 
+    def apply_split(self, params, parts):
+        """`apply` to every member of the one input concatenate(parts, -1) (parts [B, in_k]) without
+        concatenating: the first layer as Σ_k part_k W[rows of part k] + b. Meant for a GPU, where
+        the concatenation is a kernel of its own on the update's critical path (docs/PERFORMANCE.md
+        §5: the critic's [s, a] in batch 14's program); a part that does not depend on the path
+        (s: the batch) has its product computed beside it. Same numbers up to rounding."""
+        w, b, off, h = params[0]["w"], params[0]["b"], 0, 0.0
+        for x in parts:
+            h = h + jnp.einsum("bi,mio->mbo", x, w[:, off:off + x.shape[-1]])
+            off += x.shape[-1]
+        h = h + b[:, None]
+        return self.apply(params, nn.relu(h) if len(params) > 1 else h, first=1)
+
 
 class TwinQ:
     """Two critics Q_1, Q_2(s, a) as one 2-member `EnsembleMLP` (params stacked on axis 0)."""
 
     def __init__(self, hidden: Sequence[int]):
         self.net = EnsembleMLP(hidden, 1, 2)
+        self.split_input = False  # the first layer as s W_s + a W_a + b (`EnsembleMLP.apply_split`)
 
     def init(self, key, obs, act):
         return self.net.init(key, obs.shape[-1] + act.shape[-1])
 
     def apply(self, params, obs, act):
-        x = jnp.concatenate([obs, act], -1)
-        q = self.net.apply(params, jnp.broadcast_to(x, (2,) + x.shape))[..., 0]
+        if self.split_input:
+            q = self.net.apply_split(params, [obs, act])[..., 0]
+        else:
+            x = jnp.concatenate([obs, act], -1)
+            q = self.net.apply(params, jnp.broadcast_to(x, (2,) + x.shape))[..., 0]
         return q[0], q[1]
 
 

@@ -116,6 +116,12 @@ class SAC:
         self.policy_net = self.policy_net.clone(bias_in_dot=on)
         self.q_net.net.bias_in_dot = on
 
+    def set_split_critic_input(self, on: bool):
+        """The twin critic's first layer as s W_s + a W_a + b, no [s, a] concatenation
+        (`EnsembleMLP.apply_split`); same parameters. SAC's losses one by one only (the one pass
+        stacks its six inputs anyway). Call before compiling."""
+        self.q_net.split_input = on
+
     def pi(self, p):
         """The policy's parameter PyTree (unravelled if stored flat)."""
         return self._pi_layout.unravel(p) if hasattr(p, "shape") else p
