@@ -47,9 +47,9 @@ def add_update_args(p):
                    help="time chunks compiled without the per-iteration readiness cond (after warm-up; what a GPU run trains with past min_replay)")
     p.add_argument("--bias-in-dot", action="store_true",
                    help="each layer's bias inside its matmul, [1, x] [b; W] (Trainer.set_bias_in_dot; same parameters)")
-    p.add_argument("--split-critic-input", action="store_true",
-                   help="the twin critic's first layer as s W_s + a W_a + b, no [s, a] concatenation "
-                        "(Trainer.set_split_critic_input; same parameters)")
+    p.add_argument("--split-matmuls", action="store_true",
+                   help="the critic's first layer (s W_s + a W_a + b) and the policy's output layer (mean, log-std) "
+                        "as two matmuls each, no concatenation (Trainer.set_split_matmuls; same parameters)")
     p.add_argument("--no-join-disc", action="store_true",
                    help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
 

@@ -11,9 +11,9 @@ nvidia-smi --query-gpu=name --format=csv,noheader
 H="--env halfcheetah --backend spring --num-envs 256 --utd 0.25 --batch-size 256 --hidden 256,256 --num-skills 5 --static-ready --interleave --path --top 1"
 t 100 python3 -m benchmarks.hlo_kernels $H --json "$OUT/hlo31.json" --dump /tmp/hlo31.txt
 t 100 python3 -m benchmarks.hlo_kernels $H --bias-in-dot --json "$OUT/hlo31_bias.json" --dump /tmp/hlo31_bias.txt
-t 100 python3 -m benchmarks.hlo_kernels $H --split-critic-input --json "$OUT/hlo31_split.json"
+t 100 python3 -m benchmarks.hlo_kernels $H --split-matmuls --json "$OUT/hlo31_split.json"
 gzip -c /tmp/hlo31.txt > "$OUT/hlo31.txt.gz"; gzip -c /tmp/hlo31_bias.txt > "$OUT/hlo31_bias.txt.gz"
-# (+ session 11's --split-critic-input: the critic's [s, a] concatenation off the actor's path)
+# (+ session 11's --split-matmuls: the critic's [s, a] and the policy heads' gradient concatenations off the actor's path)
 V=sep_flat_overlap_static_inter,sep_flat_overlap_static_inter_bias,sep_flat_overlap_static_inter_split
 t 240 python3 -m benchmarks.steps_per_sec $PEER --num-skills 5 --variants $V,$V --json "$OUT/sps31_bias5.json"
 t 150 python3 -m benchmarks.steps_per_sec $PEER --num-envs 2048 --num-skills 50 --iters-per-chunk 20 \

@@ -164,8 +164,8 @@ def main(argv=None):
     tr.join_disc = not a.no_join_disc
     if a.bias_in_dot:
         tr.set_bias_in_dot(True)
-    if a.split_critic_input:
-        tr.set_split_critic_input(True)
+    if a.split_matmuls:
+        tr.set_split_matmuls(True)
     if a.unroll is not None:
         tr.update_unroll = a.unroll
     chunk = tr.train_chunk_fn(ready=True) if a.static_ready else tr.chunk  # --static-ready: the cond-less program
@@ -181,7 +181,7 @@ def main(argv=None):
     bodies = loop_bodies(comps)
     out = {"device": f"read from {a.hlo}" if a.hlo else str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
            "flat_params": tr.sac.flat, "interleave": tr.interleave_env, "bias_in_dot": a.bias_in_dot,
-           "split_critic_input": a.split_critic_input, "join_disc": tr.join_disc, "loops": []}
+           "split_matmuls": a.split_matmuls, "join_disc": tr.join_disc, "loops": []}
     # the update loop: the scan over an iteration's updates after the first (U − 1 updates, in
     # (U − 1) // u trips of u updates each when unrolled ×u; the remainder runs outside the loop)
     U, u = tr.updates_per_iter, tr.update_unroll

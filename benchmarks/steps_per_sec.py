@@ -21,7 +21,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
             num_seeds: int = 1, sac_pass: str = "auto", unroll: int | None = None, flat_params: bool | None = None,
             join_disc: bool = True, static_ready: bool = False, overlap: bool | None = None,
             select_reset: bool = False, interleave: bool = False, bias_in_dot: bool = False,
-            split_input: bool = False):
+            split_matmuls: bool = False):
     from jaxskills.train.trainer import Trainer
 
     if sac_pass != "auto":  # A/B of SAC's one-pass update vs the separate losses (the default)
@@ -39,8 +39,8 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
     tr.join_disc = join_disc
     if bias_in_dot:  # --bias-in-dot: each layer's bias inside its matmul
         tr.set_bias_in_dot(True)
-    if split_input:  # --split-critic-input: the critic's first layer without the [s, a] concatenation
-        tr.set_split_critic_input(True)
+    if split_matmuls:  # --split-matmuls: two matmuls where a layer's input or output gradient is concatenated
+        tr.set_split_matmuls(True)
     if static_ready and tr.update_every != 1:
         raise ValueError(f"--static-ready needs >= 1 update per iteration (utd x num_envs >= 1), "
                          f"got one every {tr.update_every} iterations")
@@ -76,7 +76,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
            "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
            "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap, "select_reset": select_reset,
            "interleave": tr.interleave_env, "bias_in_dot": bias_in_dot,
-           "split_critic_input": split_input, "xla_flags": os.environ.get("XLA_FLAGS", "")}
+           "split_matmuls": split_matmuls, "xla_flags": os.environ.get("XLA_FLAGS", "")}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()
@@ -142,9 +142,9 @@ VARIANTS = {  # the update's layouts, A/B in one process (--variants)
                                                static_ready=True, interleave=True, bias_in_dot=True),
     "sep_flat_overlap_static_bias": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
                                          static_ready=True, bias_in_dot=True),
-    # ... and the twin critic's first layer without the [s, a] concatenation (Trainer.set_split_critic_input)
+    # ... and the critic's first layer and the policy's output layer as two matmuls each (Trainer.set_split_matmuls)
     "sep_flat_overlap_static_inter_split": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
-                                                static_ready=True, interleave=True, split_input=True),
+                                                static_ready=True, interleave=True, split_matmuls=True),
     "sep_flat_overlap_inter": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
                                    interleave=True),
     "sep_flat_static_select": dict(sac_pass="separate", join_disc=False, flat_params=True, static_ready=True,
@@ -184,9 +184,9 @@ def main(argv=None):
                         "sep_flat (the GPU default); join_flat_static, sep_flat_static: without the "
                         "per-iteration readiness cond; sep_overlap, sep_flat_overlap[_static]: --overlap; *_select: the "
                         "env's resets by select, without the reset cond; *_inter: the env's substeps inside the update loop; "
-                        "*_bias: each layer's bias inside its matmul; *_split: the critic's first layer without the [s, a] "
-                        "concatenation; replaces --sac-pass/--no-join-disc/--flat-params/--overlap/--bias-in-dot/"
-                        "--split-critic-input")
+                        "*_bias: each layer's bias inside its matmul; *_split: the critic's first layer and the policy's output layer as "
+                        "two matmuls each; replaces --sac-pass/--no-join-disc/--flat-params/--overlap/--bias-in-dot/"
+                        "--split-matmuls")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = hidden_of(a)
@@ -211,7 +211,7 @@ def main(argv=None):
         r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass, static_ready=a.static_ready,
                     unroll=a.unroll, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
                     overlap=a.overlap or None, interleave=a.interleave, bias_in_dot=a.bias_in_dot,
-                    split_input=a.split_critic_input)
+                    split_matmuls=a.split_matmuls)
     except ValueError as e:  # a config the knobs can't take: one line, before compiling
         p.error(str(e))
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "

@@ -651,14 +651,15 @@ def test_auto_interleave_is_on_only_where_it_can_run_on_one_gpu(monkeypatch):
     assert not auto(env="test_substep_point", utd=1.125, devices=2)
 
 
-def test_split_critic_input_drops_the_concatenation_and_keeps_the_numbers():
-    """Trainer.set_split_critic_input: the twin critic's first layer as s W_s + a W_a + b in the
-    trainer's chunk (SAC's losses one by one): SAC's update traces three fewer [s, a] concatenations
-    (one per critic call site), keeps its parameter trees and gives the same numbers to float rounding."""
+def test_split_matmuls_drop_the_concatenations_and_keep_the_numbers():
+    """Trainer.set_split_matmuls: the twin critic's first layer as s W_s + a W_a + b in the
+    trainer's chunk (SAC's losses one by one) and the policy's output layer as two matmuls (mean,
+    log-std): SAC's update traces three fewer [s, a] concatenations (one per critic call site),
+    keeps its parameter trees and gives the same numbers to float rounding."""
     from jaxskills.rl.networks import EnsembleMLP
 
     ref, alt = Trainer(tiny(sac_pass="separate")), Trainer(tiny(sac_pass="separate"))
-    alt.set_split_critic_input(True)
+    alt.set_split_matmuls(True)
     ts = ref.init()
     assert jax.tree.structure(alt.init()) == jax.tree.structure(ts)
     calls, real = [], EnsembleMLP.apply_split
@@ -674,7 +675,7 @@ def test_split_critic_input_drops_the_concatenation_and_keeps_the_numbers():
     B, obs, act = 16, 5, 2
     cfg = SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1)
     sac, sac_s = SAC(cfg, obs, act, one_pass=False), SAC(cfg, obs, act, one_pass=False)
-    sac_s.set_split_critic_input(True)
+    sac_s.set_split_matmuls(True)
     st = sac.init(jax.random.PRNGKey(0))
     st = st.replace(q=jax.tree.map(lambda x: x + 0.05, st.q), policy=jax.tree.map(lambda x: x + 0.05, st.policy))
     k = jax.random.split(jax.random.PRNGKey(1), 4)
@@ -682,6 +683,10 @@ def test_split_critic_input_drops_the_concatenation_and_keeps_the_numbers():
               jax.random.normal(k[2], (B,)), jnp.ones(B), jax.random.normal(k[3], (B, obs)))
     n_cat = lambda s: str(jax.make_jaxpr(s.update)(st, b, k[0])).count("concatenate")
     assert n_cat(sac_s) <= n_cat(sac) - 3  # the three [s, a] call sites
+    n_dot = lambda s: str(jax.make_jaxpr(s.policy_net.apply)(st.policy, b.obs)).count("dot_general")
+    assert (n_dot(sac), n_dot(sac_s)) == (3, 4)  # the output layer as two matmuls
+    for x, y in zip(sac.policy_net.apply(st.policy, b.obs), sac_s.policy_net.apply(st.policy, b.obs)):
+        np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-6)
     (want, m), (got, m_s) = jax.jit(sac.update)(st, b, k[0]), jax.jit(sac_s.update)(st, b, k[0])
     for x, y in zip(jax.tree.leaves((want, m)), jax.tree.leaves((got, m_s))):
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)

@@ -39,19 +39,39 @@ class BiasDense(nn.Module):
         return dot_with_bias(x, k, b)
 
 
+class HalvesDense(nn.Module):
+    """flax's `nn.Dense` (same parameters, names and initialisers) returning its output's two
+    halves as two matmuls on the kernel's column halves: the gradient into x is then the sum of two
+    gemms, not a gemm of the halves' gradients concatenated (on a GPU, a kernel of its own on the
+    actor's critical path; docs/PERFORMANCE.md §5)."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x):
+        k = self.param("kernel", nn.initializers.lecun_normal(), (x.shape[-1], self.features))
+        b = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        n = self.features // 2
+        return x @ k[:, :n] + b[:n], x @ k[:, n:] + b[n:]
+
+
 class MLP(nn.Module):
     """ReLU MLP. bias_in_dot: each layer's bias inside its matmul (`dot_with_bias`), same
-    parameters (the trainer's A/B knob for the GPU, `Trainer.set_bias_in_dot`)."""
+    parameters (the trainer's A/B knob for the GPU, `Trainer.set_bias_in_dot`). halves: the output
+    layer returns its two halves (`HalvesDense`; the policy's mean and log-std), same parameters."""
 
     hidden: Sequence[int]
     out: int
     bias_in_dot: bool = False
+    halves: bool = False
 
     @nn.compact
     def __call__(self, x):
         dense = BiasDense if self.bias_in_dot else nn.Dense
         for i, h in enumerate(self.hidden):
             x = nn.relu(dense(h, name=f"Dense_{i}")(x))
+        if self.halves:
+            return HalvesDense(self.out, name=f"Dense_{len(self.hidden)}")(x)
         return dense(self.out, name=f"Dense_{len(self.hidden)}")(x)
 
 
@@ -61,11 +81,14 @@ class Policy(nn.Module):
     hidden: Sequence[int]
     action_size: int
     bias_in_dot: bool = False
+    split_head: bool = False  # mean and log-std as two matmuls (`HalvesDense`), same parameters
 
     @nn.compact
     def __call__(self, x):
-        h = MLP(self.hidden, 2 * self.action_size, self.bias_in_dot)(x)
-        mean, log_std = jnp.split(h, 2, axis=-1)
+        if self.split_head:
+            mean, log_std = MLP(self.hidden, 2 * self.action_size, self.bias_in_dot, halves=True)(x)
+        else:
+            mean, log_std = jnp.split(MLP(self.hidden, 2 * self.action_size, self.bias_in_dot)(x), 2, axis=-1)
         return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
 
 

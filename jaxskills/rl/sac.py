@@ -116,11 +116,13 @@ class SAC:
         self.policy_net = self.policy_net.clone(bias_in_dot=on)
         self.q_net.net.bias_in_dot = on
 
-    def set_split_critic_input(self, on: bool):
-        """The twin critic's first layer as s W_s + a W_a + b, no [s, a] concatenation
-        (`EnsembleMLP.apply_split`); same parameters. SAC's losses one by one only (the one pass
-        stacks its six inputs anyway). Call before compiling."""
+    def set_split_matmuls(self, on: bool):
+        """No concatenation on the actor's chain: the twin critic's first layer as s W_s + a W_a + b
+        (`EnsembleMLP.apply_split`) and the policy's output layer as two matmuls, mean and log-std
+        (`HalvesDense`); same parameters. SAC's losses one by one (the one pass stacks its six
+        critic inputs anyway). Call before compiling."""
         self.q_net.split_input = on
+        self.policy_net = self.policy_net.clone(split_head=on)
 
     def pi(self, p):
         """The policy's parameter PyTree (unravelled if stored flat)."""

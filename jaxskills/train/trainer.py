@@ -131,12 +131,13 @@ class Trainer:
         if disc is not None:
             disc.set_bias_in_dot(on)
 
-    def set_split_critic_input(self, on: bool):
-        """The twin critic's first layer without the [s, a] concatenation (`SAC.set_split_critic_input`):
-        on a GPU, meant to take that kernel off the actor's critical path. Same parameters and numbers
-        up to rounding; call before compiling. An A/B knob (`benchmarks ... --split-critic-input`),
-        off by default until measured on a GPU."""
-        self.sac.set_split_critic_input(on)
+    def set_split_matmuls(self, on: bool):
+        """The twin critic's first layer and the policy's output layer as two matmuls each
+        (`SAC.set_split_matmuls`): on a GPU, meant to take two concatenations (the critic's [s, a],
+        the policy's [∂mean, ∂log-std]) off the actor's critical path. Same parameters and numbers
+        up to rounding; call before compiling. An A/B knob (`benchmarks ... --split-matmuls`), off
+        by default until measured on a GPU."""
+        self.sac.set_split_matmuls(on)
 
     @property
     def steps_per_chunk(self) -> int:
