@@ -10,7 +10,8 @@ nvidia-smi --query-gpu=name --format=csv,noheader
 t 230 python3 -m benchmarks.peers --sac-pass separate --backend spring --num-envs 256 --batch-size 256 --utd 0.25 \
   --hidden 256,256 --num-skills 5 --peers brax_sac,qdax_diayn --peer-steps 200000 --peer-epochs 2 --interleave \
   --static-ready --peer-flags own --json "$OUT/peers32_own_flags.json"
+#    In the default-flags process also session 11's --split-matmuls (no concatenation on the actor's path).
 V=sep_flat_overlap_static_inter
-t 140 python3 -m benchmarks.steps_per_sec $PEER --num-skills 5 --variants $V --json "$OUT/sps32_base.json"
+t 170 python3 -m benchmarks.steps_per_sec $PEER --num-skills 5 --variants $V,${V}_split --json "$OUT/sps32_base.json"
 XLA_FLAGS="--xla_gpu_enable_cublaslt=true --xla_gpu_enable_triton_gemm=false" \
-  t 140 python3 -m benchmarks.steps_per_sec $PEER --num-skills 5 --variants $V --json "$OUT/sps32_lt_notriton.json"
+  t 130 python3 -m benchmarks.steps_per_sec $PEER --num-skills 5 --variants $V --json "$OUT/sps32_lt_notriton.json"
