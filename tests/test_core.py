@@ -651,6 +651,28 @@ def test_auto_interleave_is_on_only_where_it_can_run_on_one_gpu(monkeypatch):
     assert not auto(env="test_substep_point", utd=1.125, devices=2)
 
 
+def _sac_pair(knob, one_pass=False):
+    """Two small SACs, the second with `knob(sac)` applied, a perturbed state, a batch, keys."""
+    B, obs, act = 16, 5, 2
+    cfg = SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1)
+    sac, alt = SAC(cfg, obs, act, one_pass=one_pass), SAC(cfg, obs, act, one_pass=one_pass)
+    knob(alt)
+    st = sac.init(jax.random.PRNGKey(0))
+    st = st.replace(q=jax.tree.map(lambda x: x + 0.05, st.q), policy=jax.tree.map(lambda x: x + 0.05, st.policy))
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    b = Batch(jax.random.normal(k[0], (B, obs)), jnp.tanh(jax.random.normal(k[1], (B, act))),
+              jax.random.normal(k[2], (B,)), jnp.ones(B), jax.random.normal(k[3], (B, obs)))
+    return sac, alt, st, b, k
+
+
+def _same_update(sac, alt, st, b, key):
+    """The two SACs' updates give the same state and metrics to float rounding, and they step."""
+    (want, m), (got, m_alt) = jax.jit(sac.update)(st, b, key), jax.jit(alt.update)(st, b, key)
+    for x, y in zip(jax.tree.leaves((want, m)), jax.tree.leaves((got, m_alt))):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(jax.tree.leaves(want.q)[0], jax.tree.leaves(st.q)[0])
+
+
 def test_split_matmuls_drop_the_concatenations_and_keep_the_numbers():
     """Trainer.set_split_matmuls: the twin critic's first layer as s W_s + a W_a + b in the
     trainer's chunk (SAC's losses one by one) and the policy's output layer as two matmuls (mean,
@@ -672,25 +694,14 @@ def test_split_matmuls_drop_the_concatenations_and_keep_the_numbers():
         EnsembleMLP.apply_split = real
     assert calls and set(calls) == {2}  # [obs, act]: the critic loss (s, a), its target (s', a'), the actor (s, π(s))
 
-    B, obs, act = 16, 5, 2
-    cfg = SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1)
-    sac, sac_s = SAC(cfg, obs, act, one_pass=False), SAC(cfg, obs, act, one_pass=False)
-    sac_s.set_split_matmuls(True)
-    st = sac.init(jax.random.PRNGKey(0))
-    st = st.replace(q=jax.tree.map(lambda x: x + 0.05, st.q), policy=jax.tree.map(lambda x: x + 0.05, st.policy))
-    k = jax.random.split(jax.random.PRNGKey(1), 4)
-    b = Batch(jax.random.normal(k[0], (B, obs)), jnp.tanh(jax.random.normal(k[1], (B, act))),
-              jax.random.normal(k[2], (B,)), jnp.ones(B), jax.random.normal(k[3], (B, obs)))
+    sac, sac_s, st, b, k = _sac_pair(lambda s: s.set_split_matmuls(True))
     n_cat = lambda s: str(jax.make_jaxpr(s.update)(st, b, k[0])).count("concatenate")
     assert n_cat(sac_s) <= n_cat(sac) - 3  # the three [s, a] call sites
     n_dot = lambda s: str(jax.make_jaxpr(s.policy_net.apply)(st.policy, b.obs)).count("dot_general")
     assert (n_dot(sac), n_dot(sac_s)) == (3, 4)  # the output layer as two matmuls
     for x, y in zip(sac.policy_net.apply(st.policy, b.obs), sac_s.policy_net.apply(st.policy, b.obs)):
         np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-6)
-    (want, m), (got, m_s) = jax.jit(sac.update)(st, b, k[0]), jax.jit(sac_s.update)(st, b, k[0])
-    for x, y in zip(jax.tree.leaves((want, m)), jax.tree.leaves((got, m_s))):
-        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
-    assert not np.allclose(jax.tree.leaves(want.q)[0], jax.tree.leaves(st.q)[0])  # it stepped
+    _same_update(sac, sac_s, st, b, k[0])
 
 
 @pytest.mark.parametrize("sac_pass", ["separate", "one"])
@@ -717,19 +728,9 @@ def test_bias_in_dot_keeps_the_parameters_and_the_numbers(monkeypatch, sac_pass)
     assert any(len(s) == 3 for s in calls), sorted(set(calls))  # the twin critic (or the one pass ensemble), batched
     assert (h, K) in calls or any(len(s) == 3 and s[-1] == K for s in calls)  # the discriminator (own or joined)
 
-    B, obs, act = 16, 5, 2
-    cfg = SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1)
-    sac, sac_b = SAC(cfg, obs, act, one_pass=sac_pass == "one"), SAC(cfg, obs, act, one_pass=sac_pass == "one")
-    sac_b.set_bias_in_dot(True)
-    st = sac.init(jax.random.PRNGKey(0))
-    st = st.replace(q=jax.tree.map(lambda x: x + 0.05, st.q), policy=jax.tree.map(lambda x: x + 0.05, st.policy))
-    k = jax.random.split(jax.random.PRNGKey(1), 4)
-    b = Batch(jax.random.normal(k[0], (B, obs)), jnp.tanh(jax.random.normal(k[1], (B, act))),
-              jax.random.normal(k[2], (B,)), jnp.ones(B), jax.random.normal(k[3], (B, obs)))
-    (want, m), (got, m_b) = jax.jit(sac.update)(st, b, k[0]), jax.jit(sac_b.update)(st, b, k[0])
-    for x, y in zip(jax.tree.leaves((want, m)), jax.tree.leaves((got, m_b))):
-        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
-    assert not np.allclose(jax.tree.leaves(want.q)[0], jax.tree.leaves(st.q)[0])  # it stepped
+    sac, sac_b, st, b, k = _sac_pair(lambda s: s.set_bias_in_dot(True), one_pass=sac_pass == "one")
+    _same_update(sac, sac_b, st, b, k[0])
+    B = b.obs.shape[0]
     d, d_b = ref.objective.disc, alt.objective.disc
     p = jax.tree.map(lambda x: x + 0.05, d.init(jax.random.PRNGKey(2)).params)
     x, z = jax.random.normal(k[1], (B,) + d.in_shape), jnp.arange(B) % K
