@@ -58,7 +58,8 @@ class HalvesDense(nn.Module):
 class MLP(nn.Module):
     """ReLU MLP. bias_in_dot: each layer's bias inside its matmul (`dot_with_bias`), same
     parameters (the trainer's A/B knob for the GPU, `Trainer.set_bias_in_dot`). halves: the output
-    layer returns its two halves (`HalvesDense`; the policy's mean and log-std), same parameters."""
+    layer returns its two halves (`HalvesDense`, which adds its bias; the policy's mean and log-std),
+    same parameters."""
 
     hidden: Sequence[int]
     out: int
@@ -127,7 +128,8 @@ class EnsembleMLP:
         concatenating: the first layer as Σ_k part_k W[rows of part k] + b. Meant for a GPU, where
         the concatenation is a kernel of its own on the update's critical path (docs/PERFORMANCE.md
         §5: the critic's [s, a] in batch 14's program); a part that does not depend on the path
-        (s: the batch) has its product computed beside it. Same numbers up to rounding."""
+        (s: the batch) has its product computed beside it. Same numbers up to rounding; the first
+        layer adds its bias (`bias_in_dot` applies from the second layer on)."""
         w, b, off, h = params[0]["w"], params[0]["b"], 0, 0.0
         for x in parts:
             h = h + jnp.einsum("bi,mio->mbo", x, w[:, off:off + x.shape[-1]])
