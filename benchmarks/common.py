@@ -54,5 +54,25 @@ def add_update_args(p):
                    help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
 
 
+def update_knobs(a) -> dict:
+    """`add_update_args`' flags as `steps_per_sec.measure`'s keyword arguments (None: the trainer's)."""
+    return dict(sac_pass=a.sac_pass, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
+                unroll=a.unroll, overlap=a.overlap or None, interleave=a.interleave, static_ready=a.static_ready,
+                bias_in_dot=a.bias_in_dot, split_matmuls=a.split_matmuls)
+
+
+def set_knobs(tr, flat_params=None, join_disc=True, unroll=None, bias_in_dot=False, split_matmuls=False):
+    """Apply the update-layout knobs to a built Trainer (before compiling); None keeps the trainer's."""
+    if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
+        tr.update_unroll = unroll
+    if flat_params is not None:  # else the config's (--flat-params; flat on a GPU)
+        tr.set_flat_params(flat_params)
+    tr.join_disc = join_disc
+    if bias_in_dot:  # each layer's bias inside its matmul
+        tr.set_bias_in_dot(True)
+    if split_matmuls:  # two matmuls where a layer's input or output gradient is concatenated
+        tr.set_split_matmuls(True)
+
+
 def hidden_of(a) -> tuple:
     return tuple(int(x) for x in a.hidden.split(","))

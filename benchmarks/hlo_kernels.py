@@ -27,7 +27,7 @@ import re
 
 import jax
 
-from benchmarks.common import add_config_args, add_update_args, emit, hidden_of
+from benchmarks.common import add_config_args, add_update_args, emit, hidden_of, set_knobs, update_knobs
 
 FREE = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while", "conditional",
         "call", "after-all", "opt-barrier", "partition-id", "replica-id"}
@@ -159,15 +159,8 @@ def main(argv=None):
                        a.episode_length, iters_per_chunk=10)
     tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass, overlap=a.overlap or a.interleave,
                                      interleave=a.interleave))
-    if a.flat_params:  # else the trainer's layout (flat on a GPU)
-        tr.set_flat_params(True)
-    tr.join_disc = not a.no_join_disc
-    if a.bias_in_dot:
-        tr.set_bias_in_dot(True)
-    if a.split_matmuls:
-        tr.set_split_matmuls(True)
-    if a.unroll is not None:
-        tr.update_unroll = a.unroll
+    knobs = update_knobs(a)  # (--sac-pass, --overlap, --interleave: in the config above; --static-ready: below)
+    set_knobs(tr, **{n: knobs[n] for n in ("flat_params", "join_disc", "unroll", "bias_in_dot", "split_matmuls")})
     chunk = tr.train_chunk_fn(ready=True) if a.static_ready else tr.chunk  # --static-ready: the cond-less program
     if a.hlo:
         with (gzip.open if a.hlo.endswith(".gz") else open)(a.hlo, "rt") as f:

@@ -23,7 +23,7 @@ discriminator, brax's SAC does not).
 """
 from __future__ import annotations
 
-from benchmarks.common import add_config_args, add_update_args, hidden_of
+from benchmarks.common import add_config_args, add_update_args, hidden_of, update_knobs
 
 import argparse
 import json
@@ -198,9 +198,7 @@ def main(argv=None):
         return r
     cfg = bench_config(a.env, a.backend, "diayn", a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
-    ours = measure(cfg, chunks=3, sac_pass=a.sac_pass, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
-                   unroll=a.unroll, overlap=a.overlap or None, interleave=a.interleave,
-                   static_ready=a.static_ready, bias_in_dot=a.bias_in_dot)
+    ours = measure(cfg, chunks=3, **update_knobs(a))
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
     out = {"config": {k: v for k, v in vars(a).items() if k != "argv"}, "device": str(jax.devices()[0]), "ours": ours, "peers": {},
            "xla_flags": os.environ.get("XLA_FLAGS", "")}

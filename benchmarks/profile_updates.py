@@ -8,7 +8,7 @@ all in one process. Prints one line per run and the split.
 """
 from __future__ import annotations
 
-from benchmarks.common import add_config_args, add_update_args, hidden_of
+from benchmarks.common import add_config_args, add_update_args, hidden_of, update_knobs
 
 import argparse
 
@@ -29,9 +29,7 @@ def main(argv=None):
     for algo, utd in ((a.algo, a.utd), (a.algo, 1.0 / n), ("sac", a.utd)):
         cfg = bench_config(a.env, a.backend, algo, n, a.num_skills, a.batch_size, utd, h, a.episode_length,
                            a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
-        r = measure(cfg, chunks=3, sac_pass=a.sac_pass, flat_params=a.flat_params or None,
-                    join_disc=not a.no_join_disc, unroll=a.unroll, static_ready=a.static_ready,
-                    bias_in_dot=a.bias_in_dot)
+        r = measure(cfg, chunks=3, **update_knobs(a))  # (--overlap/--interleave refused above)
         ms[algo, utd] = 1000 * n / r["env_steps_per_sec"]
         print(f"{algo} {round(utd * n)} updates/iter: {r['env_steps_per_sec']:,.0f} env steps/s, "
               f"{ms[algo, utd]:.2f} ms/iter", flush=True)

@@ -14,7 +14,7 @@ import time
 
 import jax
 
-from benchmarks.common import add_config_args, add_update_args, emit, hidden_of
+from benchmarks.common import add_config_args, add_update_args, emit, hidden_of, set_knobs, update_knobs
 
 
 def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
@@ -32,15 +32,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
         cfg = dataclasses.replace(cfg, overlap=True, interleave=True)
     tr = Trainer(cfg)
     tr.venv.reset_always = select_reset  # the env resets by select, no cond (VecEnv.reset_always)
-    if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
-        tr.update_unroll = unroll
-    if flat_params is not None:  # else the config's (--flat-params)
-        tr.set_flat_params(flat_params)
-    tr.join_disc = join_disc
-    if bias_in_dot:  # --bias-in-dot: each layer's bias inside its matmul
-        tr.set_bias_in_dot(True)
-    if split_matmuls:  # --split-matmuls: two matmuls where a layer's input or output gradient is concatenated
-        tr.set_split_matmuls(True)
+    set_knobs(tr, flat_params, join_disc, unroll, bias_in_dot, split_matmuls)
     if static_ready and tr.update_every != 1:
         raise ValueError(f"--static-ready needs >= 1 update per iteration (utd x num_envs >= 1), "
                          f"got one every {tr.update_every} iterations")
@@ -208,10 +200,7 @@ def main(argv=None):
             rows[v if v not in rows else f"{v}#{sum(k.split('#')[0] == v for k in rows) + 1}"] = r  # a repeat keeps both
         return emit({"variants": rows}, a.json)
     try:
-        r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, sac_pass=a.sac_pass, static_ready=a.static_ready,
-                    unroll=a.unroll, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
-                    overlap=a.overlap or None, interleave=a.interleave, bias_in_dot=a.bias_in_dot,
-                    split_matmuls=a.split_matmuls)
+        r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, **update_knobs(a))
     except ValueError as e:  # a config the knobs can't take: one line, before compiling
         p.error(str(e))
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
