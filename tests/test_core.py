@@ -673,7 +673,7 @@ def _same_update(sac, alt, st, b, key):
     assert not np.allclose(jax.tree.leaves(want.q)[0], jax.tree.leaves(st.q)[0])
 
 
-def test_split_matmuls_drop_the_concatenations_and_keep_the_numbers():
+def test_split_matmuls_drop_the_concatenations_and_keep_the_numbers(monkeypatch):
     """Trainer.set_split_matmuls: the twin critic's first layer as s W_s + a W_a + b in the
     trainer's chunk (SAC's losses one by one) and the policy's output layer as two matmuls (mean,
     log-std): SAC's update traces three fewer [s, a] concatenations (one per critic call site),
@@ -685,13 +685,10 @@ def test_split_matmuls_drop_the_concatenations_and_keep_the_numbers():
     ts = ref.init()
     assert jax.tree.structure(alt.init()) == jax.tree.structure(ts)
     calls, real = [], EnsembleMLP.apply_split
-    EnsembleMLP.apply_split = lambda self, p, parts: calls.append(len(parts)) or real(self, p, parts)
-    try:
-        jax.eval_shape(ref.chunk, ts)
-        assert not calls
-        jax.eval_shape(alt.chunk, ts)
-    finally:
-        EnsembleMLP.apply_split = real
+    monkeypatch.setattr(EnsembleMLP, "apply_split", lambda self, p, parts: calls.append(len(parts)) or real(self, p, parts))
+    jax.eval_shape(ref.chunk, ts)
+    assert not calls
+    jax.eval_shape(alt.chunk, ts)
     assert calls and set(calls) == {2}  # [obs, act]: the critic loss (s, a), its target (s', a'), the actor (s, π(s))
 
     sac, sac_s, st, b, k = _sac_pair(lambda s: s.set_split_matmuls(True))

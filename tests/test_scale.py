@@ -201,6 +201,33 @@ ENTRY %main (x: f32[4], k: pred[]) -> f32[4] {
     assert [(op, w) for _, op, w, _ in chain] == [("fusion", 1), ("fusion", 1), ("while", 6), ("conditional", 3)]
     assert chain[0][3] in ("exp", "") and chain[1][3] == "add"
 
+
+def test_update_knobs_carry_every_update_flag_to_measure_and_the_trainer():
+    """benchmarks.common.update_knobs maps every flag of add_update_args to a keyword of
+    steps_per_sec.measure (a new flag the scripts would silently drop fails here); set_knobs
+    applies the layout knobs to a Trainer."""
+    import argparse
+    import inspect
+
+    from benchmarks.common import add_update_args, set_knobs, update_knobs
+    from benchmarks.steps_per_sec import measure
+    from jaxskills.train.trainer import Trainer
+
+    p = argparse.ArgumentParser()
+    add_update_args(p)
+    a = p.parse_args(["--sac-pass", "one", "--flat-params", "--unroll", "3", "--overlap", "--interleave",
+                      "--static-ready", "--bias-in-dot", "--split-matmuls", "--no-join-disc"])
+    k = update_knobs(a)
+    assert set(k) == {"join_disc" if d == "no_join_disc" else d for d in vars(a)}
+    assert k == dict(sac_pass="one", flat_params=True, join_disc=False, unroll=3, overlap=True, interleave=True,
+                     static_ready=True, bias_in_dot=True, split_matmuls=True)
+    inspect.signature(measure).bind(None, **k)
+    tr = Trainer(tiny(sac_pass="separate"))
+    set_knobs(tr, flat_params=True, join_disc=False, unroll=3, split_matmuls=True)
+    assert tr.sac.flat and not tr.join_disc and tr.update_unroll == 3 and tr.sac.q_net.split_input
+    assert tr.sac.policy_net.split_head
+
+
 def test_adam_layouts_benchmark_counts_both_layouts():
     """benchmarks.adam_layouts times and counts the per-leaf and the flat optimiser layouts."""
     from benchmarks.adam_layouts import main
