@@ -119,8 +119,8 @@ class SAC:
     def set_split_matmuls(self, on: bool):
         """No concatenation on the actor's chain: the twin critic's first layer as s W_s + a W_a + b
         (`EnsembleMLP.apply_split`) and the policy's output layer as two matmuls, mean and log-std
-        (`HalvesDense`); same parameters. SAC's losses one by one (the one pass stacks its six
-        critic inputs anyway). Call before compiling."""
+        (`HalvesDense`); same parameters. The critic's split acts on SAC's losses one by one (the
+        one pass stacks its six critic inputs anyway), the policy's on both. Call before compiling."""
         self.q_net.split_input = on
         self.policy_net = self.policy_net.clone(split_head=on)
 
