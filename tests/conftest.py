@@ -4,8 +4,8 @@ import os
 import shutil
 import tempfile
 
-# LLVM at -O0: the tests' tiny programs are compile-bound (HLO passes unchanged; full suite on the 2-core
-# machine 14 min 41 s -> 11 min 41 s, 134 passed both ways)
+# LLVM at -O0: the tests' tiny programs are compile-bound (the optimized HLO is unchanged, byte for byte
+# for a tiny trainer's chunk; full suite on the 2-core machine 14 min 41 s -> 11 min 41 s, 134 passed both ways)
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_backend_optimization_level=0")
 # one persistent compilation cache per test session (fresh each time, removed at exit), shared with
 # the CLI subprocesses: many tests compile the same tiny programs (fresh-clone CI 1157 → 741 s)
