@@ -665,12 +665,45 @@ def _sac_pair(knob, one_pass=False):
     return sac, alt, st, b, k
 
 
+def _same_init(alt, ts):
+    """alt's initial state is ts, tree and values: the same parameters, initialised alike."""
+    got = alt.init()
+    assert jax.tree.structure(got) == jax.tree.structure(ts)
+    for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(ts)):
+        np.testing.assert_array_equal(x, y)
+
+
 def _same_update(sac, alt, st, b, key):
     """The two SACs' updates give the same state and metrics to float rounding, and they step."""
     (want, m), (got, m_alt) = jax.jit(sac.update)(st, b, key), jax.jit(alt.update)(st, b, key)
     for x, y in zip(jax.tree.leaves((want, m)), jax.tree.leaves((got, m_alt))):
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
     assert not np.allclose(jax.tree.leaves(want.q)[0], jax.tree.leaves(st.q)[0])
+
+
+def test_ensemble_mlp_is_each_member_as_a_relu_mlp_and_its_split_input_the_concatenation():
+    """EnsembleMLP (the twin critic's and the one pass's batched members): member m's output is
+    the plain ReLU MLP of its own layers (no ReLU after the last), and apply_split on parts equals
+    apply on their concatenation, each also with bias_in_dot; a one-layer net (apply_split alone)."""
+    from jaxskills.rl.networks import EnsembleMLP
+
+    def plain(layers, x):
+        for i, l in enumerate(layers):
+            x = (np.maximum(x, 0) if i else x) @ np.asarray(l["w"]) + np.asarray(l["b"])
+        return x
+
+    s, a = jax.random.normal(jax.random.PRNGKey(1), (6, 5)), jax.random.normal(jax.random.PRNGKey(2), (6, 2))
+    x = jnp.concatenate([s, a], -1)
+    for hidden in ((8, 4), ()):
+        net = EnsembleMLP(hidden, 3, 2)
+        params = jax.tree.map(lambda v: v + 0.1, net.init(jax.random.PRNGKey(0), 7))  # nonzero biases
+        for bias_in_dot in (False, True):
+            net.bias_in_dot = bias_in_dot
+            out = net.apply(params, jnp.broadcast_to(x, (2,) + x.shape))
+            for m in range(2):
+                np.testing.assert_allclose(out[m], plain([{k: v[m] for k, v in l.items()} for l in params], x),
+                                           rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(net.apply_split(params, [s, a]), out, rtol=1e-5, atol=1e-5)
 
 
 def test_split_matmuls_drop_the_concatenations_and_keep_the_numbers(monkeypatch):
@@ -683,7 +716,7 @@ def test_split_matmuls_drop_the_concatenations_and_keep_the_numbers(monkeypatch)
     ref, alt = Trainer(tiny(sac_pass="separate")), Trainer(tiny(sac_pass="separate"))
     alt.set_split_matmuls(True)
     ts = ref.init()
-    assert jax.tree.structure(alt.init()) == jax.tree.structure(ts)
+    _same_init(alt, ts)
     calls, real = [], EnsembleMLP.apply_split
     monkeypatch.setattr(EnsembleMLP, "apply_split", lambda self, p, parts: calls.append(len(parts)) or real(self, p, parts))
     jax.eval_shape(ref.chunk, ts)
@@ -717,7 +750,7 @@ def test_bias_in_dot_keeps_the_parameters_and_the_numbers(monkeypatch, sac_pass)
     ts = ref.init()
     jax.eval_shape(ref.chunk, ts)
     assert not calls
-    assert jax.tree.structure(alt.init()) == jax.tree.structure(ts)
+    _same_init(alt, ts)
     calls.clear()  # (alt's init ran its layers too)
     jax.eval_shape(alt.chunk, ts)
     h, K = tiny().hidden[0], 5

@@ -26,6 +26,13 @@ def dot_with_bias(x, w, b):
     return jnp.einsum("mbi,mio->mbo", xw, wb)
 
 
+def dense_params(module: nn.Module, n_in: int, features: int):
+    """A compact module's kernel [n_in, features] and bias as flax's `nn.Dense` makes them (same
+    names and initialisers: LeCun-normal kernel, zero bias)."""
+    return (module.param("kernel", nn.initializers.lecun_normal(), (n_in, features)),
+            module.param("bias", nn.initializers.zeros_init(), (features,)))
+
+
 class BiasDense(nn.Module):
     """flax's `nn.Dense` (same parameters, names and initialisers: LeCun-normal kernel, zero bias)
     computed by `dot_with_bias`."""
@@ -34,9 +41,7 @@ class BiasDense(nn.Module):
 
     @nn.compact
     def __call__(self, x):
-        k = self.param("kernel", nn.initializers.lecun_normal(), (x.shape[-1], self.features))
-        b = self.param("bias", nn.initializers.zeros_init(), (self.features,))
-        return dot_with_bias(x, k, b)
+        return dot_with_bias(x, *dense_params(self, x.shape[-1], self.features))
 
 
 class HalvesDense(nn.Module):
@@ -49,8 +54,7 @@ class HalvesDense(nn.Module):
 
     @nn.compact
     def __call__(self, x):
-        k = self.param("kernel", nn.initializers.lecun_normal(), (x.shape[-1], self.features))
-        b = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        k, b = dense_params(self, x.shape[-1], self.features)
         n = self.features // 2
         return x @ k[:, :n] + b[:n], x @ k[:, n:] + b[n:]
 
@@ -113,14 +117,15 @@ class EnsembleMLP:
         return layers
 
     def apply(self, params, x, first: int = 0):
-        """x [M, B, in] (member m on its own rows) → [M, B, out] (from layer `first` on)."""
+        """x [M, B, in] (member m on its own rows) → [M, B, out]. first > 0: x is layer first − 1's
+        output before its ReLU (a ReLU comes before every layer but the first)."""
         for i, layer in enumerate(params[first:], first):
+            if i > 0:
+                x = nn.relu(x)
             if self.bias_in_dot:
                 x = dot_with_bias(x, layer["w"], layer["b"])
             else:
                 x = jnp.einsum("mbi,mio->mbo", x, layer["w"]) + layer["b"][:, None]
-            if i < len(params) - 1:
-                x = nn.relu(x)
         return x
 
     def apply_split(self, params, parts):
@@ -134,8 +139,7 @@ class EnsembleMLP:
         for x in parts:
             h = h + jnp.einsum("bi,mio->mbo", x, w[:, off:off + x.shape[-1]])
             off += x.shape[-1]
-        h = h + b[:, None]
-        return self.apply(params, nn.relu(h) if len(params) > 1 else h, first=1)
+        return self.apply(params, h + b[:, None], first=1)
 
 
 class TwinQ:
