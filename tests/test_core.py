@@ -276,7 +276,7 @@ def test_an_env_that_cannot_interleave_is_a_config_error_before_the_run_dir(tmp_
     exit 2), raised before the run dir is made."""
     from jaxskills.train.loop import ConfigError
 
-    with pytest.raises(ConfigError, match="--interleave: test_point_goal"):
+    with pytest.raises(ConfigError, match="--interleave can.t run here: test_point_goal"):
         train(tiny(env="test_point_goal", overlap=True, interleave=True), str(tmp_path / "r"), quiet=True)
     assert not (tmp_path / "r").exists()
 
@@ -611,8 +611,10 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
         ts, _ = step(ts)
     close(static[0], ts)
     assert str(jax.make_jaxpr(partial(capped._chunk, static_ready=True))(ts)).count("length=4") >= 2
-    with pytest.raises(ValueError, match="--interleave: test_point_goal .* has 0 physics substeps"):
+    with pytest.raises(ValueError, match="--interleave can't run here: test_point_goal .* has 0 physics substeps"):
         Trainer(tiny(env="test_point_goal", overlap=True, interleave=True))
+    with pytest.raises(ValueError, match=r"4 physics substeps need >= 5 updates per iteration .*, here 2 \(num_envs x utd = 8 x 0.25\)$"):
+        Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25, interleave=True))
     with pytest.raises(ValueError, match="--interleave needs --overlap"):
         Trainer(tiny(env="test_substep_point", utd=1.125, interleave=True))
     assert not Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25)).interleave_ok()  # 2 updates, 4 substeps

@@ -105,12 +105,9 @@ class Trainer:
             self.interleave_env = (jax.default_backend() != "cpu" and self.mesh is None
                                    and self.interleave_ok())
         elif cfg.interleave:
-            if not self.interleave_ok():
-                raise ValueError(
-                    f"--interleave: {cfg.env} ({cfg.backend}) has {self.venv.n_substeps} physics substeps to run beside "
-                    f"{self.updates_per_iter} updates per iteration; needs an env that steps in substeps (brax envs that "
-                    "pass the action straight to the physics), >= 1 update per substep besides the first, and the "
-                    "iteration's batches drawn at once")
+            why = self.interleave_problems()
+            if why:
+                raise ValueError("--interleave can't run here: " + "; ".join(why))
             self.interleave_env = True
 
     def set_flat_params(self, on: bool):
@@ -376,10 +373,24 @@ class Trainer:
 
     def interleave_ok(self) -> bool:
         """Whether `interleave_env` can run: --overlap, an env that steps in substeps, at least one
-        update per substep, and the iteration's batches drawn at once."""
+        update per substep besides the first, and the iteration's batches drawn at once."""
+        return not self.interleave_problems()
+
+    def interleave_problems(self) -> list:
+        """Why `interleave_env` can't run here (empty: it can), each with the numbers involved."""
         S, U = self.venv.n_substeps, self.updates_per_iter
+        out = [] if self.cfg.overlap else ["needs --overlap"]
+        if S < 1:
+            out.append(f"{self.cfg.env} ({self.cfg.backend}) has 0 physics substeps (it must step in substeps: "
+                       "brax envs that pass the action straight to the physics)")
+        elif U - 1 < S:
+            out.append(f"its {S} physics substeps need >= {S + 1} updates per iteration (one per substep besides "
+                       f"the first), here {U} (num_envs x utd = {self.cfg.num_envs} x {self.cfg.utd:g})")
         buf = jax.eval_shape(self._init, jax.random.PRNGKey(0)).buffer
-        return bool(self.cfg.overlap and S >= 1 and (U - 1) // S >= 1 and self._update_block(buf) == U)
+        if self._update_block(buf) != U:
+            out.append(f"the iteration's {U} batches must be drawn at once (> {self.presample_floats:,} floats; "
+                       "a smaller --batch-size or fewer updates per iteration)")
+        return out
 
     def interleave_per_substep(self) -> int:
         """k: updates beside each physics substep under `interleave_env` (the rest run after)."""
