@@ -388,8 +388,8 @@ class Trainer:
                        f"the first), here {U} (num_envs x utd = {self.cfg.num_envs} x {self.cfg.utd:g})")
         buf = jax.eval_shape(self._init, jax.random.PRNGKey(0)).buffer
         if self._update_block(buf) != U:
-            out.append(f"the iteration's {U} batches must be drawn at once (> {self.presample_floats:,} floats; "
-                       "a smaller --batch-size or fewer updates per iteration)")
+            out.append(f"the iteration's {U} batches must be drawn at once, and they take more than the "
+                       f"{self.presample_floats:,}-float limit (a smaller --batch-size or fewer updates per iteration)")
         return out
 
     def interleave_per_substep(self) -> int:
