@@ -618,6 +618,7 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     with pytest.raises(ValueError, match="--interleave needs --overlap"):
         Trainer(tiny(env="test_substep_point", utd=1.125, interleave=True))
     assert not Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25)).interleave_ok()  # 2 updates, 4 substeps
+    assert Trainer(tiny(env="test_substep_point", utd=1.125)).interleave_problems() == ["needs --overlap"]
     t = Trainer(tiny(env="test_substep_point", overlap=True, utd=1.125))  # 9 updates, 4 substeps
     assert t.interleave_problems() == []
     t.presample_floats = 1  # batches drawn one by one: the only clause
