@@ -172,10 +172,17 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = os.path.join("runs", f"{cfg.algo}_{cfg.env}_{cfg.preset}_s{cfg.seed}_{stamp}")
         state["run_dir"] = run_dir
+        trainer = None
+        if cfg.skills_from:  # start from that skill run's SAC networks (as experiments.finetune does)
+            from jaxskills.train.transfer import warm_trainer
+
+            if not os.path.exists(os.path.join(cfg.skills_from, "config.json")):
+                raise ConfigError(f"--skills-from {cfg.skills_from}: no config.json there (not a run dir)")
+            trainer = warm_trainer(cfg, run_dir, bool(args.resume))
         train(cfg, run_dir, resume=bool(args.resume), overwrite=args.overwrite, quiet=args.quiet,
               checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes,
               keep_checkpoints=args.keep_checkpoints,
-              checkpoint_buffer=args.checkpoint_buffer)
+              checkpoint_buffer=args.checkpoint_buffer, trainer=trainer)
 
     return guarded(body, state, _resume_command)
 

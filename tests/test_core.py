@@ -541,6 +541,37 @@ def test_training_runs_the_intervals_past_min_replay_without_the_readiness_cond(
     assert ready(utd=0.0625) is None  # an update every 2nd iteration: the cond stays
 
 
+def test_resume_without_the_buffer_refills_min_replay_before_updating(tmp_path):
+    """--no-checkpoint-buffer: the resumed run's buffer is empty, so its updates wait for
+    min_replay new rows (not for iteration·num_envs rows, which it no longer has), with the
+    readiness cond and with the loop's program without it (`ready_switch`, the GPU default)."""
+    cfg = tiny(env="test_point_goal", total_steps=320, log_every=64, min_replay=96)  # 8 iterations an interval
+    for switch in (False, True):
+        tr = Trainer(cfg)
+        tr.ready_switch = switch
+        d = str(tmp_path / f"r{switch}")
+        run = lambda **kw: train(cfg, run_dir=d, quiet=True, evaluate=False, trainer=tr,
+                                 checkpoint_buffer=False, **kw)
+        first = [r["updates"] for r in run(stop_after_chunks=3)[2]]
+        assert first == [0, 10, 16]  # 2 updates an iteration from iteration 12 (96 rows) on
+        _, ts, rows, _ = run(resume=True)
+        assert [r["env_steps"] for r in rows] == [256, 320]
+        assert [r["updates"] for r in rows] == first[:2], switch  # from 12 iterations after the resume
+        assert int(ts.buffer.size) == 128
+
+
+def test_updates_start_when_a_rounded_down_buffer_is_full():
+    """The buffer holds buffer_size rounded down to a multiple of num_envs (100 of 102 rows at 4
+    envs): with --min-replay 102 the updates start once it is full, not never."""
+    tr = Trainer(tiny(env="test_point_goal", num_envs=4, buffer_size=102, min_replay=102, log_every=100, total_steps=200))
+    assert tr.buffer_capacity == 100
+    it, ts, updated = jax.jit(tr._iteration), tr.init(), []
+    for _ in range(27):
+        ts, (_, stats) = it(ts)
+        updated.append(bool(stats["updated"]))
+    assert updated.index(True) == 24 and all(updated[24:])  # iteration 25: 100 rows
+
+
 @pytest.mark.parametrize("algo", ["diayn", "vic"])
 def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
     """--overlap: an iteration's updates sample the buffer (and VIC's option-end rows) as they were

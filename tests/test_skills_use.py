@@ -137,3 +137,22 @@ def test_controller_run_resumes_exactly(skill_run, tmp_path):
     strip = lambda d: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in read_metrics(d)]
     assert len(strip(cut)) == 2 and strip(cut) == strip(full)
     assert ev_cut["controller_return"] == ev_full["controller_return"]
+
+
+def test_skills_from_on_the_generic_command_line_starts_from_that_run(skill_run, tmp_path, monkeypatch):
+    """`python -m experiments.common --skills-from RUN` trains from RUN's SAC networks, as
+    experiments.finetune does (it was accepted and then ignored); a path without a run is a flag error."""
+    import jaxskills.train.loop as loop
+    from experiments.common import main
+
+    got = {}
+    monkeypatch.setattr(loop, "train", lambda cfg, run_dir, **kw: got.update(cfg=cfg, **kw))
+    argv = ["--preset", "demo", "--env", "test_point_goal", "--algo", "sac", "--num-skills", "4",
+            "--hidden", "32,32", "--num-envs", "16", "--quiet"]
+    assert main([*argv, "--skills-from", skill_run[0], "--run-dir", str(tmp_path / "a")]) == 0
+    tr = got["trainer"]
+    assert isinstance(tr, transfer.WarmStart) and got["cfg"].skills_from == skill_run[0]
+    _, sac, _ = transfer.load_skills(skill_run[0])
+    for a, b in zip(jax.tree.leaves(tr.init().sac.policy), jax.tree.leaves(sac.policy)):
+        np.testing.assert_array_equal(a, b)
+    assert main([*argv, "--skills-from", str(tmp_path / "none"), "--run-dir", str(tmp_path / "b")]) == 2

@@ -229,7 +229,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     spc = tr.steps_per_chunk
     prog = Progress(tr.num_chunks * spc, quiet)
     ts = tr.init_state(cfg.seed)  # --num-seeds > 1: the seeds stacked on a leading axis
-    start_chunk = 0
+    start_chunk = filled_from = 0
     if run_dir:
         ckpt = Checkpointer(os.path.join(run_dir, "checkpoints"), keep_checkpoints, checkpoint_buffer)
         if resume:
@@ -239,12 +239,16 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                 raise RunError(f"--resume {run_dir}: none of the checkpoints {had} is usable "
                                f"(see above); nothing was changed in checkpoints/")
             if got is not None:
-                step, ts, _ = got
+                step, ts, meta = got
                 if step % spc:
                     raise RunError(f"--resume: checkpoint step {step} is not a multiple of the "
                                    f"logging interval ({spc} env steps)")
                 start_chunk = step // spc
                 prog.message(f"resumed {run_dir} at env step {step:,}")
+                if not meta.get("has_buffer", True):
+                    filled_from = start_chunk
+                    prog.message(f"the checkpoint has no replay buffer (--no-checkpoint-buffer): "
+                                 f"updates resume once {cfg.min_replay:,} new rows are in it")
             else:
                 prog.message(f"--resume {run_dir}: no checkpoint yet, starting from the beginning")
             if start_chunk < tr.num_chunks and os.path.exists(os.path.join(run_dir, "eval.json")):
@@ -265,7 +269,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     sess.update(start_step=start_chunk * spc)
 
     # past min_replay (on a GPU) a second program without the per-iteration readiness cond
-    ready_from = tr.ready_from_chunk()
+    ready_from = tr.ready_from_chunk(filled_from)
     is_ready = lambda c: ready_from is not None and c >= ready_from
     progs = {}
 

@@ -78,6 +78,8 @@ class Trainer:
         self._eval_envs = {cfg.num_envs: self.venv}
         # a multiple of num_envs, so every insert is one contiguous in-place slice
         self.buffer_capacity = max(cfg.num_envs, cfg.buffer_size // cfg.num_envs * cfg.num_envs)
+        # rows before the first update: min_replay, or all the buffer holds if rounding made it smaller
+        self.min_rows = min(cfg.min_replay, self.buffer_capacity)
         self.mesh = data_mesh(cfg.devices)
         # updates per trip of the update loop: 2 on a GPU (+5 % at the peer config on an H100, batch
         # 11: adjacent updates' independent kernels overlap in one CUDA graph; 4 gave no more); 1 on the CPU
@@ -266,15 +268,16 @@ class Trainer:
         sh = self.shardings(self.state_template())
         return jax.jit(chunk, donate_argnums=0, in_shardings=(sh,), out_shardings=(sh, NamedSharding(self.mesh, P())))
 
-    def ready_from_chunk(self) -> int | None:
+    def ready_from_chunk(self, filled_from: int = 0) -> int | None:
         """The first chunk whose every iteration is past min_replay (and updates: update_every
         1), from which the loop may run `train_chunk_fn(ready=True)`; None if `ready_switch` is
-        off or some iterations skip their updates anyway."""
+        off or some iterations skip their updates anyway. filled_from: the chunk at which the
+        buffer was empty (a resume from a checkpoint without it, `--no-checkpoint-buffer`)."""
         if not self.ready_switch or self.update_every != 1:
             return None
         # chunk c's first iteration is c·I + 1 (ts.iteration counts from 0)
-        first_ready_iter = -(-self.cfg.min_replay // self.cfg.num_envs) + int(self.cfg.overlap)
-        return max(0, -(-(first_ready_iter - 1) // self.iters_per_chunk))
+        first_ready_iter = -(-self.min_rows // self.cfg.num_envs) + int(self.cfg.overlap)
+        return filled_from + max(0, -(-(first_ready_iter - 1) // self.iters_per_chunk))
 
     def seed_state(self, ts: TrainState, i: int = 0) -> TrainState:
         """Seed i's own TrainState out of a stacked one (identity for a single-seed run)."""
@@ -464,12 +467,13 @@ class Trainer:
         it = ts.iteration + 1
         overlap = self.cfg.overlap
         if overlap:  # the updates see the buffer before this step's rows: independent of the env step
-            buf, obj, rows = ts.buffer, ts.obj, ts.iteration * self.cfg.num_envs
+            buf, obj = ts.buffer, ts.obj
         else:
             buf = replay.insert(ts.buffer, tr)
             obj = self.objective.observe(ts.obj, tr)  # e.g. keep option-end rows
-            rows = it * self.cfg.num_envs
-        ready = (rows >= self.cfg.min_replay) & (it % self.update_every == 0)
+        # the rows the updates sample from, not iteration·num_envs: a run resumed from a checkpoint
+        # without its buffer (--no-checkpoint-buffer) refills min_replay rows before updating again
+        ready = (buf.size >= self.min_rows) & (it % self.update_every == 0)
 
         do_updates = lambda c: self._updates(c, k_upd)
         skip_carry = lambda c: c

@@ -98,7 +98,7 @@ def _has_checkpoint(run_dir):
     return os.path.isdir(d) and any(n.isdigit() for n in os.listdir(d))
 
 
-def _trainer(cfg, run_dir, resume):
+def warm_trainer(cfg, run_dir, resume):
     """WarmStart from cfg.skills_from, unless resuming a run that has a checkpoint of its own."""
     if resume and _has_checkpoint(run_dir):
         return Trainer(cfg)
@@ -144,7 +144,7 @@ def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = T
         cfg = dataclasses.replace(cfg, fixed_skill=best)
         sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env, "best_skill": best,
                "skill_returns": rets, "initial_return": rets[best]}
-    tr = WarmStart(cfg, sac) if not resume else _trainer(cfg, run_dir, resume)
+    tr = WarmStart(cfg, sac) if not resume else warm_trainer(cfg, run_dir, resume)
     try:
         out = train(cfg, run_dir, resume=resume, trainer=tr, **train_kw)
     finally:
@@ -207,7 +207,7 @@ def control(source: str | None, run_dir: str, changes: dict, resume: bool = Fals
     """Train the skill controller; returns (trainer, state, rows, eval) with the controller's numbers."""
     if resume:
         cfg = _resumed_config(run_dir, changes)
-        tr = _trainer(cfg, run_dir, True)
+        tr = warm_trainer(cfg, run_dir, True)
     else:
         src_cfg, sac, _ = load_skills(source)
         cfg = controller_config(src_cfg, source, **changes)
