@@ -560,6 +560,18 @@ def test_resume_without_the_buffer_refills_min_replay_before_updating(tmp_path):
         assert int(ts.buffer.size) == 128
 
 
+def test_a_non_finite_observation_makes_the_interval_non_finite():
+    """A NaN in the env's state reaches the stored rows: the interval is reported non-finite (so
+    the loop stops before logging or checkpointing it) even when no update has sampled it yet."""
+    tr = Trainer(tiny(env="test_point_goal", min_replay=1000))  # no update in intervals 0 and 1
+    ts, m = tr.chunk(tr.init())
+    assert bool(m["finite"]) and float(m["updates"]) == 0
+    inner = ts.env.env
+    bad = ts.replace(env=ts.env.replace(env=inner.replace(obs=inner.obs.at[0, 0].set(jnp.nan))))
+    _, m = tr.chunk(bad)
+    assert not bool(m["finite"]) and float(m["updates"]) == 0
+
+
 def test_updates_start_when_a_rounded_down_buffer_is_full():
     """The buffer holds buffer_size rounded down to a multiple of num_envs (100 of 102 rows at 4
     envs): with --min-replay 102 the updates start once it is full, not never."""

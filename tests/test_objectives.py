@@ -7,6 +7,7 @@ import pytest
 from jaxskills.objectives.options import OptionObjective, OptionSpec
 from jaxskills.objectives.valor import TrajectoryDecoder, next_k
 from jaxskills.objectives.vic import LearnedPrior
+from jaxskills.rl import replay
 from jaxskills.train.config import validate
 from jaxskills.train.trainer import Trainer
 from tests.conftest import tiny
@@ -126,10 +127,11 @@ def test_valor_curriculum_grows_k_by_the_formula():
                                    episode_length=20, traj_points=4, lstm_hidden=4), 2)
     st = o.init(jax.random.PRNGKey(0))
     step = jax.jit(o.curriculum_step)
-    hi = {"log_q_mean": jnp.log(0.86) + 1e-4, "updates": 1.0, "end_ready": 1.0}
-    lo = dict(hi, log_q_mean=jnp.log(0.86) - 1e-4)
+    hi = {"valor_gate_log_q": jnp.log(0.86) + 1e-4, "valor_gate_episodes": 3.0, "updates": 1.0, "end_ready": 1.0}
+    lo = dict(hi, valor_gate_log_q=jnp.log(0.86) - 1e-4)
     assert int(step(st, lo).k) == 2  # below log 0.86: K unchanged
     assert int(step(st, dict(hi, end_ready=0.5)).k) == 2  # not a full batch of episodes yet
+    assert int(step(st, dict(hi, valor_gate_episodes=0.0)).k) == 2  # no episode ended this interval
     ks, want, k = [], [], 2
     for _ in range(9):
         st = step(st, hi)
@@ -142,6 +144,31 @@ def test_valor_curriculum_grows_k_by_the_formula():
     assert set(np.unique(z).tolist()) == set(range(7))
     np.testing.assert_allclose(o.log_prior(st, None, z[:3]), -np.log(7), rtol=1e-6)
     assert int(next_k(jnp.asarray(3), 0.0, 50)) == 5
+
+
+def test_valor_curriculum_gate_averages_only_this_intervals_episodes():
+    """The gate E[log P_D(c|τ)] is taken over the episodes that ended in the interval (collected
+    under the current K), not over the end buffer, which still holds earlier intervals' episodes."""
+    o = OptionObjective(OptionSpec(8, disc_input="trajectory", curriculum="valor", k_init=2, episode_length=20,
+                                   traj_points=4, lstm_hidden=4, batch_size=16, end_buffer_size=64), 2)
+    st = o.init(jax.random.PRNGKey(0))
+    tmpl = replay.newest(st.ends, 1)
+
+    def rows(key, n):  # random end rows of n episodes
+        ks = jax.random.split(key, 3)
+        r = jax.tree.map(lambda x: jax.random.normal(ks[0], (n,) + x.shape[1:]).astype(x.dtype), tmpl)
+        return r.replace(z=jax.random.randint(ks[1], (n,), 0, 2))
+
+    old, new = rows(jax.random.PRNGKey(1), 40), rows(jax.random.PRNGKey(2), 5)
+    st = st.replace(ends=replay.insert(st.ends, old))
+    mark = o.interval_mark(st)
+    st = st.replace(ends=replay.insert(st.ends, new))
+    m = jax.jit(o.interval_metrics)(st, mark)
+    lq = lambda r: o.disc.log_q(st.disc.params, o.disc.features(r.s0, r.s_f, r.memory), r.z)
+    assert float(m["valor_gate_episodes"]) == 5
+    np.testing.assert_allclose(m["valor_gate_log_q"], jnp.mean(lq(new)), rtol=1e-5)
+    assert abs(float(jnp.mean(lq(new))) - float(jnp.mean(lq(old)))) > 1e-3  # the two sets differ
+    assert float(o.interval_metrics(st, o.interval_mark(st))["valor_gate_episodes"]) == 0
 
 
 # --- a short run of every algorithm in the fused trainer --------------------------------------

@@ -128,6 +128,14 @@ class Objective:
         obs [K, T, obs], z [K], valid [K, T] -> [K]."""
         raise NotImplementedError
 
+    def interval_mark(self, state):
+        """What `interval_metrics` needs of the state as a logging interval starts (small)."""
+        return None
+
+    def interval_metrics(self, state, mark) -> dict:
+        """Metrics of the interval that began at `mark`, for the log and `curriculum_step`."""
+        return {}
+
     def curriculum_step(self, state, metrics: dict):
         """Host-free hook called once per logging interval inside the compiled chunk."""
         return state

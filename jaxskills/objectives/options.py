@@ -292,12 +292,31 @@ class OptionObjective(Objective):
             log_q = log_q - self.log_prior(state, b.s0 if self.prior_net else None, b.z)
         return log_q, new, m
 
+    def interval_mark(self, state):
+        return state.ends.pos if self.spec.curriculum == "valor" else None
+
+    def interval_metrics(self, state, mark):
+        """VALOR: E[log P_D(c|τ)] over the episodes that ended in this interval (the newest
+        ≤ batch_size of them), all collected under the current K: the curriculum's gate. (The
+        end buffer's uniform sample would mix in episodes of earlier, smaller K.)"""
+        if self.spec.curriculum != "valor":
+            return {}
+        G = min(self.spec.batch_size, state.ends.capacity)
+        n = (state.ends.pos - mark) % state.ends.capacity  # rows this interval (fewer if it wrapped)
+        e = replay.newest(state.ends, G)
+        w = (jnp.arange(G) < n).astype(jnp.float32)
+        lq = self.disc.log_q(state.disc.params, self.disc.features(e.s0, e.s_f, e.memory), e.z)
+        return {"valor_gate_log_q": jnp.sum(w * lq) / jnp.maximum(jnp.sum(w), 1.0),
+                "valor_gate_episodes": jnp.sum(w)}
+
     def curriculum_step(self, state, metrics):
-        """VALOR: K ← min(int(1.5K + 1), K_max) when the interval's E[log P_D(c|τ)] ≥ log 0.86."""
+        """VALOR: K ← min(int(1.5K + 1), K_max) when E[log P_D(c|τ)] over the interval's own
+        episodes (`interval_metrics`) ≥ log 0.86."""
         if self.spec.curriculum != "valor":
             return state
-        ok = (metrics.get("updates", 1.0) > 0) & (metrics.get("end_ready", 1.0) >= 1.0 - 1e-6)
-        k = next_k(state.k, metrics["log_q_mean"], self.num_options, self.spec.k_threshold)
+        ok = (metrics.get("updates", 1.0) > 0) & (metrics.get("end_ready", 1.0) >= 1.0 - 1e-6) \
+            & (metrics["valor_gate_episodes"] > 0)
+        k = next_k(state.k, metrics["valor_gate_log_q"], self.num_options, self.spec.k_threshold)
         return state.replace(k=jnp.where(ok, k, state.k))
 
     # --- evaluation -----------------------------------------------------------------------------

@@ -8,7 +8,9 @@ disc_input=trajectory) of `jaxskills.objectives.options.OptionObjective`:
   differences s_{(j+1)k} − s_{jk}, k = T // N (no actions), trained by cross-entropy;
 - reward log P_D(c|τ) (− log p(c) with --add-log-p, the MI form shared by all presets; pass
   --no-add-log-p for the VALOR paper's log P_D alone), paid on the episode's last transition;
-- the curriculum (`next_k`): K ← min(int(1.5 K + 1), K_max) when E[log P_D(c|τ)] ≥ log 0.86.
+- the curriculum (`next_k`): K ← min(int(1.5 K + 1), K_max) when E[log P_D(c|τ)] ≥ log 0.86, the
+  expectation over the logging interval's own episodes (as VALOR's epoch of on-policy
+  trajectories), not over the off-policy end buffer (`OptionObjective.interval_metrics`).
 
 The N+1 points s_0, s_k, …, s_Nk of the current episode are the option memory (`init_memory`,
 `update_memory`); every Transition stores the memory after its step, so the episode-end row

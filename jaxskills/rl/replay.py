@@ -90,6 +90,14 @@ def insert_masked(buf: ReplayState, rows, mask) -> ReplayState:
     return buf.replace(data=data, pos=(buf.pos + k) % cap, size=jnp.minimum(buf.size + k, cap))
 
 
+def newest(buf: ReplayState, n: int):
+    """The n rows written last, newest first (rows never written come back zeroed)."""
+    idx = (buf.pos - 1 - jnp.arange(n)) % buf.capacity
+    if buf.layout is not None:
+        return _unpack(buf.layout, buf.data[idx])
+    return jax.tree.map(lambda d: d[idx], buf.data)
+
+
 def sample(buf: ReplayState, key: jax.Array, batch_size):
     """Uniform sample of `batch_size` written rows (with replacement); a shape (U, B) gives U
     batches at once (one gather: the trainer draws all of an iteration's batches together)."""

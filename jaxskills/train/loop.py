@@ -157,7 +157,7 @@ def _check_loop_args(cfg, checkpoint_every, keep_checkpoints, checkpoint_minutes
 
 def _non_finite(m):
     bad = [k for k, v in m.items() if k != "finite" and k not in NOT_LOSSES and not np.isfinite(v)]
-    return sorted(bad, key=lambda k: ("loss" not in k, k)) or ["the network parameters"]
+    return sorted(bad, key=lambda k: ("loss" not in k, k)) or ["the network parameters or the transitions collected"]
 
 
 def _interval_metrics(m: dict, num_seeds: int):

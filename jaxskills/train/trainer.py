@@ -506,13 +506,15 @@ class Trainer:
         stats = {"updated": ready.astype(jnp.float32), "episodes": jnp.sum(done),
                  "ep_return_sum": jnp.sum(done * out.ep_return),
                  "ep_length_sum": jnp.sum(done * out.ep_length),
-                 "option_ends": jnp.sum(tr.option_end | out.done)}
+                 "option_ends": jnp.sum(tr.option_end | out.done),
+                 "rows_finite": all_finite(tr)}  # a NaN state must not pass into the buffer unseen
         ts = TrainState(sac, obj, env, opt, buf, key, it)
         return ts, (m, stats)
 
     def _chunk(self, ts: TrainState, static_ready: bool = False):
         """`iters_per_chunk` fused iterations; returns the state and the interval's metrics.
         static_ready: no readiness cond (only past min_replay, see `ready_from_chunk`)."""
+        mark = self.objective.interval_mark(ts.obj)
         ts, (m, s) = jax.lax.scan(lambda c, _: self._iteration(c, static_ready), ts, None, self.iters_per_chunk)
         w = s["updated"]
         nw = jnp.maximum(jnp.sum(w), 1.0)
@@ -522,8 +524,10 @@ class Trainer:
         out["ep_length"] = jnp.where(ne > 0, jnp.sum(s["ep_length_sum"]) / jnp.maximum(ne, 1), jnp.nan)
         out["mean_option_length"] = (self.iters_per_chunk * self.cfg.num_envs) / jnp.maximum(jnp.sum(s["option_ends"]), 1)
         out["updates"] = jnp.sum(w) * self.updates_per_iter
+        out.update(self.objective.interval_metrics(ts.obj, mark))
         ts = ts.replace(obj=self.objective.curriculum_step(ts.obj, out))
-        out["finite"] = all_finite((ts.sac, ts.obj)) & jnp.all(
+        # the networks, the losses and the rows this interval stored (env observations, rewards)
+        out["finite"] = all_finite((ts.sac, ts.obj)) & jnp.all(s["rows_finite"]) & jnp.all(
             jnp.array([jnp.isfinite(v) for k, v in m.items()]))
         return ts, out
 
