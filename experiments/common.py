@@ -63,8 +63,15 @@ def _flag(name):
     return "--" + name.replace("_", "-")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad flags in one line (argparse would print the whole usage block before it)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see --help)\n")
+
+
 def build_parser(defaults: Config, description: str, fixed=()) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=description, formatter_class=_Formatter, allow_abbrev=False,
+    p = _Parser(description=description, formatter_class=_Formatter, allow_abbrev=False,
                                 epilog="exit codes: 0 done, 2 bad flags or run dir refused, 3 non-finite "
                                        "values or no usable checkpoint, 130/143 stopped by SIGINT/SIGTERM "
                                        "(checkpoint written; continue with --resume). See docs/RUNS.md.")

@@ -254,6 +254,7 @@ def test_same_seed_same_metrics():
     (dict(num_skills=1), "--num-skills must be >= 2"),
     (dict(num_envs=0), "--num-envs must be >= 1"),
     (dict(batch_size=5000, buffer_size=4000), "--batch-size (5000) must be <= --buffer-size (4000)"),
+    (dict(min_replay=1000, total_steps=800), "--min-replay (1000) must be <= --total-steps (800)"),
 ])
 def test_bad_inputs_fail_in_validation(kw, flag):
     with pytest.raises(ValueError) as e:
@@ -269,6 +270,16 @@ def test_cli_bad_input_is_one_line_before_compilation(tmp_path):
     errs = [l for l in r.stderr.splitlines() if l.startswith("error:")]
     assert len(errs) == 2 and any("--num-skills" in e for e in errs) and any("--num-envs" in e for e in errs), r.stderr
     assert "compiled" not in r.stderr and not (tmp_path / "r").exists()
+
+
+def test_a_flag_argparse_rejects_is_one_line(capsys):
+    from experiments.common import main
+
+    for argv in (["--hidden", "abc"], ["--no-such-flag"]):
+        with pytest.raises(SystemExit) as e:
+            main(argv, env="halfcheetah")
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1 and err[0].startswith("error: "), err
 
 
 def test_an_env_that_cannot_interleave_is_a_config_error_before_the_run_dir(tmp_path):
@@ -563,7 +574,7 @@ def test_resume_without_the_buffer_refills_min_replay_before_updating(tmp_path):
 def test_a_non_finite_observation_makes_the_interval_non_finite():
     """A NaN in the env's state reaches the stored rows: the interval is reported non-finite (so
     the loop stops before logging or checkpointing it) even when no update has sampled it yet."""
-    tr = Trainer(tiny(env="test_point_goal", min_replay=1000))  # no update in intervals 0 and 1
+    tr = Trainer(tiny(env="test_point_goal", min_replay=1000, total_steps=1200))  # no update in intervals 0 and 1
     ts, m = tr.chunk(tr.init())
     assert bool(m["finite"]) and float(m["updates"]) == 0
     inner = ts.env.env

@@ -207,6 +207,8 @@ def validate(cfg: Config) -> None:
     need(cfg.batch_size <= cfg.buffer_size, f"--batch-size ({cfg.batch_size}) must be <= --buffer-size ({cfg.buffer_size})")
     need(cfg.min_replay >= cfg.batch_size, f"--min-replay ({cfg.min_replay}) must be >= --batch-size ({cfg.batch_size})")
     need(cfg.min_replay <= cfg.buffer_size, f"--min-replay ({cfg.min_replay}) must be <= --buffer-size ({cfg.buffer_size})")
+    need(cfg.min_replay <= cfg.total_steps,
+         f"--min-replay ({cfg.min_replay}) must be <= --total-steps ({cfg.total_steps}): no update would run")
     need(cfg.utd > 0, f"--utd must be > 0, got {cfg.utd}")
     if cfg.utd > 0 and cfg.num_envs >= 1:
         u = cfg.updates_per_iter
