@@ -277,3 +277,36 @@ def test_random_rollout_helpers():
         assert (ch["position"] > 0.5).all() == moves and (ch["orientation"] < 1e-6).all()
         obs = classify.untrained_states(env, key, n=3, k=5)
         assert obs.shape == (15, 3) and (obs.std() > 0.1) == moves
+
+
+@pytest.mark.parametrize("duration,stop,expect", [
+    ("learned", 5.0, [0] * 12),  # the policy stops every step: each step a fresh option
+    ("learned", -5.0, [0, 1, 2, 3] * 3),  # never stops: capped at --max-option-length 4
+    ("fixed", 0.0, [0, 1, 2] * 4),  # --option-length 3
+])
+def test_held_option_rollouts_restart_its_clock(duration, stop, expect):
+    """Evaluation and the report's rollouts hold one option; its time-left input restarts
+    where the option ends by itself, as in training."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxskills.analysis.rollout import Roller
+    from jaxskills.train.trainer import Trainer
+    from tests.conftest import tiny
+
+    tr = Trainer(tiny(algo="vic", env="maze_open", num_envs=2, episode_length=12, duration=duration,
+                      max_option_length=4, option_length=3))
+    ts = tr.init()
+    pol = ts.sac.policy
+    if duration == "learned":  # the stop action's mean (output act_size) set to `stop`
+        last = pol["params"]["MLP_0"]["Dense_2"]
+        last = {"kernel": last["kernel"].at[:, tr.act_size].set(0.0),
+                "bias": last["bias"].at[tr.act_size].set(stop)}
+        pol = {"params": {"MLP_0": {**pol["params"]["MLP_0"], "Dense_2": last}}}
+    z, key = jnp.array([0, 1]), jax.random.PRNGKey(0)
+    np.testing.assert_array_equal(tr.rollout_options(pol, ts.obj, key, z)["option_t"], [expect] * 2)
+    roller = Roller(tr)
+    rec, _ = roller.skills_from_reset(pol, z, key, 10)
+    np.testing.assert_array_equal(rec["option_t"], [expect[:10]] * 2)
+    rand, _ = roller.random(roller.reset_states(key, 2), jax.random.PRNGKey(1), 10)
+    np.testing.assert_array_equal(rand["option_t"], [list(range(10))] * 2)

@@ -6,6 +6,7 @@ only what the report needs, so 50 skills x 1000 steps of HalfCheetah stay a few 
 
     obs [n, T+1, obs]   states s_0..s_T         pos [n, T+1, 2]   x_vel [n, T+1]
     reward [n, T]       valid [n, T] (no termination before step t, like rollout_options)
+    option_t [n, T]     steps into the held skill's current option when acting at step t
     state_valid [n, T+1] (s_t was reached: s_0 and every s_{t+1} of a valid step)
     q [n, T+1, nq], torso_pos [n, T+1, 3], torso_rot [n, T+1, 4]   (brax envs only)
 
@@ -18,6 +19,8 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+
+from jaxskills.objectives.base import OptionState
 
 
 def has_torso(env) -> bool:
@@ -62,13 +65,13 @@ class Roller:
 
         def body(carry, k):
             s, last, alive, t = carry
-            a = action_fn(s, t, k)
+            a, t_next = action_fn(s, t, k)
             s2 = jax.vmap(self.env.step)(s, a)
-            rec = {**sel(s2), "reward": s2.reward, "valid": alive}
+            rec = {**sel(s2), "reward": s2.reward, "valid": alive, "option_t": t}
             keep = lambda new, old: jnp.where(alive.reshape(alive.shape + (1,) * (new.ndim - 1)),
                                               new, old)
             last = jax.tree.map(keep, s2, last)
-            return (s2, last, alive & ~s2.terminated, t + 1), rec
+            return (s2, last, alive & ~s2.terminated, t_next), rec
 
         init = (start, start, jnp.ones(n, bool), jnp.zeros(n, jnp.int32))
         (_, last, _, _), rec = jax.lax.scan(body, init, keys)
@@ -84,7 +87,10 @@ class Roller:
 
         def act(s, t, k):
             a = sac.act(policy, obj.policy_input(s.obs, z, t), None, deterministic=True)
-            return a[..., :self.act_size]
+            # where the option ends by itself (training's rule: a fixed length, a learned stop)
+            # the held skill starts afresh, t = 0 (its time-left input back to 1)
+            ends = obj.option_ends(None, OptionState(z, s.obs, t + 1, ()), None, a)
+            return a[..., :self.act_size], jnp.where(ends, 0, t + 1)
 
         return self._run(start, steps, act, jnp.zeros((steps, 2), jnp.uint32), light)
 
@@ -92,14 +98,16 @@ class Roller:
         n = start.obs.shape[0]
 
         def act(s, t, k):
-            return jax.random.uniform(k, (n, self.act_size), minval=-1.0, maxval=1.0)
+            return jax.random.uniform(k, (n, self.act_size), minval=-1.0, maxval=1.0), t + 1
 
         return self._run(start, steps, act, jax.random.split(key, steps), light)
 
     # --- public -----------------------------------------------------------------------------
     def skills(self, policy, z, start, steps: int, light: bool = False):
         """Deterministic rollouts of skills `z` [n] from batched EnvStates `start` [n] for
-        `steps` steps (t counts from 0: a fresh option). light: record only pos/torso."""
+        `steps` steps (t counts from 0: a fresh option). The skill is held throughout; where its
+        option stops by itself (a fixed length, or a learned stop) t restarts from 0, as after an
+        option end in training. light: record only pos/torso."""
         return self._skills(policy, jnp.asarray(z, jnp.int32), start, int(steps), bool(light))
 
     def random(self, start, key, steps: int, light: bool = False):

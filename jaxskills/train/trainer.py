@@ -544,7 +544,8 @@ class Trainer:
         """Roll out options `z` [n] with the deterministic policy for one episode, z held fixed.
 
         Returns obs [n,T,obs], pos [n,T,2], x_vel [n,T], reward [n,T], valid [n,T] (before the
-        first termination), and the env's inner states if `record_inner`."""
+        first termination), option_t [n,T] (steps into the current option when acting; it restarts
+        from 0 where the option ends by itself) and the env's inner states if `record_inner`."""
         cfg, obj = self.cfg, self.objective
         n = z.shape[0]
         if n not in self._eval_envs:
@@ -559,11 +560,14 @@ class Trainer:
             a = self.sac.act(policy, x, None, deterministic=True)
             vs2, out = venv.step(vs, a[..., :self.act_size], k)
             rec = {"obs": out.next_obs, "pos": out.pos, "x_vel": out.x_vel,
-                   "reward": out.reward, "valid": alive}
+                   "reward": out.reward, "valid": alive, "option_t": t}
             if record_inner:
                 rec["inner"] = jax.tree.map(lambda x: x, vs.env.inner)
             alive = alive & ~out.terminated
-            return (vs2, alive, t + 1), rec
+            # where the option ends by itself (a fixed length, a learned stop) the held option
+            # starts afresh, t = 0, as in training
+            ends = obj.option_ends(obj_state, OptionState(z, vs.env.obs, t + 1, ()), out.next_obs, a)
+            return (vs2, alive, jnp.where(ends, 0, t + 1)), rec
 
         keys = jax.random.split(key, cfg.episode_length)
         _, rec = jax.lax.scan(step, (vs, jnp.ones(n, bool), jnp.zeros(n, jnp.int32)), keys)
