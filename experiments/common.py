@@ -145,7 +145,7 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         return 2
     parser = build_parser(defaults, description or f"Train {algo} on {env or 'an env'}", fixed)
     args = parser.parse_args(argv)
-    from jaxskills.train.loop import ConfigError, load_config, train
+    from jaxskills.train.loop import ConfigError, load_config, require_run_dir, train
 
     vals = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if f.name not in fixed}
     vals = {k: (_tuple(v) if isinstance(v, str) and isinstance(getattr(defaults, k), tuple) else v)
@@ -164,8 +164,7 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
                 errs.append("--run-dir: give either --run-dir or --resume RUN_DIR, not both")
             if errs:
                 raise ConfigError("\n".join(errs))
-            if not os.path.exists(os.path.join(args.resume, "config.json")):
-                raise ConfigError(f"--resume {args.resume}: no config.json there (not a run dir)")
+            require_run_dir(args.resume, "--resume")
             cfg = load_config(args.resume)
             if env is not None and cfg.env != env:
                 raise ConfigError(f"--resume {args.resume}: that run trains {cfg.env}, not {env}; "
@@ -183,8 +182,7 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         if cfg.skills_from:  # start from that skill run's SAC networks (as experiments.finetune does)
             from jaxskills.train.transfer import warm_trainer
 
-            if not os.path.exists(os.path.join(cfg.skills_from, "config.json")):
-                raise ConfigError(f"--skills-from {cfg.skills_from}: no config.json there (not a run dir)")
+            require_run_dir(cfg.skills_from, "--skills-from")
             trainer = warm_trainer(cfg, run_dir, bool(args.resume))
         train(cfg, run_dir, resume=bool(args.resume), overwrite=args.overwrite, quiet=args.quiet,
               checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes,

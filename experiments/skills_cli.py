@@ -27,7 +27,7 @@ def _defaults(kind, source):
 
 def main(argv=None, *, kind: str, description: str):
     from jaxskills.train import transfer
-    from jaxskills.train.loop import ConfigError, load_config
+    from jaxskills.train.loop import ConfigError, load_config, require_run_dir
 
     argv = sys.argv[1:] if argv is None else argv
     pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
@@ -38,8 +38,8 @@ def main(argv=None, *, kind: str, description: str):
 
     def body():
         for flag, d in (("--resume", known.resume), ("--from", known.source)):
-            if d and not os.path.exists(os.path.join(d, "config.json")):
-                raise ConfigError(f"{flag} {d}: no config.json there (not a run dir)")
+            if d:
+                require_run_dir(d, flag)
         defaults = load_config(known.resume) if known.resume else \
             _defaults(kind, known.source) if known.source else Config(algo="sac" if kind == "finetune" else kind)
         parser = build_parser(defaults, description, FIXED)

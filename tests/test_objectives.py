@@ -122,6 +122,33 @@ def test_valor_decoder_learns_separable_trajectories():
     assert acc > 0.9, acc  # chance 0.25
 
 
+def test_valor_default_reward_is_log_p_d_alone():
+    """VALOR pays log P_D(c|τ) (Achiam et al.); --add-log-p adds log K; the other presets pay the
+    MI form by default; a flag given wins."""
+    from jaxskills.objectives.base import Transition
+    from jaxskills.objectives.options import from_config
+    from jaxskills.train.config import make_config
+
+    assert make_config("demo", "hopper", algo="valor").add_log_p is False
+    assert make_config("paper", "hopper", algo="valor", add_log_p=True).add_log_p is True
+    assert make_config("demo", "hopper", algo="vic").add_log_p and make_config("demo", "hopper").add_log_p
+    n, d = 6, 2
+    rs = []
+    for add in (None, True):
+        o = from_config(tiny(algo="valor", env="maze_open", episode_length=20, traj_points=4,
+                             lstm_hidden=4, add_log_p=add), d)
+        st = o.init(jax.random.PRNGKey(0))
+        obs = jax.random.normal(jax.random.PRNGKey(1), (n, d))
+        mem = jax.vmap(o.init_memory)(obs)
+        end = jnp.arange(n) % 2 == 0
+        b = Transition(obs, jnp.zeros((n, 2)), obs, jnp.arange(n) % 2, obs, jnp.full(n, 20), jnp.zeros(n),
+                       jnp.zeros(n, bool), end, end, mem)  # episode ends at the time limit T
+        rs.append(np.asarray(o.reward(st, b)))
+        log_q = np.asarray(o.disc.log_q(st.disc.params, o.disc.features(obs, obs, mem), b.z))
+    np.testing.assert_allclose(rs[0], np.where(end, log_q, 0.0), rtol=1e-6)
+    np.testing.assert_allclose(rs[1], np.where(end, log_q + np.log(2), 0.0), rtol=1e-6)  # K_init 2
+
+
 def test_valor_curriculum_grows_k_by_the_formula():
     o = OptionObjective(OptionSpec(50, disc_input="trajectory", curriculum="valor", k_init=2,
                                    episode_length=20, traj_points=4, lstm_hidden=4), 2)

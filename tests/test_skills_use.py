@@ -156,3 +156,19 @@ def test_skills_from_on_the_generic_command_line_starts_from_that_run(skill_run,
     for a, b in zip(jax.tree.leaves(tr.init().sac.policy), jax.tree.leaves(sac.policy)):
         np.testing.assert_array_equal(a, b)
     assert main([*argv, "--skills-from", str(tmp_path / "none"), "--run-dir", str(tmp_path / "b")]) == 2
+
+
+def test_a_path_without_a_run_is_one_line_naming_its_flag(tmp_path, capsys):
+    """--resume / --skills-from / --from at a dir without config.json: exit 2, one line, the flag."""
+    from experiments.common import main
+    from experiments.skills_cli import main as skills_main
+
+    none = str(tmp_path / "none")
+    for run, flag in ((lambda: main(["--resume", none]), "--resume"),
+                      (lambda: main(["--skills-from", none, "--algo", "sac", "--run-dir", str(tmp_path / "b")]),
+                       "--skills-from"),
+                      (lambda: skills_main(["--from", none], kind="finetune", description=""), "--from"),
+                      (lambda: skills_main(["--resume", none], kind="controller", description=""), "--resume")):
+        assert run() == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"error: {flag} {none}: no config.json there (not a run dir)"], err

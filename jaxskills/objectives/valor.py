@@ -6,8 +6,8 @@ disc_input=trajectory) of `jaxskills.objectives.options.OptionObjective`:
 - a context c ~ uniform over the first K of K_max contexts, held for the whole episode;
 - a decoder P_D(c|τ) (`TrajectoryDecoder`): a bidirectional LSTM over N equally spaced state
   differences s_{(j+1)k} − s_{jk}, k = T // N (no actions), trained by cross-entropy;
-- reward log P_D(c|τ) (− log p(c) with --add-log-p, the MI form shared by all presets; pass
-  --no-add-log-p for the VALOR paper's log P_D alone), paid on the episode's last transition;
+- reward log P_D(c|τ), the VALOR paper's (the `valor` preset's default; --add-log-p adds
+  − log p(c) = log K, the MI form of the other presets), paid on the episode's last transition;
 - the curriculum (`next_k`): K ← min(int(1.5 K + 1), K_max) when E[log P_D(c|τ)] ≥ log 0.86, the
   expectation over the logging interval's own episodes (as VALOR's epoch of on-policy
   trajectories), not over the off-policy end buffer (`OptionObjective.interval_metrics`).

@@ -22,6 +22,11 @@ ALGO_AXES = {
     "proposal": dict(prior="learned", duration="fixed", disc_input="state", curriculum="none"),
 }
 
+# Per-algorithm defaults beyond the switches (a flag given on the command line wins).
+# VALOR's reward is log P_D(c|τ) alone (Achiam et al. 2018; REFERENCES §1), without the −log p(c)
+# of the MI form that the other presets pay.
+ALGO_DEFAULTS = {"valor": dict(add_log_p=False)}
+
 
 def resolve_axes(cfg) -> dict:
     """The four switches of `cfg`, "auto" replaced by the --algo's preset (diayn's if none)."""
@@ -62,7 +67,7 @@ class Config:
     # objective
     disc_hidden: Tuple[int, ...] = (300, 300)
     disc_lr: float = 3e-4
-    add_log_p: bool = True  # reward includes −log p(z)
+    add_log_p: bool = True  # reward includes −log p(z) (default: off for valor, whose reward is log P_D(c|τ), and on mountain_car)
     # option-discovery switches ("auto": the --algo's preset, see ALGO_AXES)
     prior: str = "auto"  # uniform | learned (p^C(Ω|s0), REINFORCE on r_I)
     duration: str = "auto"  # episode | fixed (--option-length) | learned (stop action, --max-option-length)
@@ -150,6 +155,7 @@ def make_config(preset: str = "demo", env: str = "halfcheetah", **overrides) -> 
     if preset not in PRESETS:
         raise ValueError(f"--preset: unknown preset '{preset}'; choose one of: {', '.join(PRESETS)}")
     vals = PRESETS[preset](env)
+    vals.update(ALGO_DEFAULTS.get(overrides.get("algo") or "diayn", {}))
     vals.update({k: v for k, v in overrides.items() if v is not None})
     for a, v in ALGO_AXES.get(vals.get("algo", "diayn"), {}).items():  # show the preset's switches
         if vals.get(a, "auto") == "auto":

@@ -36,6 +36,12 @@ class ConfigError(ValueError):
     """Bad flags or run dir: one line per problem (the CLI prints them, exit code 2)."""
 
 
+def require_run_dir(path: str, flag: str) -> None:
+    """One-line ConfigError naming `flag` unless `path` holds a run's config.json."""
+    if not os.path.exists(os.path.join(path, "config.json")):
+        raise ConfigError(f"{flag} {path}: no config.json there (not a run dir)")
+
+
 class RunError(RuntimeError):
     """The run cannot go on: no usable checkpoint (exit code 3)."""
 
@@ -112,8 +118,7 @@ def prepare_run_dir(run_dir: str, resume: bool, overwrite: bool) -> None:
     if resume and overwrite:
         raise ConfigError("--resume and --overwrite exclude each other")
     if resume:
-        if not os.path.exists(os.path.join(run_dir, "config.json")):
-            raise ConfigError(f"--resume {run_dir}: no config.json there (not a run dir)")
+        require_run_dir(run_dir, "--resume")
         return
     if exists and not overwrite:
         raise ConfigError(f"run dir {run_dir} exists: pass --resume {run_dir} to continue it "

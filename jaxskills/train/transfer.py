@@ -26,7 +26,7 @@ import numpy as np
 
 from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.config import Config, resolve_axes, validate
-from jaxskills.train.loop import ConfigError, RunError, _write_json, load_config, train
+from jaxskills.train.loop import ConfigError, RunError, _write_json, load_config, require_run_dir, train
 from jaxskills.train.trainer import Trainer
 
 
@@ -42,8 +42,7 @@ class _ReadOnly(Checkpointer):
 
 def load_skills(run_dir: str, log=None):
     """(config, SACState, env step) of the newest usable checkpoint of the skill run `run_dir`."""
-    if not os.path.exists(os.path.join(run_dir, "config.json")):
-        raise ConfigError(f"--from {run_dir}: no config.json there (not a run dir)")
+    require_run_dir(run_dir, "--from")
     with open(os.path.join(run_dir, "config.json")) as f:
         raw = json.load(f)  # compared as written (not through today's Config defaults)
     cfg = load_config(run_dir)
