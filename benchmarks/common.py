@@ -1,6 +1,7 @@
 """Small pieces the benchmark scripts share."""
 from __future__ import annotations
 
+import inspect
 import json
 
 
@@ -72,6 +73,12 @@ def set_knobs(tr, flat_params=None, join_disc=True, unroll=None, bias_in_dot=Fal
         tr.set_bias_in_dot(True)
     if split_matmuls:  # two matmuls where a layer's input or output gradient is concatenated
         tr.set_split_matmuls(True)
+
+
+def layout_knobs(knobs: dict) -> dict:
+    """The entries of `update_knobs`' dict that `set_knobs` takes (the rest are config-level)."""
+    names = [n for n in inspect.signature(set_knobs).parameters if n != "tr"]
+    return {n: knobs[n] for n in names}
 
 
 def hidden_of(a) -> tuple:

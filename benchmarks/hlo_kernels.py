@@ -27,7 +27,7 @@ import re
 
 import jax
 
-from benchmarks.common import add_config_args, add_update_args, emit, hidden_of, set_knobs, update_knobs
+from benchmarks.common import add_config_args, add_update_args, emit, hidden_of, layout_knobs, set_knobs, update_knobs
 
 FREE = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while", "conditional",
         "call", "after-all", "opt-barrier", "partition-id", "replica-id"}
@@ -160,7 +160,7 @@ def main(argv=None):
     tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass, overlap=a.overlap or a.interleave,
                                      interleave=a.interleave))
     knobs = update_knobs(a)  # (--sac-pass, --overlap, --interleave: in the config above; --static-ready: below)
-    set_knobs(tr, **{n: knobs[n] for n in ("flat_params", "join_disc", "unroll", "bias_in_dot", "split_matmuls")})
+    set_knobs(tr, **layout_knobs(knobs))
     chunk = tr.train_chunk_fn(ready=True) if a.static_ready else tr.chunk  # --static-ready: the cond-less program
     if a.hlo:
         with (gzip.open if a.hlo.endswith(".gz") else open)(a.hlo, "rt") as f:

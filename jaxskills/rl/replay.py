@@ -62,7 +62,10 @@ def insert(buf: ReplayState, rows) -> ReplayState:
 
     When the capacity is a multiple of n (the trainer rounds it so) every insert is one
     contiguous `dynamic_update_slice`, done in place on a donated buffer, also under vmap over
-    seeds; otherwise a scatter at (pos + arange(n)) % capacity."""
+    seeds; otherwise a scatter at (pos + arange(n)) % capacity. The contiguous path assumes pos
+    is a multiple of n, true when every insert into the buffer has n rows (the trainer's: one row
+    per env, and a checkpoint resumes only with the same --num-envs): mixed with inserts of
+    other sizes, it would clamp at the end instead of wrapping."""
     n = jax.tree.leaves(rows)[0].shape[0]
     if buf.layout is not None:
         rows = _pack(buf.layout, rows)
