@@ -173,29 +173,35 @@ def test_valor_curriculum_grows_k_by_the_formula():
     assert int(next_k(jnp.asarray(3), 0.0, 50)) == 5
 
 
-def test_valor_curriculum_gate_averages_only_this_intervals_episodes():
-    """The gate E[log P_D(c|τ)] is taken over the episodes that ended in the interval (collected
-    under the current K), not over the end buffer, which still holds earlier intervals' episodes."""
-    o = OptionObjective(OptionSpec(8, disc_input="trajectory", curriculum="valor", k_init=2, episode_length=20,
-                                   traj_points=4, lstm_hidden=4, batch_size=16, end_buffer_size=64), 2)
-    st = o.init(jax.random.PRNGKey(0))
-    tmpl = replay.newest(st.ends, 1)
-
-    def rows(key, n):  # random end rows of n episodes
-        ks = jax.random.split(key, 3)
-        r = jax.tree.map(lambda x: jax.random.normal(ks[0], (n,) + x.shape[1:]).astype(x.dtype), tmpl)
-        return r.replace(z=jax.random.randint(ks[1], (n,), 0, 2))
-
-    old, new = rows(jax.random.PRNGKey(1), 40), rows(jax.random.PRNGKey(2), 5)
-    st = st.replace(ends=replay.insert(st.ends, old))
-    mark = o.interval_mark(st)
-    st = st.replace(ends=replay.insert(st.ends, new))
-    m = jax.jit(o.interval_metrics)(st, mark)
-    lq = lambda r: o.disc.log_q(st.disc.params, o.disc.features(r.s0, r.s_f, r.memory), r.z)
-    assert float(m["valor_gate_episodes"]) == 5
-    np.testing.assert_allclose(m["valor_gate_log_q"], jnp.mean(lq(new)), rtol=1e-5)
-    assert abs(float(jnp.mean(lq(new))) - float(jnp.mean(lq(old)))) > 1e-3  # the two sets differ
-    assert float(o.interval_metrics(st, o.interval_mark(st))["valor_gate_episodes"]) == 0
+def test_valor_curriculum_gate_scores_each_episode_as_it_ends():
+    """The gate E[log P_D(c|τ)] is the mean over the interval's ending episodes, each scored by
+    the decoder of the step it ended in (before the decoder trains on it), not over the end buffer
+    (older episodes, already fit); a step's rows that do not end count nothing."""
+    T = 20
+    cfg = tiny(algo="valor", env="maze_open", num_envs=4, episode_length=T, traj_points=4, lstm_hidden=4,
+               batch_size=16, min_replay=16, num_skills=8, log_every=4 * T)
+    tr = Trainer(cfg)
+    o = tr.objective
+    ts = tr.init()
+    step = jax.jit(lambda ts, k: tr._env_step(ts, k))
+    want, got = [], {"valor_gate_sum": 0.0, "valor_gate_n": 0.0}
+    for i in range(T + 2):  # the episodes end at step T (all four envs)
+        env, opt, t, _ = step(ts, jax.random.PRNGKey(i))
+        st = o.step_stats(ts.obj, t)
+        got = {k: got[k] + float(st[k]) for k in got}
+        end = np.asarray(t.option_end | t.terminated)
+        if end.any():
+            lq = o.disc.log_q(ts.obj.disc.params, o.disc.features(t.s0, t.next_obs, t.memory), t.z)
+            want += np.asarray(lq)[end].tolist()
+        ts = ts.replace(env=env, opt=opt)
+    assert got["valor_gate_n"] == len(want) == 4
+    m = o.interval_metrics(ts.obj, got)
+    np.testing.assert_allclose(m["valor_gate_log_q"], np.mean(want), rtol=1e-5)
+    assert float(m["valor_gate_episodes"]) == 4
+    # through the trainer: one interval (20 iterations, one episode end per env) logs the gate
+    out = jax.device_get(tr.chunk(ts)[1])
+    assert float(out["valor_gate_episodes"]) == 4 * (cfg.log_every // (4 * T))
+    assert np.isfinite(out["valor_gate_log_q"]) and out["valor_gate_log_q"] < 0
 
 
 # --- a short run of every algorithm in the fused trainer --------------------------------------

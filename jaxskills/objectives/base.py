@@ -128,12 +128,13 @@ class Objective:
         obs [K, T, obs], z [K], valid [K, T] -> [K]."""
         raise NotImplementedError
 
-    def interval_mark(self, state):
-        """What `interval_metrics` needs of the state as a logging interval starts (small)."""
-        return None
+    def step_stats(self, state, tr: Transition) -> dict:
+        """Per-iteration sums ([] arrays) over the step's rows `tr` [num_envs], taken with the
+        state before the iteration's updates; the trainer adds them up over the interval."""
+        return {}
 
-    def interval_metrics(self, state, mark) -> dict:
-        """Metrics of the interval that began at `mark`, for the log and `curriculum_step`."""
+    def interval_metrics(self, state, sums: dict) -> dict:
+        """Metrics of the interval from `step_stats`' sums over it, for the log and `curriculum_step`."""
         return {}
 
     def curriculum_step(self, state, metrics: dict):

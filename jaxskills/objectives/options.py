@@ -41,8 +41,9 @@ Metrics (returned by `update`): disc_loss, disc_acc, prior_entropy (nats, E_s0 H
 effective_options = exp(prior_entropy), mi_bits = E[log q − log p] / ln 2 over the discriminator's
 batch (option-end rows: an estimate of I(Ω; s_f|s0); with `state`: of I(Ω; s)), log_q_mean,
 end_ready (1 once the end buffer holds a full batch), prior_loss (learned prior), valor_k.
-The VALOR curriculum acts in `curriculum_step`, once per logging interval, on that interval's
-mean log_q_mean (E[log P_D(c|τ)]), and only if every update of the interval had a full batch.
+The VALOR curriculum acts in `curriculum_step`, once per logging interval, on valor_gate_log_q:
+E[log P_D(c|τ)] over the interval's episodes, each scored by the decoder as it ended (before the
+decoder trains on it), and only if every update of the interval had a full batch.
 """
 from __future__ import annotations
 
@@ -196,17 +197,23 @@ class OptionObjective(Objective):
         more ending rows than that takes the plain path over all rows. Same numbers either way."""
         if not self.at_end:
             return self._reward_rows(state, batch)
+        return self._on_ends(batch, lambda b: self._reward_rows(state, b))
+
+    def _on_ends(self, batch: Transition, f):
+        """f(rows) [n] on the rows of `batch` [B] where the option ends (own end or termination),
+        0 elsewhere; f sees the ending rows gathered into `_compact_rows(B)` slots, or, where more
+        rows end than that, the whole batch."""
         end = batch.option_end | batch.terminated
         B = end.shape[0]
         M = self._compact_rows(B)
-        full = lambda _: jnp.where(end, self._reward_rows(state, batch), 0.0)
+        full = lambda _: jnp.where(end, f(batch), 0.0)
         if M >= B or end.ndim != 1:  # (rows stacked over time: the plain path)
             return full(None)
 
         def compact(_):
             idx = jnp.nonzero(end, size=M, fill_value=B)[0]  # B: an empty slot
             sub = jax.tree.map(lambda x: x[jnp.minimum(idx, B - 1)], batch)
-            return jnp.zeros(B, jnp.float32).at[idx].set(self._reward_rows(state, sub), mode="drop")
+            return jnp.zeros(B, jnp.float32).at[idx].set(f(sub), mode="drop")
 
         return jax.lax.cond(jnp.sum(end) <= M, compact, full, None)
 
@@ -292,26 +299,29 @@ class OptionObjective(Objective):
             log_q = log_q - self.log_prior(state, b.s0 if self.prior_net else None, b.z)
         return log_q, new, m
 
-    def interval_mark(self, state):
-        return state.ends.pos if self.spec.curriculum == "valor" else None
-
-    def interval_metrics(self, state, mark):
-        """VALOR: E[log P_D(c|τ)] over the episodes that ended in this interval (the newest
-        ≤ batch_size of them), all collected under the current K: the curriculum's gate. (The
-        end buffer's uniform sample would mix in episodes of earlier, smaller K.)"""
+    def step_stats(self, state, tr: Transition):
+        """VALOR: log P_D(c|τ) of each episode that ends in this step, scored by the decoder of
+        this moment (before it trains on the episode: the r_I the episode earns, without −log p),
+        summed with their count."""
         if self.spec.curriculum != "valor":
             return {}
-        G = min(self.spec.batch_size, state.ends.capacity)
-        n = (state.ends.pos - mark) % state.ends.capacity  # rows this interval (fewer if it wrapped)
-        e = replay.newest(state.ends, G)
-        w = (jnp.arange(G) < n).astype(jnp.float32)
-        lq = self.disc.log_q(state.disc.params, self.disc.features(e.s0, e.s_f, e.memory), e.z)
-        return {"valor_gate_log_q": jnp.sum(w * lq) / jnp.maximum(jnp.sum(w), 1.0),
-                "valor_gate_episodes": jnp.sum(w)}
+        end = tr.option_end | tr.terminated
+        lq = self._on_ends(tr, lambda b: self.disc.log_q(state.disc.params, self._x(b), b.z))
+        return {"valor_gate_sum": jnp.sum(lq), "valor_gate_n": jnp.sum(end.astype(jnp.float32))}
+
+    def interval_metrics(self, state, sums):
+        """VALOR's gate E[log P_D(c|τ)] over the episodes that ended in this interval, each scored
+        as it ended (`step_stats`): the current policy's fresh trajectories under the current K,
+        as VALOR's on-policy epoch; neither the end buffer's older episodes of a smaller K nor
+        episodes the decoder has already trained on (on those it is optimistic)."""
+        if self.spec.curriculum != "valor":
+            return {}
+        n = sums["valor_gate_n"]
+        return {"valor_gate_log_q": sums["valor_gate_sum"] / jnp.maximum(n, 1.0), "valor_gate_episodes": n}
 
     def curriculum_step(self, state, metrics):
         """VALOR: K ← min(int(1.5K + 1), K_max) when E[log P_D(c|τ)] over the interval's own
-        episodes (`interval_metrics`) ≥ log 0.86."""
+        episodes, each scored as it ended (`interval_metrics`), ≥ log 0.86."""
         if self.spec.curriculum != "valor":
             return state
         ok = (metrics.get("updates", 1.0) > 0) & (metrics.get("end_ready", 1.0) >= 1.0 - 1e-6) \

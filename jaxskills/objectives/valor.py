@@ -10,7 +10,9 @@ disc_input=trajectory) of `jaxskills.objectives.options.OptionObjective`:
   − log p(c) = log K, the MI form of the other presets), paid on the episode's last transition;
 - the curriculum (`next_k`): K ← min(int(1.5 K + 1), K_max) when E[log P_D(c|τ)] ≥ log 0.86, the
   expectation over the logging interval's own episodes (as VALOR's epoch of on-policy
-  trajectories), not over the off-policy end buffer (`OptionObjective.interval_metrics`).
+  trajectories), each scored by the decoder as the episode ended, before training on it (the
+  reward it earned), not over the off-policy end buffer, whose rows the decoder has fit
+  (`OptionObjective.step_stats`, `interval_metrics`).
 
 The N+1 points s_0, s_k, …, s_Nk of the current episode are the option memory (`init_memory`,
 `update_memory`); every Transition stores the memory after its step, so the episode-end row

@@ -100,11 +100,6 @@ def _rows(buf: ReplayState, idx):
     return jax.tree.map(lambda d: d[idx], buf.data)
 
 
-def newest(buf: ReplayState, n: int):
-    """The n rows written last, newest first (rows never written come back zeroed)."""
-    return _rows(buf, (buf.pos - 1 - jnp.arange(n)) % buf.capacity)
-
-
 def sample(buf: ReplayState, key: jax.Array, batch_size):
     """Uniform sample of `batch_size` written rows (with replacement); a shape (U, B) gives U
     batches at once (one gather: the trainer draws all of an iteration's batches together)."""

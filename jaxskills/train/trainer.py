@@ -507,14 +507,14 @@ class Trainer:
                  "ep_return_sum": jnp.sum(done * out.ep_return),
                  "ep_length_sum": jnp.sum(done * out.ep_length),
                  "option_ends": jnp.sum(tr.option_end | out.done),
-                 "rows_finite": all_finite(tr)}  # a NaN state must not pass into the buffer unseen
+                 "rows_finite": all_finite(tr),  # a NaN state must not pass into the buffer unseen
+                 **self.objective.step_stats(ts.obj, tr)}
         ts = TrainState(sac, obj, env, opt, buf, key, it)
         return ts, (m, stats)
 
     def _chunk(self, ts: TrainState, static_ready: bool = False):
         """`iters_per_chunk` fused iterations; returns the state and the interval's metrics.
         static_ready: no readiness cond (only past min_replay, see `ready_from_chunk`)."""
-        mark = self.objective.interval_mark(ts.obj)
         ts, (m, s) = jax.lax.scan(lambda c, _: self._iteration(c, static_ready), ts, None, self.iters_per_chunk)
         w = s["updated"]
         nw = jnp.maximum(jnp.sum(w), 1.0)
@@ -524,7 +524,7 @@ class Trainer:
         out["ep_length"] = jnp.where(ne > 0, jnp.sum(s["ep_length_sum"]) / jnp.maximum(ne, 1), jnp.nan)
         out["mean_option_length"] = (self.iters_per_chunk * self.cfg.num_envs) / jnp.maximum(jnp.sum(s["option_ends"]), 1)
         out["updates"] = jnp.sum(w) * self.updates_per_iter
-        out.update(self.objective.interval_metrics(ts.obj, mark))
+        out.update(self.objective.interval_metrics(ts.obj, {k: jnp.sum(v) for k, v in s.items()}))
         ts = ts.replace(obj=self.objective.curriculum_step(ts.obj, out))
         # the networks, the losses and the rows this interval stored (env observations, rewards)
         out["finite"] = all_finite((ts.sac, ts.obj)) & jnp.all(s["rows_finite"]) & jnp.all(
