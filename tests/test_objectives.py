@@ -178,29 +178,32 @@ def test_valor_curriculum_gate_scores_each_episode_as_it_ends():
     the decoder of the step it ended in (before the decoder trains on it), not over the end buffer
     (older episodes, already fit); a step's rows that do not end count nothing."""
     T = 20
-    cfg = tiny(algo="valor", env="maze_open", num_envs=4, episode_length=T, traj_points=4, lstm_hidden=4,
-               batch_size=16, min_replay=16, num_skills=8, log_every=4 * T)
+    cfg = tiny(algo="valor", env="maze_open", num_envs=16, episode_length=T, traj_points=4, lstm_hidden=4,
+               batch_size=16, min_replay=16, num_skills=2, curriculum_k_init=2, log_every=16 * T)
     tr = Trainer(cfg)
     o = tr.objective
     ts = tr.init()
     step = jax.jit(lambda ts, k: tr._env_step(ts, k))
-    want, got = [], {"valor_gate_sum": 0.0, "valor_gate_n": 0.0}
-    for i in range(T + 2):  # the episodes end at step T (all four envs)
+    want, hits, got = [], [], {"valor_gate_sum": 0.0, "valor_gate_hits": 0.0, "valor_gate_n": 0.0}
+    for i in range(T + 2):  # the episodes end at step T (all 16 envs)
         env, opt, t, _ = step(ts, jax.random.PRNGKey(i))
         st = o.step_stats(ts.obj, t)
         got = {k: got[k] + float(st[k]) for k in got}
         end = np.asarray(t.option_end | t.terminated)
         if end.any():
-            lq = o.disc.log_q(ts.obj.disc.params, o.disc.features(t.s0, t.next_obs, t.memory), t.z)
-            want += np.asarray(lq)[end].tolist()
+            x = o.disc.features(t.s0, t.next_obs, t.memory)
+            want += np.asarray(o.disc.log_q(ts.obj.disc.params, x, t.z))[end].tolist()
+            hits += (np.argmax(o.disc.log_probs(ts.obj.disc.params, x), -1) == np.asarray(t.z))[end].tolist()
         ts = ts.replace(env=env, opt=opt)
-    assert got["valor_gate_n"] == len(want) == 4
+    assert got["valor_gate_n"] == len(want) == 16
+    assert 0 < np.mean(hits) < 1  # (the accuracy check below can fail)
     m = o.interval_metrics(ts.obj, got)
     np.testing.assert_allclose(m["valor_gate_log_q"], np.mean(want), rtol=1e-5)
-    assert float(m["valor_gate_episodes"]) == 4
+    np.testing.assert_allclose(m["valor_gate_acc"], np.mean(hits), rtol=1e-6)
+    assert float(m["valor_gate_episodes"]) == 16
     # through the trainer: one interval (20 iterations, one episode end per env) logs the gate
     out = jax.device_get(tr.chunk(ts)[1])
-    assert float(out["valor_gate_episodes"]) == 4 * (cfg.log_every // (4 * T))
+    assert float(out["valor_gate_episodes"]) == 16
     assert np.isfinite(out["valor_gate_log_q"]) and out["valor_gate_log_q"] < 0
 
 

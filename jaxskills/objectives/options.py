@@ -43,7 +43,9 @@ batch (option-end rows: an estimate of I(Ω; s_f|s0); with `state`: of I(Ω; s))
 end_ready (1 once the end buffer holds a full batch), prior_loss (learned prior), valor_k.
 The VALOR curriculum acts in `curriculum_step`, once per logging interval, on valor_gate_log_q:
 E[log P_D(c|τ)] over the interval's episodes, each scored by the decoder as it ended (before the
-decoder trains on it), and only if every update of the interval had a full batch.
+decoder trains on it), and only if every update of the interval had a full batch;
+valor_gate_acc is the decoder's accuracy on those fresh episodes (disc_acc: on the end buffer's
+rows it trains on, which it can fit without generalising).
 """
 from __future__ import annotations
 
@@ -200,20 +202,25 @@ class OptionObjective(Objective):
         return self._on_ends(batch, lambda b: self._reward_rows(state, b))
 
     def _on_ends(self, batch: Transition, f):
-        """f(rows) [n] on the rows of `batch` [B] where the option ends (own end or termination),
-        0 elsewhere; f sees the ending rows gathered into `_compact_rows(B)` slots, or, where more
-        rows end than that, the whole batch."""
+        """f(rows) [n, ...] on the rows of `batch` [B] where the option ends (own end or
+        termination), 0 elsewhere; f sees the ending rows gathered into `_compact_rows(B)` slots,
+        or, where more rows end than that, the whole batch."""
         end = batch.option_end | batch.terminated
         B = end.shape[0]
         M = self._compact_rows(B)
-        full = lambda _: jnp.where(end, f(batch), 0.0)
+
+        def full(_):
+            out = f(batch)
+            return jnp.where(end.reshape(end.shape + (1,) * (out.ndim - end.ndim)), out, 0.0)
+
         if M >= B or end.ndim != 1:  # (rows stacked over time: the plain path)
             return full(None)
 
         def compact(_):
             idx = jnp.nonzero(end, size=M, fill_value=B)[0]  # B: an empty slot
             sub = jax.tree.map(lambda x: x[jnp.minimum(idx, B - 1)], batch)
-            return jnp.zeros(B, jnp.float32).at[idx].set(f(sub), mode="drop")
+            out = f(sub)
+            return jnp.zeros((B,) + out.shape[1:], jnp.float32).at[idx].set(out, mode="drop")
 
         return jax.lax.cond(jnp.sum(end) <= M, compact, full, None)
 
@@ -306,8 +313,14 @@ class OptionObjective(Objective):
         if self.spec.curriculum != "valor":
             return {}
         end = tr.option_end | tr.terminated
-        lq = self._on_ends(tr, lambda b: self.disc.log_q(state.disc.params, self._x(b), b.z))
-        return {"valor_gate_sum": jnp.sum(lq), "valor_gate_n": jnp.sum(end.astype(jnp.float32))}
+
+        def score(b):  # log P_D(c|τ) and whether c is the decoder's first choice
+            lp = self.disc.log_probs(state.disc.params, self._x(b))
+            hit = (jnp.argmax(lp, -1) == b.z).astype(jnp.float32)
+            return jnp.stack([jnp.take_along_axis(lp, b.z[..., None], -1)[..., 0], hit], -1)
+
+        s = jnp.sum(self._on_ends(tr, score), 0)
+        return {"valor_gate_sum": s[0], "valor_gate_hits": s[1], "valor_gate_n": jnp.sum(end.astype(jnp.float32))}
 
     def interval_metrics(self, state, sums):
         """VALOR's gate E[log P_D(c|τ)] over the episodes that ended in this interval, each scored
@@ -316,8 +329,9 @@ class OptionObjective(Objective):
         episodes the decoder has already trained on (on those it is optimistic)."""
         if self.spec.curriculum != "valor":
             return {}
-        n = sums["valor_gate_n"]
-        return {"valor_gate_log_q": sums["valor_gate_sum"] / jnp.maximum(n, 1.0), "valor_gate_episodes": n}
+        n, d = sums["valor_gate_n"], jnp.maximum(sums["valor_gate_n"], 1.0)
+        return {"valor_gate_log_q": sums["valor_gate_sum"] / d, "valor_gate_acc": sums["valor_gate_hits"] / d,
+                "valor_gate_episodes": n}
 
     def curriculum_step(self, state, metrics):
         """VALOR: K ← min(int(1.5K + 1), K_max) when E[log P_D(c|τ)] over the interval's own
