@@ -67,7 +67,7 @@ class Config:
     # objective
     disc_hidden: Tuple[int, ...] = (300, 300)
     disc_lr: float = 3e-4
-    add_log_p: bool = True  # reward includes −log p(z) (default: off for valor, whose reward is log P_D(c|τ), and on mountain_car)
+    add_log_p: bool = True  # reward includes −log p(z) (off by default for valor, whose reward is log P_D(c|τ), and for mountain_car)
     # option-discovery switches ("auto": the --algo's preset, see ALGO_AXES)
     prior: str = "auto"  # uniform | learned (p^C(Ω|s0), REINFORCE on r_I)
     duration: str = "auto"  # episode | fixed (--option-length) | learned (stop action, --max-option-length)
