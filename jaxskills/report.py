@@ -405,8 +405,8 @@ def make_report(run_dir, **opts):
     t0 = time.time()
     P = lambda name: os.path.join(out_dir, name)  # noqa: E731
     rows = read_metrics(run_dir)
-    keys = [k for k in ("disc_loss", "disc_acc", "valor_gate_acc", "mi_bits", "prior_loss", "prior_entropy",
-                        "valor_k", "ep_return") if any(k in r for r in rows)]  # (valor_gate_acc: on fresh episodes)
+    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "mi_bits", "prior_loss", "prior_entropy",
+                        "valor_k", "ep_return") if any(k in r for r in rows)]  # (fresh_acc: on fresh option ends)
     if rows and keys:
         imgs["training"] = plots.plot_training_curves(rows, keys, P("training.png"))
     imgs["return"] = plots.plot_per_skill_bars(ret, "return (env reward)", P("return.png"),

@@ -154,11 +154,11 @@ def test_valor_curriculum_grows_k_by_the_formula():
                                    episode_length=20, traj_points=4, lstm_hidden=4), 2)
     st = o.init(jax.random.PRNGKey(0))
     step = jax.jit(o.curriculum_step)
-    hi = {"valor_gate_log_q": jnp.log(0.86) + 1e-4, "valor_gate_episodes": 3.0, "updates": 1.0, "end_ready": 1.0}
-    lo = dict(hi, valor_gate_log_q=jnp.log(0.86) - 1e-4)
+    hi = {"fresh_log_q": jnp.log(0.86) + 1e-4, "fresh_ends": 3.0, "updates": 1.0, "end_ready": 1.0}
+    lo = dict(hi, fresh_log_q=jnp.log(0.86) - 1e-4)
     assert int(step(st, lo).k) == 2  # below log 0.86: K unchanged
     assert int(step(st, dict(hi, end_ready=0.5)).k) == 2  # not a full batch of episodes yet
-    assert int(step(st, dict(hi, valor_gate_episodes=0.0)).k) == 2  # no episode ended this interval
+    assert int(step(st, dict(hi, fresh_ends=0.0)).k) == 2  # no episode ended this interval
     ks, want, k = [], [], 2
     for _ in range(9):
         st = step(st, hi)
@@ -173,19 +173,22 @@ def test_valor_curriculum_grows_k_by_the_formula():
     assert int(next_k(jnp.asarray(3), 0.0, 50)) == 5
 
 
-def test_valor_curriculum_gate_scores_each_episode_as_it_ends():
-    """The gate E[log P_D(c|τ)] is the mean over the interval's ending episodes, each scored by
-    the decoder of the step it ended in (before the decoder trains on it), not over the end buffer
-    (older episodes, already fit); a step's rows that do not end count nothing."""
+@pytest.mark.parametrize("algo,ends", [("valor", 16), ("vic", 64)])
+def test_fresh_metrics_score_each_option_end_as_it_ends(algo, ends):
+    """fresh_log_q / fresh_acc (VALOR's curriculum gate: E[log P_D(c|τ)]) are the mean over the
+    interval's option ends, each scored by the discriminator of the step it ended in (before it
+    trains on the row), not over the end buffer (older rows, already fit); rows that do not end
+    count nothing. T = 20: VALOR ends once per episode, VIC (k = 5) four times."""
     T = 20
-    cfg = tiny(algo="valor", env="maze_open", num_envs=16, episode_length=T, traj_points=4, lstm_hidden=4,
-               batch_size=16, min_replay=16, num_skills=2, curriculum_k_init=2, log_every=16 * T)
+    cfg = tiny(algo=algo, env="maze_open", num_envs=16, episode_length=T, traj_points=4, lstm_hidden=4,
+               batch_size=16, min_replay=16, num_skills=2, curriculum_k_init=2, log_every=16 * T,
+               option_length=5)
     tr = Trainer(cfg)
     o = tr.objective
     ts = tr.init()
     step = jax.jit(lambda ts, k: tr._env_step(ts, k))
-    want, hits, got = [], [], {"valor_gate_sum": 0.0, "valor_gate_hits": 0.0, "valor_gate_n": 0.0}
-    for i in range(T + 2):  # the episodes end at step T (all 16 envs)
+    want, hits, got = [], [], {"fresh_sum": 0.0, "fresh_hits": 0.0, "fresh_n": 0.0}
+    for i in range(T + 2):  # (all 16 envs in step)
         env, opt, t, _ = step(ts, jax.random.PRNGKey(i))
         st = o.step_stats(ts.obj, t)
         got = {k: got[k] + float(st[k]) for k in got}
@@ -195,16 +198,16 @@ def test_valor_curriculum_gate_scores_each_episode_as_it_ends():
             want += np.asarray(o.disc.log_q(ts.obj.disc.params, x, t.z))[end].tolist()
             hits += (np.argmax(o.disc.log_probs(ts.obj.disc.params, x), -1) == np.asarray(t.z))[end].tolist()
         ts = ts.replace(env=env, opt=opt)
-    assert got["valor_gate_n"] == len(want) == 16
+    assert got["fresh_n"] == len(want) == ends
     assert 0 < np.mean(hits) < 1  # (the accuracy check below can fail)
     m = o.interval_metrics(ts.obj, got)
-    np.testing.assert_allclose(m["valor_gate_log_q"], np.mean(want), rtol=1e-5)
-    np.testing.assert_allclose(m["valor_gate_acc"], np.mean(hits), rtol=1e-6)
-    assert float(m["valor_gate_episodes"]) == 16
-    # through the trainer: one interval (20 iterations, one episode end per env) logs the gate
+    np.testing.assert_allclose(m["fresh_log_q"], np.mean(want), rtol=1e-5)
+    np.testing.assert_allclose(m["fresh_acc"], np.mean(hits), rtol=1e-6)
+    assert float(m["fresh_ends"]) == ends
+    # through the trainer: one interval (20 iterations) logs them
     out = jax.device_get(tr.chunk(ts)[1])
-    assert float(out["valor_gate_episodes"]) == 16
-    assert np.isfinite(out["valor_gate_log_q"]) and out["valor_gate_log_q"] < 0
+    assert float(out["fresh_ends"]) == ends
+    assert np.isfinite(out["fresh_log_q"]) and out["fresh_log_q"] < 0
 
 
 # --- a short run of every algorithm in the fused trainer --------------------------------------

@@ -41,11 +41,12 @@ Metrics (returned by `update`): disc_loss, disc_acc, prior_entropy (nats, E_s0 H
 effective_options = exp(prior_entropy), mi_bits = E[log q − log p] / ln 2 over the discriminator's
 batch (option-end rows: an estimate of I(Ω; s_f|s0); with `state`: of I(Ω; s)), log_q_mean,
 end_ready (1 once the end buffer holds a full batch), prior_loss (learned prior), valor_k.
-The VALOR curriculum acts in `curriculum_step`, once per logging interval, on valor_gate_log_q:
-E[log P_D(c|τ)] over the interval's episodes, each scored by the decoder as it ended (before the
-decoder trains on it), and only if every update of the interval had a full batch;
-valor_gate_acc is the decoder's accuracy on those fresh episodes (disc_acc: on the end buffer's
-rows it trains on, which it can fit without generalising).
+Per logging interval (`interval_metrics`), end-paid kinds: fresh_log_q, fresh_acc, fresh_ends, the
+discriminator on the interval's option ends, each scored as it ended (before the discriminator
+trains on it; disc_acc and mi_bits are on the end buffer's rows it trains on, which it can fit
+without generalising). The VALOR curriculum acts in `curriculum_step`, once per logging interval,
+on fresh_log_q (E[log P_D(c|τ)] over the interval's episodes), and only if every update of the
+interval had a full batch.
 """
 from __future__ import annotations
 
@@ -307,10 +308,10 @@ class OptionObjective(Objective):
         return log_q, new, m
 
     def step_stats(self, state, tr: Transition):
-        """VALOR: log P_D(c|τ) of each episode that ends in this step, scored by the decoder of
-        this moment (before it trains on the episode: the r_I the episode earns, without −log p),
-        summed with their count."""
-        if self.spec.curriculum != "valor":
+        """End-paid kinds (VIC, VALOR): log q(Ω|x) of each option that ends in this step, scored
+        by the discriminator / decoder of this moment (before it trains on the row: the r_I the
+        option earns, without −log p), and whether Ω is its first choice, summed with their count."""
+        if not self.at_end:
             return {}
         end = tr.option_end | tr.terminated
 
@@ -320,18 +321,19 @@ class OptionObjective(Objective):
             return jnp.stack([jnp.take_along_axis(lp, b.z[..., None], -1)[..., 0], hit], -1)
 
         s = jnp.sum(self._on_ends(tr, score), 0)
-        return {"valor_gate_sum": s[0], "valor_gate_hits": s[1], "valor_gate_n": jnp.sum(end.astype(jnp.float32))}
+        return {"fresh_sum": s[0], "fresh_hits": s[1], "fresh_n": jnp.sum(end.astype(jnp.float32))}
 
     def interval_metrics(self, state, sums):
-        """VALOR's gate E[log P_D(c|τ)] over the episodes that ended in this interval, each scored
-        as it ended (`step_stats`): the current policy's fresh trajectories under the current K,
-        as VALOR's on-policy epoch; neither the end buffer's older episodes of a smaller K nor
-        episodes the decoder has already trained on (on those it is optimistic)."""
-        if self.spec.curriculum != "valor":
+        """End-paid kinds: fresh_log_q = E[log q(Ω|x)] and fresh_acc over the options that ended
+        in this interval, each scored as it ended (`step_stats`), fresh_ends their number: the
+        current policy's fresh options, which the discriminator has not trained on (on the end
+        buffer's rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is
+        fresh_log_q: E[log P_D(c|τ)] over the interval's episodes under the current K, as VALOR's
+        on-policy epoch, not over the buffer's older episodes of a smaller K."""
+        if not self.at_end:
             return {}
-        n, d = sums["valor_gate_n"], jnp.maximum(sums["valor_gate_n"], 1.0)
-        return {"valor_gate_log_q": sums["valor_gate_sum"] / d, "valor_gate_acc": sums["valor_gate_hits"] / d,
-                "valor_gate_episodes": n}
+        n, d = sums["fresh_n"], jnp.maximum(sums["fresh_n"], 1.0)
+        return {"fresh_log_q": sums["fresh_sum"] / d, "fresh_acc": sums["fresh_hits"] / d, "fresh_ends": n}
 
     def curriculum_step(self, state, metrics):
         """VALOR: K ← min(int(1.5K + 1), K_max) when E[log P_D(c|τ)] over the interval's own
@@ -339,8 +341,8 @@ class OptionObjective(Objective):
         if self.spec.curriculum != "valor":
             return state
         ok = (metrics.get("updates", 1.0) > 0) & (metrics.get("end_ready", 1.0) >= 1.0 - 1e-6) \
-            & (metrics["valor_gate_episodes"] > 0)
-        k = next_k(state.k, metrics["valor_gate_log_q"], self.num_options, self.spec.k_threshold)
+            & (metrics["fresh_ends"] > 0)
+        k = next_k(state.k, metrics["fresh_log_q"], self.num_options, self.spec.k_threshold)
         return state.replace(k=jnp.where(ok, k, state.k))
 
     # --- evaluation -----------------------------------------------------------------------------
