@@ -12,7 +12,7 @@ disc_input=trajectory) of `jaxskills.objectives.options.OptionObjective`:
   expectation over the logging interval's own episodes (as VALOR's epoch of on-policy
   trajectories), each scored by the decoder as the episode ended, before training on it (the
   reward it earned), not over the off-policy end buffer, whose rows the decoder has fit
-  (`OptionObjective.step_stats`, `interval_metrics`).
+  (`OptionObjective.step_stats`, `interval_metrics`: the metric `fresh_log_q`).
 
 The N+1 points s_0, s_k, …, s_Nk of the current episode are the option memory (`init_memory`,
 `update_memory`); every Transition stores the memory after its step, so the episode-end row
