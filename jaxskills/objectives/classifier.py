@@ -64,6 +64,11 @@ class Classifier:
     def log_q(self, params, x, z):
         return _pick(self.log_probs(params, x), z)
 
+    def log_q_and_hit(self, params, x, z):
+        """Per row: log q(z|x), and 1 where z is the classifier's first choice (else 0)."""
+        lp = self.log_probs(params, x)
+        return _pick(lp, z), (jnp.argmax(lp, -1) == z).astype(lp.dtype)
+
     def loss(self, params, x, z, weight=None):
         loss, (m, _) = self._loss_log_q(params, x, z, weight)
         return loss, m

@@ -313,15 +313,13 @@ class OptionObjective(Objective):
         option earns, without −log p), and whether Ω is its first choice, summed with their count."""
         if not self.at_end:
             return {}
-        end = tr.option_end | tr.terminated
 
-        def score(b):  # log P_D(c|τ) and whether c is the decoder's first choice
-            lp = self.disc.log_probs(state.disc.params, self._x(b))
-            hit = (jnp.argmax(lp, -1) == b.z).astype(jnp.float32)
-            return jnp.stack([jnp.take_along_axis(lp, b.z[..., None], -1)[..., 0], hit], -1)
+        def score(b):  # [n, 3]: log q, hit, 1 (the count: `_on_ends` zeroes rows that do not end)
+            lq, hit = self.disc.log_q_and_hit(state.disc.params, self._x(b), b.z)
+            return jnp.stack([lq, hit, jnp.ones_like(lq)], -1)
 
         s = jnp.sum(self._on_ends(tr, score), 0)
-        return {"fresh_sum": s[0], "fresh_hits": s[1], "fresh_n": jnp.sum(end.astype(jnp.float32))}
+        return {"fresh_sum": s[0], "fresh_hits": s[1], "fresh_n": s[2]}
 
     def interval_metrics(self, state, sums):
         """End-paid kinds: fresh_log_q = E[log q(Ω|x)] and fresh_acc over the options that ended

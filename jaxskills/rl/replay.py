@@ -93,15 +93,11 @@ def insert_masked(buf: ReplayState, rows, mask) -> ReplayState:
     return buf.replace(data=data, pos=(buf.pos + k) % cap, size=jnp.minimum(buf.size + k, cap))
 
 
-def _rows(buf: ReplayState, idx):
-    """The rows at `idx`, as the PyTree they were inserted as."""
-    if buf.layout is not None:
-        return _unpack(buf.layout, buf.data[idx])
-    return jax.tree.map(lambda d: d[idx], buf.data)
-
-
 def sample(buf: ReplayState, key: jax.Array, batch_size):
     """Uniform sample of `batch_size` written rows (with replacement); a shape (U, B) gives U
     batches at once (one gather: the trainer draws all of an iteration's batches together)."""
     shape = (batch_size,) if isinstance(batch_size, int) else tuple(batch_size)
-    return _rows(buf, jax.random.randint(key, shape, 0, jnp.maximum(buf.size, 1)))
+    idx = jax.random.randint(key, shape, 0, jnp.maximum(buf.size, 1))
+    if buf.layout is not None:
+        return _unpack(buf.layout, buf.data[idx])
+    return jax.tree.map(lambda d: d[idx], buf.data)
