@@ -163,7 +163,7 @@ def test_option_ends_are_learned_from_the_newest_by_default():
         validate(cfg)
         o = from_config(cfg, 2)
         n = o.init(jax.random.PRNGKey(0)).ends.capacity
-        assert n == end_buffer_rows(cfg) == o.spec.end_buffer_size
+        assert n == end_buffer_rows(cfg) == o.spec.end_buffer_size == o.end_rows  # run_info.json's
         return n
 
     assert make_config("demo", "maze_open", algo="valor").end_buffer_size == 0
@@ -171,7 +171,10 @@ def test_option_ends_are_learned_from_the_newest_by_default():
     assert rows(algo="valor", num_envs=512) == 1024
     assert rows(algo="valor", end_buffer_size=5000) == 5000
     assert rows(algo="vic", option_length=10) == rows(algo="proposal", option_length=10) == 64
-    assert end_buffer_rows(make_config("demo", "maze_open", algo="controller")) == 10_000
+    from jaxskills.objectives.registry import make_objective
+    ctl = make_config("demo", "maze_open", algo="controller")
+    assert end_buffer_rows(ctl) == make_objective(ctl, 2).end_rows == 10_000
+    assert from_config(make_config("demo", "maze_open"), 2).end_rows == 0  # DIAYN keeps no option ends
     for bad, msg in ((-1, "--end-buffer-size must be >= 0 (0: auto), got -1"),
                      (16, "--end-buffer-size (16) must be 0 (auto) or >= --num-envs (32)")):
         with pytest.raises(ValueError, match=re.escape(msg)):

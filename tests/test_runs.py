@@ -88,6 +88,7 @@ def test_reference_run_layout(reference):
     from jaxskills import XLA_GPU_DEFAULTS  # the run's XLA flags, with the GPU defaults import jaxskills added
     assert all(f in s["xla_flags"].split() for f in XLA_GPU_DEFAULTS)
     assert s["interleave"] is False  # what --interleave resolved to (point_maze has no physics substeps)
+    assert s["end_buffer_rows"] == 0  # what --end-buffer-size 0 (auto) resolved to: DIAYN keeps none
     assert sorted(int(n) for n in os.listdir(os.path.join(reference, "checkpoints"))) == [1440, 1920, 2400]
     assert "return" in ev and "compile_seconds" not in ev
     # the session's clock: training calls and checkpoint saves apart from compiling

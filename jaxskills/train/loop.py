@@ -4,7 +4,8 @@ Python runs only between logging intervals: one compiled call per interval, then
 checkpoints and signals. Run dir layout and resume rules: docs/RUNS.md.
 
     config.json      the full Config (what --resume reads)
-    run_info.json    config, and per session: versions, git commit, argv, start/end step, status
+    run_info.json    config, and per session: versions, git commit, argv, start/end step, status,
+                     what auto settings resolved to (interleave, end_buffer_rows)
     metrics.jsonl    one row per logging interval      tb/   the same scalars for TensorBoard
     checkpoints/     orbax, one dir per env step, last K kept
     eval.json        deterministic evaluation at the end
@@ -219,7 +220,8 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             with open(info_path) as f:
                 info["sessions"] = json.load(f).get("sessions", [])
         _write_json(os.path.join(run_dir, "config.json"), cdict)  # on resume: new total_steps
-        info["sessions"].append({**session_info(), "interleave": tr.interleave_env})  # what --interleave resolved to
+        info["sessions"].append({**session_info(), "interleave": tr.interleave_env,  # what --interleave and
+                                 "end_buffer_rows": getattr(tr.objective, "end_rows", 0)})  # 0 (auto) resolved to
         _write_json(info_path, info)
     sess = info["sessions"][-1] if info else {}
 
