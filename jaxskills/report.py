@@ -405,8 +405,9 @@ def make_report(run_dir, **opts):
     t0 = time.time()
     P = lambda name: os.path.join(out_dir, name)  # noqa: E731
     rows = read_metrics(run_dir)
-    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "mi_bits", "prior_loss", "prior_entropy",
-                        "valor_k", "ep_return") if any(k in r for r in rows)]  # (fresh_acc: on fresh option ends)
+    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "mi_bits", "fresh_mi_bits", "prior_loss",
+                        "prior_entropy", "valor_k", "ep_return")
+            if any(k in r for r in rows)]  # (fresh_*: on the interval's option ends, before q trains on them)
     if rows and keys:
         imgs["training"] = plots.plot_training_curves(rows, keys, P("training.png"))
     imgs["return"] = plots.plot_per_skill_bars(ret, "return (env reward)", P("return.png"),
@@ -560,7 +561,7 @@ def _sections(s, imgs, gifs, cfg, rows):
            "num_envs": cfg.num_envs}
     if rows:
         last = rows[-1]
-        for k in ("disc_loss", "disc_acc", "mi_bits"):
+        for k in ("disc_loss", "disc_acc", "mi_bits", "fresh_acc", "fresh_mi_bits"):
             if k in last:
                 run[f"final {k}"] = last[k]
     out = [{"title": "Run", "table": run, "text": "\n\n".join(s["notes"])},

@@ -219,7 +219,7 @@ def test_fresh_metrics_score_each_option_end_as_it_ends(algo, ends):
     o = tr.objective
     ts = tr.init()
     step = jax.jit(lambda ts, k: tr._env_step(ts, k))
-    want, hits, got = [], [], {"fresh_sum": 0.0, "fresh_hits": 0.0, "fresh_n": 0.0}
+    want, hits, mi, got = [], [], [], {"fresh_sum": 0.0, "fresh_hits": 0.0, "fresh_n": 0.0, "fresh_mi_sum": 0.0}
     for i in range(T + 2):  # (all 16 envs in step)
         env, opt, t, _ = step(ts, jax.random.PRNGKey(i))
         st = o.step_stats(ts.obj, t)
@@ -229,12 +229,16 @@ def test_fresh_metrics_score_each_option_end_as_it_ends(algo, ends):
             x = o.disc.features(t.s0, t.next_obs, t.memory)
             want += np.asarray(o.disc.log_q(ts.obj.disc.params, x, t.z))[end].tolist()
             hits += (np.argmax(o.disc.log_probs(ts.obj.disc.params, x), -1) == np.asarray(t.z))[end].tolist()
+            log_p = (np.asarray(o.prior_net.log_probs(ts.obj.prior.params, t.s0)) if o.prior_net
+                     else np.log(np.full((16, 2), 0.5)))[np.arange(16), np.asarray(t.z)]
+            mi += (np.asarray(o.disc.log_q(ts.obj.disc.params, x, t.z)) - log_p)[end].tolist()
         ts = ts.replace(env=env, opt=opt)
     assert got["fresh_n"] == len(want) == ends
     assert 0 < np.mean(hits) < 1  # (the accuracy check below can fail)
     m = o.interval_metrics(ts.obj, got)
     np.testing.assert_allclose(m["fresh_log_q"], np.mean(want), rtol=1e-5)
     np.testing.assert_allclose(m["fresh_acc"], np.mean(hits), rtol=1e-6)
+    np.testing.assert_allclose(m["fresh_mi_bits"], np.mean(mi) / np.log(2), rtol=1e-5)  # VIC: learned p^C
     assert float(m["fresh_ends"]) == ends
     # through the trainer: one interval (20 iterations) logs them
     out = jax.device_get(tr.chunk(ts)[1])

@@ -43,10 +43,10 @@ Metrics (returned by `update`): disc_loss, disc_acc, prior_entropy (nats, E_s0 H
 effective_options = exp(prior_entropy), mi_bits = E[log q − log p] / ln 2 over the discriminator's
 batch (option-end rows: an estimate of I(Ω; s_f|s0); with `state`: of I(Ω; s)), log_q_mean,
 end_ready (1 once the end buffer holds a full batch), prior_loss (learned prior), valor_k.
-Per logging interval (`interval_metrics`), end-paid kinds: fresh_log_q, fresh_acc, fresh_ends, the
-discriminator on the interval's option ends, each scored as it ended (before the discriminator
-trains on it; disc_acc and mi_bits are on the end buffer's rows it trains on, which it can fit
-without generalising). The VALOR curriculum acts in `curriculum_step`, once per logging interval,
+Per logging interval (`interval_metrics`), end-paid kinds: fresh_log_q, fresh_acc, fresh_mi_bits,
+fresh_ends, the discriminator on the interval's option ends, each scored as it ended (before the
+discriminator trains on it; disc_acc and mi_bits are on the end buffer's rows it trains on, which it
+can fit without generalising). The VALOR curriculum acts in `curriculum_step`, once per logging interval,
 on fresh_log_q (E[log P_D(c|τ)] over the interval's episodes), and only if every update of the
 interval had a full batch.
 """
@@ -317,24 +317,27 @@ class OptionObjective(Objective):
         if not self.at_end:
             return {}
 
-        def score(b):  # [n, 3]: log q, hit, 1 (the count: `_on_ends` zeroes rows that do not end)
-            lq, hit = self.disc.log_q_and_hit(state.disc.params, self._x(b), b.z)
-            return jnp.stack([lq, hit, jnp.ones_like(lq)], -1)
+        def score(b):  # [n, 4]: log q, hit, 1 (the count: `_on_ends` zeroes rows that do not end),
+            lq, hit = self.disc.log_q_and_hit(state.disc.params, self._x(b), b.z)  # and log q − log p
+            lp = self.log_prior(state, b.s0 if self.prior_net else None, b.z)  # (the prior of this moment)
+            return jnp.stack([lq, hit, jnp.ones_like(lq), lq - lp], -1)
 
         s = jnp.sum(self._on_ends(tr, score), 0)
-        return {"fresh_sum": s[0], "fresh_hits": s[1], "fresh_n": s[2]}
+        return {"fresh_sum": s[0], "fresh_hits": s[1], "fresh_n": s[2], "fresh_mi_sum": s[3]}
 
     def interval_metrics(self, state, sums):
-        """End-paid kinds: fresh_log_q = E[log q(Ω|x)] and fresh_acc over the options that ended
-        in this interval, each scored as it ended (`step_stats`), fresh_ends their number: the
-        current policy's fresh options, which the discriminator has not trained on (on the end
-        buffer's rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is
+        """End-paid kinds: fresh_log_q = E[log q(Ω|x)], fresh_acc and fresh_mi_bits = E[log q −
+        log p] / ln 2 (eq. 1b's bound on I(Ω; s_f|s0), on options q has not trained on) over the
+        options that ended in this interval, each scored as it ended (`step_stats`), fresh_ends
+        their number: the current policy's fresh options, which the discriminator has not trained
+        on (on the end buffer's rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is
         fresh_log_q: E[log P_D(c|τ)] over the interval's episodes under the current K, as VALOR's
         on-policy epoch, not over the buffer's older episodes of a smaller K."""
         if not self.at_end:
             return {}
         n, d = sums["fresh_n"], jnp.maximum(sums["fresh_n"], 1.0)
-        return {"fresh_log_q": sums["fresh_sum"] / d, "fresh_acc": sums["fresh_hits"] / d, "fresh_ends": n}
+        return {"fresh_log_q": sums["fresh_sum"] / d, "fresh_acc": sums["fresh_hits"] / d, "fresh_ends": n,
+                "fresh_mi_bits": sums["fresh_mi_sum"] / d / np.log(2.0)}
 
     def curriculum_step(self, state, metrics):
         """VALOR: K ← min(int(1.5K + 1), K_max) when E[log P_D(c|τ)] over the interval's own
