@@ -240,6 +240,9 @@ def test_fresh_metrics_score_each_option_end_as_it_ends(algo, ends):
     np.testing.assert_allclose(m["fresh_acc"], np.mean(hits), rtol=1e-6)
     np.testing.assert_allclose(m["fresh_mi_bits"], np.mean(mi) / np.log(2), rtol=1e-5)  # VIC: learned p^C
     assert float(m["fresh_ends"]) == ends
+    none = o.interval_metrics(ts.obj, dict.fromkeys(got, 0.0))  # no option ended: no mean, not 0
+    assert float(none["fresh_ends"]) == 0 and all(np.isnan(none[k]) for k in ("fresh_acc", "fresh_log_q",
+                                                                              "fresh_mi_bits"))
     # through the trainer: one interval (20 iterations) logs them
     out = jax.device_get(tr.chunk(ts)[1])
     assert float(out["fresh_ends"]) == ends

@@ -329,13 +329,15 @@ class OptionObjective(Objective):
         """End-paid kinds: fresh_log_q = E[log q(Ω|x)], fresh_acc and fresh_mi_bits = E[log q −
         log p] / ln 2 (eq. 1b's bound on I(Ω; s_f|s0), on options q has not trained on) over the
         options that ended in this interval, each scored as it ended (`step_stats`), fresh_ends
-        their number: the current policy's fresh options, which the discriminator has not trained
-        on (on the end buffer's rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is
-        fresh_log_q: E[log P_D(c|τ)] over the interval's episodes under the current K, as VALOR's
-        on-policy epoch, not over the buffer's older episodes of a smaller K."""
+        their number (the means are NaN where it is 0): the current policy's fresh options, which
+        the discriminator has not trained on (on the end buffer's rows, disc_acc and mi_bits, it is
+        optimistic). VALOR's curriculum gate is fresh_log_q: E[log P_D(c|τ)] over the interval's
+        episodes under the current K, as VALOR's on-policy epoch, not over the buffer's older
+        episodes of a smaller K."""
         if not self.at_end:
             return {}
-        n, d = sums["fresh_n"], jnp.maximum(sums["fresh_n"], 1.0)
+        n = sums["fresh_n"]
+        d = jnp.where(n > 0, n, jnp.nan)  # NaN where no option ended (as ep_return without episodes)
         return {"fresh_log_q": sums["fresh_sum"] / d, "fresh_acc": sums["fresh_hits"] / d, "fresh_ends": n,
                 "fresh_mi_bits": sums["fresh_mi_sum"] / d / np.log(2.0)}
 

@@ -30,7 +30,8 @@ from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.config import Config, resolve_auto, validate
 from jaxskills.train.logging import MetricsLogger, Progress
 
-NOT_LOSSES = ("ep_return", "ep_length")  # NaN by design in an interval where no episode ended
+# NaN by design in an interval where no episode (no option, for fresh_*) ended
+NOT_LOSSES = ("ep_return", "ep_length", "fresh_log_q", "fresh_acc", "fresh_mi_bits")
 
 
 class ConfigError(ValueError):
