@@ -317,9 +317,9 @@ class OptionObjective(Objective):
         if not self.at_end:
             return {}
 
-        def score(b):  # [n, 4]: log q, hit, 1 (the count: `_on_ends` zeroes rows that do not end),
-            lq, hit = self.disc.log_q_and_hit(state.disc.params, self._x(b), b.z)  # and log q − log p
-            lp = self.log_prior(state, b.s0 if self.prior_net else None, b.z)  # (the prior of this moment)
+        def score(b):  # [n, 4]: log q, hit, 1 (the count: `_on_ends` zeroes rows that do not end) and
+            lq, hit = self.disc.log_q_and_hit(state.disc.params, self._x(b), b.z)  # log q − log p under
+            lp = self.log_prior(state, b.s0 if self.prior_net else None, b.z)  # the prior of this moment
             return jnp.stack([lq, hit, jnp.ones_like(lq), lq - lp], -1)
 
         s = jnp.sum(self._on_ends(tr, score), 0)
