@@ -35,6 +35,19 @@ def test_num_seeds_equal_single_seed_runs(tmp_path):
     assert ev["return"] == ev["per_seed"][0]["return"]
 
 
+def test_seed_means_skip_seeds_without_an_episode_or_option_end():
+    """--num-seeds: an interval's ep_return / fresh_* is the mean over the seeds that have one
+    (NaN only if none has), a loss the mean over all; the per-seed lists keep the NaN."""
+    from jaxskills.train.loop import _interval_metrics
+
+    nan = float("nan")
+    m = {"ep_return": np.array([nan, 2.0]), "fresh_acc": np.array([nan, nan]), "q_loss": np.array([1.0, 3.0]),
+         "finite": np.array([True, True])}
+    out, per = _interval_metrics(m, 2)
+    assert out["ep_return"] == 2.0 and np.isnan(out["fresh_acc"]) and out["q_loss"] == 2.0 and out["finite"]
+    assert np.isnan(per["ep_return_seeds"][0]) and per["ep_return_seeds"][1] == 2.0
+
+
 def test_interleave_with_vmapped_seeds_trains_like_the_env_step_first():
     """--interleave (physics substeps inside the update loop) under --num-seeds 2: each seed's
     interval metrics are those of the same seeds with the env stepped first (to float rounding)."""

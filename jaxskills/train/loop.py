@@ -169,10 +169,19 @@ def _non_finite(m):
 
 def _interval_metrics(m: dict, num_seeds: int):
     """Host floats of one interval's metrics. With --num-seeds S > 1 each value is the mean over
-    the seeds (finite: all of them) and `<name>_seeds` lists the S values."""
+    the seeds (finite: all of them; NOT_LOSSES: the seeds that have one, NaN if none) and
+    `<name>_seeds` lists the S values."""
     if num_seeds == 1:
         return {k: v.item() for k, v in m.items()}, {}
-    out = {k: (bool(np.all(v)) if k == "finite" else float(np.mean(v))) for k, v in m.items()}
+
+    def mean(k, v):
+        v = np.asarray(v, np.float64)
+        if k in NOT_LOSSES:
+            v = v[~np.isnan(v)]
+            return float(np.mean(v)) if v.size else float("nan")
+        return float(np.mean(v))
+
+    out = {k: (bool(np.all(v)) if k == "finite" else mean(k, v)) for k, v in m.items()}
     return out, {f"{k}_seeds": [float(x) for x in np.asarray(v)] for k, v in m.items() if k != "finite"}
 
 
