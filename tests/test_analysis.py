@@ -177,6 +177,10 @@ def report(tmp_path_factory, cheetah_frames):
 def test_plot_training_curves_selects_keys(tmp_path):
     with pytest.raises(ValueError):
         plots.plot_training_curves([{"env_steps": 1, "tag": "a"}], None, tmp_path / "c.png")
+    # NaN (no option ended in that interval): skipped, so the line joins the intervals that have one
+    rows = [{"env_steps": 10 * i, "fresh_acc": v} for i, v in enumerate([0.5, float("nan"), 0.7, "x"])]
+    assert plots.curve_points(rows, "fresh_acc") == [(0, 0.5), (20, 0.7)]
+    assert os.path.getsize(plots.plot_training_curves(rows, ["fresh_acc"], tmp_path / "c.png")) > 1000
 
 
 def test_report_embeds_every_image(report):

@@ -15,11 +15,18 @@ def _numeric(v):
         np.asarray(v).dtype, np.number))
 
 
+def curve_points(metrics_rows, key, x_key="env_steps"):
+    """[(x, value)] of the rows that have a number, not NaN, under `key` (x: row index if absent)."""
+    return [(r.get(x_key, i), float(r[key])) for i, r in enumerate(metrics_rows)
+            if key in r and _numeric(r[key]) and not np.isnan(float(r[key]))]
+
+
 def plot_training_curves(metrics_rows, keys=None, path="curves.png", x_key="env_steps") -> str:
     """One panel per metric key against `x_key` (row index if absent).
 
     `metrics_rows`: list of dicts, one per logging interval. `keys`: None = every scalar
-    numeric key but `x_key`; rows lacking a key are skipped for that panel.
+    numeric key but `x_key`; rows lacking a key, or NaN there (ep_return, fresh_* in an interval
+    where nothing ended), are skipped for that panel: the line joins the intervals that have one.
     """
     if keys is None:
         keys = [k for k in dict.fromkeys(k for r in metrics_rows for k in r)
@@ -31,8 +38,7 @@ def plot_training_curves(metrics_rows, keys=None, path="curves.png", x_key="env_
     n_rows = -(-len(keys) // n_cols)
     fig, axes = plt.subplots(n_rows, n_cols, figsize=(4 * n_cols, 2.8 * n_rows), squeeze=False)
     for ax, k in zip(axes.flat, keys):
-        pts = [(r.get(x_key, i), float(r[k])) for i, r in enumerate(metrics_rows)
-               if k in r and _numeric(r[k])]
+        pts = curve_points(metrics_rows, k, x_key)
         if pts:
             x, y = zip(*pts)
             ax.plot(x, y, marker="." if len(pts) < 30 else None)
