@@ -559,11 +559,12 @@ def _sections(s, imgs, gifs, cfg, rows):
            "skills": s["num_skills"], "rollout steps": s["rollout_steps"],
            "renderer": s["renderer"], "preset": cfg.preset, "total_steps": cfg.total_steps,
            "num_envs": cfg.num_envs}
-    if rows:
-        last = rows[-1]
-        for k in ("disc_loss", "disc_acc", "mi_bits", "fresh_acc", "fresh_mi_bits"):
-            if k in last:
-                run[f"final {k}"] = last[k]
+    from jaxskills.analysis.plots import curve_points
+
+    for k in ("disc_loss", "disc_acc", "mi_bits", "fresh_acc", "fresh_mi_bits"):
+        pts = curve_points(rows or [], k)  # the last interval with a value (fresh_*: NaN where none ended)
+        if pts:
+            run[f"final {k}"] = pts[-1][1]
     out = [{"title": "Run", "table": run, "text": "\n\n".join(s["notes"])},
            {"title": "What the skills do", "images": img("skills", "final_poses")
             + [(f"skill {k}", p) for k, p in gifs.items()]},

@@ -65,6 +65,8 @@ def test_report_writes_page_summary_and_figures(maze_run):
     cov = s["coverage"]
     assert cov["unique_cells"] >= 1 and 0.0 <= cov["frac_outside_start_room"] <= 1.0
     assert s["options"]["escape_steps"] == 10 and s["checkpoint_step"] == 128
+    page = open(os.path.join(d, "report.html"), encoding="utf-8").read()
+    assert "final disc_acc" in page and "final fresh_acc" not in page  # DIAYN: no option ends
 
 
 def test_images_nonblank_and_frames_change(maze_run):
