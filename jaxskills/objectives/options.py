@@ -332,9 +332,9 @@ class OptionObjective(Objective):
         has moved away from options it drew) over the options that ended in this interval, each
         scored as it ended (`step_stats`), fresh_ends their number (the means are NaN where it is
         0): the current policy's fresh options, which the discriminator has not trained on (on the
-        end buffer's rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is fresh_log_q: E[log P_D(c|τ)] over the interval's
-        episodes under the current K, as VALOR's on-policy epoch, not over the buffer's older
-        episodes of a smaller K."""
+        end buffer's rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is
+        fresh_log_q: E[log P_D(c|τ)] over the interval's episodes under the current K, as VALOR's
+        on-policy epoch, not over the buffer's older episodes of a smaller K."""
         if not self.at_end:
             return {}
         n = sums["fresh_n"]
