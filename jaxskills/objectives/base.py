@@ -55,6 +55,7 @@ class Objective:
     obs_size: int
     extra_action_size: int = 0  # policy outputs beyond the env's actions (e.g. a stop decision)
     trains_policy: bool = True  # False: the SAC policy and critics stay frozen (skill controller)
+    end_rows: int = 0  # rows of option ends (or segments) the objective keeps; run_info.json records it
 
     # --- state --------------------------------------------------------------------------
     def init(self, key) -> Any:

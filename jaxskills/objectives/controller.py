@@ -60,7 +60,7 @@ class Controller(Objective):
         self.num_options, self.obs_size, self.num_envs = num_options, obs_size, num_envs
         self.k, self.inputs, self.gamma, self.tau, self.epsilon = switch_every, inputs, gamma, tau, epsilon
         self.batch_size, self.segment_buffer = batch_size, segment_buffer
-        self.end_rows = segment_buffer  # run_info.json records it
+        self.end_rows = segment_buffer
         self.extra_action_size = inputs.extra_action_size
         self.net, self.opt = MLP(tuple(hidden), num_options), optax.adam(lr)
 

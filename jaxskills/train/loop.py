@@ -231,7 +231,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                 info["sessions"] = json.load(f).get("sessions", [])
         _write_json(os.path.join(run_dir, "config.json"), cdict)  # on resume: new total_steps
         info["sessions"].append({**session_info(), "interleave": tr.interleave_env,  # what --interleave and
-                                 "end_buffer_rows": getattr(tr.objective, "end_rows", 0)})  # 0 (auto) resolved to
+                                 "end_buffer_rows": tr.objective.end_rows})  # 0 (auto) resolved to
         _write_json(info_path, info)
     sess = info["sessions"][-1] if info else {}
 
