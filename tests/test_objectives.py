@@ -1,4 +1,5 @@
 """VIC, VALOR, the proposal and the design-axis switches (issue 3). CPU, small."""
+import dataclasses
 import re
 
 import jax
@@ -289,6 +290,8 @@ def test_short_run_discriminator_beats_chance(algo):
     (dict(algo="vic", option_length=500), "--duration fixed needs --option-length in [1, --episode-length (30)]"),
     (dict(algo="diayn", prior_entropy_coef=0.1), "--prior-entropy-coef (0.1) needs --prior learned"),
     (dict(algo="diayn", prior="sometimes"), "--prior: unknown value 'sometimes'"),
+    (dict(algo="diayn", disc_passes=2.0), "--disc-passes (2) gates what trains on option-end rows"),
+    (dict(algo="vic", option_length=10, disc_passes=-1.0), "--disc-passes must be >= 0"),
 ])
 def test_invalid_switch_combinations_fail_in_one_line(kw, msg):
     with pytest.raises(ValueError) as e:
@@ -303,6 +306,40 @@ def test_switches_compose_diayn_with_learned_prior_and_chained_options():
     a = Trainer(tiny(algo="diayn", prior="learned", duration="fixed", option_length=10)).objective
     b = Trainer(tiny(algo="proposal", option_length=10)).objective
     assert a.spec == b.spec and a.prior_net is not None and not a.at_end and a.horizon == 10
+
+
+def test_disc_passes_steps_q_and_prior_once_enough_new_option_ends_arrived():
+    """--disc-passes P: VIC's q and p^C step once batch_size / P new option ends are in (here 8 / 2
+    = 4), so each end row is trained on about P times; without it they step on every update."""
+    from jaxskills.objectives.base import Transition
+    from jaxskills.objectives.options import OptionObjective, OptionSpec
+
+    K, obs, n = 4, 3, 8
+    spec = OptionSpec(K, prior="learned", duration="fixed", disc_input="s0_sf", option_length=5,
+                      hidden=(8,), batch_size=8, end_buffer_size=32, disc_passes=2.0)
+    x = jax.random.normal(jax.random.PRNGKey(1), (n, obs))
+    f = jnp.zeros(n, bool)
+    step = lambda ends: Transition(x * 0, jnp.zeros((n, 2)), x, jnp.arange(n) % K, x * 0.5,
+                                   jnp.full(n, 5, jnp.int32), jnp.zeros(n), f, f, jnp.arange(n) < ends, ())
+    moved = lambda a, b: not all(bool(jnp.all(u == v)) for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    for passes in (2.0, 0.0):
+        d = OptionObjective(dataclasses.replace(spec, disc_passes=passes), obs)
+        st = d.observe(d.init(jax.random.PRNGKey(0)), step(3))  # 3 new ends: not yet 4
+        s1, m1 = jax.jit(d.update)(st, None, jax.random.PRNGKey(2))
+        assert moved(s1.disc, st.disc) == moved(s1.prior, st.prior) == (passes == 0), passes
+        if passes:
+            assert float(m1["end_steps"]) == 0.0 and float(s1.new_ends) == 3.0
+            s2, m2 = jax.jit(d.update)(d.observe(s1, step(6)), None, jax.random.PRNGKey(3))  # 9 ≥ 4
+            assert moved(s2.disc, s1.disc) and moved(s2.prior, s1.prior) and float(m2["end_steps"]) == 1.0
+            assert float(s2.new_ends) == 5.0  # 9 − 4: the burst is owed one more step
+            s3, m3 = jax.jit(d.update)(s2, None, jax.random.PRNGKey(4))
+            assert float(m3["end_steps"]) == 1.0 and float(s3.new_ends) == 1.0 and moved(s3.disc, s2.disc)
+            s4, m4 = jax.jit(d.update)(s3, None, jax.random.PRNGKey(5))
+            assert float(m4["end_steps"]) == 0.0 and not moved(s4.disc, s3.disc)
+            many = d.observe(d.observe(s4, step(8)), step(8))  # more ends than the buffer's 32 rows
+            assert float(d.observe(d.observe(many, step(8)), step(8)).new_ends) == 32.0
+        else:
+            assert "end_steps" not in m1 and s1.new_ends == ()
 
 
 @pytest.mark.parametrize("disc_input", ["trajectory", "s0_sf"])

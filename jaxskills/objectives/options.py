@@ -37,7 +37,10 @@ on-policy) in the objective state and `update` samples its batch there (`batch_s
 prior is reinforced (REINFORCE with a batch-mean baseline, `vic.reinforce_loss`) on these rows
 with r_I recomputed by the current networks; the rows come from the last few priors (off-policy,
 no importance weights). With the `state` input the prior's return is the option's last-step
-reward log q(Ω|s_f) − log p^C(Ω|s0).
+reward log q(Ω|s_f) − log p^C(Ω|s0). By default what learns from these rows steps on every SAC
+update, so each row is in many batches (≈ batch_size × its updates in the buffer / buffer rows);
+`disc_passes` P > 0 steps it only once batch_size / P new option ends have arrived (VIC's
+Algorithm 1 trains on each option once; metric end_steps: the share of updates that stepped).
 
 Metrics (returned by `update`): disc_loss, disc_acc, prior_entropy (nats, E_s0 H(p(·|s0))),
 effective_options = exp(prior_entropy), mi_bits = E[log q − log p] / ln 2 over the discriminator's
@@ -90,6 +93,7 @@ class OptionSpec:
     k_threshold: float = 0.86
     end_buffer_size: int = 10_000
     batch_size: int = 128
+    disc_passes: float = 0.0
 
 
 @struct.dataclass
@@ -106,6 +110,7 @@ class OptionObjState:
     prior: Any  # ClassifierState of p^C, or () for a uniform prior
     k: jax.Array  # [] int32 active options (VALOR's K; K_max without the curriculum)
     ends: Any  # replay.ReplayState of EndRow, or () where unused
+    new_ends: Any = ()  # [] float32 option ends since the last end-row step (--disc-passes), or ()
 
     @property
     def params(self):  # the discriminator's parameters (DIAYN's former state had them here)
@@ -141,7 +146,8 @@ class OptionObjective(Objective):
             o = jnp.zeros(self.obs_size)
             ends = replay.init(EndRow(o, o, jnp.zeros((), jnp.int32), self.disc.init_memory(o)),
                                s.end_buffer_size)
-        return OptionObjState(self.disc.init(k1), prior, k, ends)
+        new_ends = jnp.zeros((), jnp.float32) if self.uses_ends and s.disc_passes > 0 else ()
+        return OptionObjState(self.disc.init(k1), prior, k, ends, new_ends)
 
     # --- options --------------------------------------------------------------------------
     def prior_logits(self, state, s0):
@@ -238,7 +244,22 @@ class OptionObjective(Objective):
             return state
         end = tr.option_end | tr.terminated
         rows = EndRow(tr.s0, tr.next_obs, tr.z, tr.memory)
-        return state.replace(ends=replay.insert_masked(state.ends, rows, end))
+        state = state.replace(ends=replay.insert_masked(state.ends, rows, end))
+        if self.spec.disc_passes > 0:
+            n = state.new_ends + jnp.sum(end).astype(jnp.float32)  # (beyond the buffer's rows: overwritten)
+            state = state.replace(new_ends=jnp.minimum(n, float(self.spec.end_buffer_size)))
+        return state
+
+    def _end_step_gate(self, state):
+        """(step?, new count): with --disc-passes P, what trains on option-end rows steps once per
+        batch_size / P new ends, so each row is in about P of its batches (VIC's Algorithm 1 trains
+        q and p^C on each option once). Ends come in bursts (envs that reset together end their
+        options together); the steps they are owed are taken on the updates that follow, one each."""
+        if not (self.uses_ends and self.spec.disc_passes > 0):
+            return None, state.new_ends
+        need = self.spec.batch_size / self.spec.disc_passes
+        go = state.new_ends >= need
+        return go, jnp.where(go, state.new_ends - need, state.new_ends)
 
     def update(self, state, b, key):
         return self._update(state, b, key)[:2]
@@ -298,7 +319,13 @@ class OptionObjective(Objective):
         m["prior_entropy"], m["effective_options"] = ent, jnp.exp(ent)
         if s.curriculum == "valor":
             m["valor_k"] = state.k.astype(jnp.float32)
-        return state.replace(disc=disc, prior=prior), m, (None if self.at_end else log_q)
+        go, new_ends = self._end_step_gate(state)
+        if go is not None:  # the step computed, kept only where enough new ends arrived
+            keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(go, a, b), new, old)
+            disc = keep(disc, state.disc) if self.at_end else disc
+            prior = keep(prior, state.prior)
+            m["end_steps"] = go.astype(jnp.float32)
+        return state.replace(disc=disc, prior=prior, new_ends=new_ends), m, (None if self.at_end else log_q)
 
     def reward_and_update(self, state, b, key):
         """Per-state q(Ω|s') (DIAYN, proposal): r_I from the discriminator step's own forward
@@ -390,5 +417,5 @@ def from_config(cfg, obs_size: int) -> OptionObjective:
         prior_lr=cfg.prior_lr, prior_entropy_coef=cfg.prior_entropy_coef, add_log_p=cfg.add_log_p,
         lstm_hidden=cfg.lstm_hidden, k_init=cfg.curriculum_k_init,
         k_threshold=cfg.curriculum_threshold, end_buffer_size=end_buffer_rows(cfg),
-        batch_size=cfg.batch_size)
+        batch_size=cfg.batch_size, disc_passes=cfg.disc_passes)
     return OptionObjective(spec, obs_size)

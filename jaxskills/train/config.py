@@ -81,6 +81,7 @@ class Config:
     lstm_hidden: int = 64  # trajectory: decoder LSTM width (each direction)
     curriculum_k_init: int = 2  # valor curriculum: initial K
     curriculum_threshold: float = 0.86  # valor curriculum: grow K when E[log P_D] >= log(this)
+    disc_passes: float = 0.0  # end-paid discriminator and learned prior: step only once --batch-size / this many new option ends have arrived since the last step, so each end row is trained on about this many times (VIC's Algorithm 1: once); 0: a step on every SAC update
     end_buffer_size: int = 0  # option-end rows kept for the end-paid discriminator and the prior; 0: auto (the newest max(64, 2 x num_envs); controller 10000)
     fixed_skill: int = 0  # algo=sac: the skill whose one-hot the policy sees (finetuning)
     reward_scale: float = 1.0  # algo=sac: multiplies the env's reward
@@ -283,6 +284,10 @@ def _validate_axes(cfg, need) -> None:
     need(not (cfg.prior_entropy_coef > 0 and ax["prior"] != "learned"),
          f"--prior-entropy-coef ({cfg.prior_entropy_coef}) needs --prior learned, got --prior {ax['prior']}")
     need(cfg.end_buffer_size >= 0, f"--end-buffer-size must be >= 0 (0: auto), got {cfg.end_buffer_size}")
+    need(cfg.disc_passes >= 0, f"--disc-passes must be >= 0 (0: a step on every update), got {cfg.disc_passes}")
+    need(not (cfg.disc_passes > 0 and ax["disc_input"] == "state" and ax["prior"] != "learned"),
+         f"--disc-passes ({cfg.disc_passes:g}) gates what trains on option-end rows (--disc-input s0_sf / trajectory, "
+         f"--prior learned); got --disc-input state --prior {ax['prior']}")
     if ax["disc_input"] != "state" or ax["prior"] == "learned":
         need(end_buffer_rows(cfg) >= cfg.num_envs,
              f"--end-buffer-size ({cfg.end_buffer_size}) must be 0 (auto) or >= --num-envs ({cfg.num_envs})")
