@@ -38,14 +38,21 @@ def test_num_seeds_equal_single_seed_runs(tmp_path):
 def test_seed_means_skip_seeds_without_an_episode_or_option_end():
     """--num-seeds: an interval's ep_return / fresh_* is the mean over the seeds that have one
     (NaN only if none has), a loss the mean over all; the per-seed lists keep the NaN."""
-    from jaxskills.train.loop import _interval_metrics
+    from jaxskills.objectives.options import OptionObjective, OptionSpec
+    from jaxskills.train.loop import NOT_LOSSES, _interval_metrics, _non_finite
 
     nan = float("nan")
+    vic = OptionObjective(OptionSpec(4, prior="learned", duration="fixed", disc_input="s0_sf"), 3)
+    nan_ok = NOT_LOSSES + vic.nan_metrics  # what the loop passes for VIC
     m = {"ep_return": np.array([nan, 2.0]), "fresh_acc": np.array([nan, nan]), "q_loss": np.array([1.0, 3.0]),
-         "finite": np.array([True, True])}
-    out, per = _interval_metrics(m, 2)
+         "fresh_log_q": np.array([-1.0, nan]), "finite": np.array([True, True])}
+    out, per = _interval_metrics(m, 2, nan_ok)
     assert out["ep_return"] == 2.0 and np.isnan(out["fresh_acc"]) and out["q_loss"] == 2.0 and out["finite"]
-    assert np.isnan(per["ep_return_seeds"][0]) and per["ep_return_seeds"][1] == 2.0
+    assert out["fresh_log_q"] == -1.0 and np.isnan(per["ep_return_seeds"][0]) and per["ep_return_seeds"][1] == 2.0
+    one, _ = _interval_metrics({k: v[:1] for k, v in m.items()}, 1)
+    assert _non_finite(one, nan_ok) == ["the network parameters or the transitions collected"]
+    assert _non_finite({**one, "q_loss": nan}, nan_ok) == ["q_loss"]
+    assert OptionObjective(OptionSpec(4), 3).nan_metrics == ()  # DIAYN: no fresh_* metrics
 
 
 def test_interleave_with_vmapped_seeds_trains_like_the_env_step_first():

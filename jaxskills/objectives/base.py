@@ -56,6 +56,7 @@ class Objective:
     extra_action_size: int = 0  # policy outputs beyond the env's actions (e.g. a stop decision)
     trains_policy: bool = True  # False: the SAC policy and critics stay frozen (skill controller)
     end_rows: int = 0  # rows of option ends (or segments) the objective keeps; run_info.json records it
+    nan_metrics: tuple = ()  # interval metrics NaN by design where no option ended (not a non-finite loss)
 
     # --- state --------------------------------------------------------------------------
     def init(self, key) -> Any:

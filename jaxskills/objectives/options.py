@@ -131,6 +131,7 @@ class OptionObjective(Objective):
         self.at_end = spec.disc_input != "state"  # r_I only on the option's last transition
         self.uses_ends = self.at_end or self.prior_net is not None
         self.end_rows = spec.end_buffer_size if self.uses_ends else 0
+        self.nan_metrics = ("fresh_log_q", "fresh_acc", "fresh_mi_bits") if self.at_end else ()
         self.horizon = {"fixed": spec.option_length, "learned": spec.max_option_length,
                         "episode": spec.episode_length if self.at_end else 0}[spec.duration]
         self.extra_action_size = int(spec.duration == "learned")

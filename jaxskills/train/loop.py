@@ -30,8 +30,9 @@ from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.config import Config, resolve_auto, validate
 from jaxskills.train.logging import MetricsLogger, Progress
 
-# NaN by design in an interval where no episode (no option, for fresh_*) ended
-NOT_LOSSES = ("ep_return", "ep_length", "fresh_log_q", "fresh_acc", "fresh_mi_bits")
+# NaN by design in an interval where no episode ended (and the objective's `nan_metrics`, e.g.
+# fresh_*, where no option ended)
+NOT_LOSSES = ("ep_return", "ep_length")
 
 
 class ConfigError(ValueError):
@@ -162,21 +163,21 @@ def _check_loop_args(cfg, checkpoint_every, keep_checkpoints, checkpoint_minutes
         raise ConfigError("\n".join(errs))
 
 
-def _non_finite(m):
-    bad = [k for k, v in m.items() if k != "finite" and k not in NOT_LOSSES and not np.isfinite(v)]
+def _non_finite(m, nan_ok=NOT_LOSSES):
+    bad = [k for k, v in m.items() if k != "finite" and k not in nan_ok and not np.isfinite(v)]
     return sorted(bad, key=lambda k: ("loss" not in k, k)) or ["the network parameters or the transitions collected"]
 
 
-def _interval_metrics(m: dict, num_seeds: int):
+def _interval_metrics(m: dict, num_seeds: int, nan_ok=NOT_LOSSES):
     """Host floats of one interval's metrics. With --num-seeds S > 1 each value is the mean over
-    the seeds (finite: all of them; NOT_LOSSES: the seeds that have one, NaN if none) and
+    the seeds (finite: all of them; `nan_ok`: the seeds that have one, NaN if none) and
     `<name>_seeds` lists the S values."""
     if num_seeds == 1:
         return {k: v.item() for k, v in m.items()}, {}
 
     def mean(k, v):
         v = np.asarray(v, np.float64)
-        if k in NOT_LOSSES:
+        if k in nan_ok:
             v = v[~np.isnan(v)]
             return float(np.mean(v)) if v.size else float("nan")
         return float(np.mean(v))
@@ -317,6 +318,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     rows = []
     done = saved = start_chunk
     pace = float(os.environ.get("JAXSKILLS_PACE_S", "0") or 0)
+    nan_ok = NOT_LOSSES + tuple(tr.objective.nan_metrics)
     try:
         prog.update(start_chunk * spc, {})
         for c in range(start_chunk, tr.num_chunks):
@@ -325,14 +327,14 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             chunk = compiled(is_ready(c), ts)
             t0 = time.time()
             ts, m = chunk(ts)
-            m, per_seed = _interval_metrics(jax.device_get(m), cfg.num_seeds)
+            m, per_seed = _interval_metrics(jax.device_get(m), cfg.num_seeds, nan_ok)
             dt = time.time() - t0
             clock["train_seconds"] += dt
             steps = (c + 1) * spc
             if not m["finite"]:
                 good = f"newest checkpoint: env step {max(ckpt.steps()):,}" if ckpt and ckpt.steps() \
                     else "no checkpoint was written yet"
-                msg = (f"non-finite {', '.join(_non_finite(m))} in env steps {c * spc + 1:,}-{steps:,} "
+                msg = (f"non-finite {', '.join(_non_finite(m, nan_ok))} in env steps {c * spc + 1:,}-{steps:,} "
                        f"(interval ending at env step {steps:,}); stopped, {good}")
                 end_session("non-finite", end_step=c * spc, error=msg)
                 raise NonFiniteError(msg)
