@@ -405,7 +405,7 @@ def make_report(run_dir, **opts):
     t0 = time.time()
     P = lambda name: os.path.join(out_dir, name)  # noqa: E731
     rows = read_metrics(run_dir)
-    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "mi_bits", "fresh_mi_bits", "prior_loss",
+    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "fresh_prior_acc", "mi_bits", "fresh_mi_bits", "prior_loss",
                         "prior_entropy", "valor_k", "ep_return")
             if any(k in r for r in rows)]  # (fresh_*: on the interval's option ends, before q trains on them)
     if rows and keys:
@@ -561,7 +561,7 @@ def _sections(s, imgs, gifs, cfg, rows):
            "num_envs": cfg.num_envs}
     from jaxskills.analysis.plots import curve_points
 
-    for k in ("disc_loss", "disc_acc", "mi_bits", "fresh_acc", "fresh_mi_bits"):
+    for k in ("disc_loss", "disc_acc", "mi_bits", "fresh_acc", "fresh_prior_acc", "fresh_mi_bits"):
         pts = curve_points(rows or [], k)  # the last interval with a value (fresh_*: NaN where none ended)
         if pts:
             run[f"final {k}"] = pts[-1][1]

@@ -219,8 +219,12 @@ def test_fresh_metrics_score_each_option_end_as_it_ends(algo, ends):
     tr = Trainer(cfg)
     o = tr.objective
     ts = tr.init()
+    if o.prior_net:  # a prior that is not uniform at init (its last layer starts at 0), so that it has a guess
+        noisy = jax.tree.map(lambda x: x + jax.random.normal(jax.random.PRNGKey(9), x.shape), ts.obj.prior.params)
+        ts = ts.replace(obj=ts.obj.replace(prior=ts.obj.prior.replace(params=noisy)))
     step = jax.jit(lambda ts, k: tr._env_step(ts, k))
-    want, hits, mi, got = [], [], [], {"fresh_sum": 0.0, "fresh_hits": 0.0, "fresh_n": 0.0, "fresh_mi_sum": 0.0}
+    want, hits, mi, phits = [], [], [], []
+    got = {"fresh_sum": 0.0, "fresh_hits": 0.0, "fresh_n": 0.0, "fresh_mi_sum": 0.0, "fresh_prior_hits": 0.0}
     for i in range(T + 2):  # (all 16 envs in step)
         env, opt, t, _ = step(ts, jax.random.PRNGKey(i))
         st = o.step_stats(ts.obj, t)
@@ -233,6 +237,10 @@ def test_fresh_metrics_score_each_option_end_as_it_ends(algo, ends):
             log_p = (np.asarray(o.prior_net.log_probs(ts.obj.prior.params, t.s0)) if o.prior_net
                      else np.log(np.full((16, 2), 0.5)))[np.arange(16), np.asarray(t.z)]
             mi += (np.asarray(o.disc.log_q(ts.obj.disc.params, x, t.z)) - log_p)[end].tolist()
+            lp_all = (np.asarray(o.prior_net.log_probs(ts.obj.prior.params, t.s0)) if o.prior_net
+                      else np.log(np.full((16, 2), 0.5)))  # (uniform: the first option is the guess)
+            phits += (np.argmax(lp_all, -1) == np.asarray(t.z))[end].tolist()
+            t_end, guess = t, jnp.asarray(np.argmax(lp_all, -1), jnp.int32)
         ts = ts.replace(env=env, opt=opt)
     assert got["fresh_n"] == len(want) == ends
     assert 0 < np.mean(hits) < 1  # (the accuracy check below can fail)
@@ -240,10 +248,15 @@ def test_fresh_metrics_score_each_option_end_as_it_ends(algo, ends):
     np.testing.assert_allclose(m["fresh_log_q"], np.mean(want), rtol=1e-5)
     np.testing.assert_allclose(m["fresh_acc"], np.mean(hits), rtol=1e-6)
     np.testing.assert_allclose(m["fresh_mi_bits"], np.mean(mi) / np.log(2), rtol=1e-5)  # VIC: learned p^C
+    assert 0 < np.mean(phits) < 1
+    np.testing.assert_allclose(m["fresh_prior_acc"], np.mean(phits), rtol=1e-6)
+    n_end = float(jnp.sum(t_end.option_end | t_end.terminated))  # Ω the prior's guess on every row, then never
+    for z, want_hits in ((guess, n_end), (1 - guess, 0.0)):
+        assert float(o.step_stats(ts.obj, t_end.replace(z=z))["fresh_prior_hits"]) == want_hits
     assert float(m["fresh_ends"]) == ends
     none = o.interval_metrics(ts.obj, dict.fromkeys(got, 0.0))  # no option ended: no mean, not 0
-    assert float(none["fresh_ends"]) == 0 and all(np.isnan(none[k]) for k in ("fresh_acc", "fresh_log_q",
-                                                                              "fresh_mi_bits"))
+    assert float(none["fresh_ends"]) == 0 and all(np.isnan(none[k]) for k in o.nan_metrics)
+    assert set(o.nan_metrics) == {"fresh_acc", "fresh_log_q", "fresh_mi_bits", "fresh_prior_acc"}
     # through the trainer: one interval (20 iterations) logs them
     out = jax.device_get(tr.chunk(ts)[1])
     assert float(out["fresh_ends"]) == ends

@@ -47,7 +47,7 @@ effective_options = exp(prior_entropy), mi_bits = E[log q − log p] / ln 2 over
 batch (option-end rows: an estimate of I(Ω; s_f|s0); with `state`: of I(Ω; s)), log_q_mean,
 end_ready (1 once the end buffer holds a full batch), prior_loss (learned prior), valor_k.
 Per logging interval (`interval_metrics`), end-paid kinds: fresh_log_q, fresh_acc, fresh_mi_bits,
-fresh_ends, the discriminator on the interval's option ends, each scored as it ended (before the
+fresh_prior_acc (the prior's guess, fresh_acc's baseline), fresh_ends, the discriminator on the interval's option ends, each scored as it ended (before the
 discriminator trains on it; disc_acc and mi_bits are on the end buffer's rows it trains on, which it
 can fit without generalising). The VALOR curriculum acts in `curriculum_step`, once per logging interval,
 on fresh_log_q (E[log P_D(c|τ)] over the interval's episodes), and only if every update of the
@@ -131,7 +131,7 @@ class OptionObjective(Objective):
         self.at_end = spec.disc_input != "state"  # r_I only on the option's last transition
         self.uses_ends = self.at_end or self.prior_net is not None
         self.end_rows = spec.end_buffer_size if self.uses_ends else 0
-        self.nan_metrics = ("fresh_log_q", "fresh_acc", "fresh_mi_bits") if self.at_end else ()
+        self.nan_metrics = ("fresh_log_q", "fresh_acc", "fresh_mi_bits", "fresh_prior_acc") if self.at_end else ()
         self.horizon = {"fixed": spec.option_length, "learned": spec.max_option_length,
                         "episode": spec.episode_length if self.at_end else 0}[spec.duration]
         self.extra_action_size = int(spec.duration == "learned")
@@ -345,19 +345,23 @@ class OptionObjective(Objective):
         if not self.at_end:
             return {}
 
-        def score(b):  # [n, 4]: log q, hit, 1 (the count: `_on_ends` zeroes rows that do not end) and
+        def score(b):  # [n, 5]: log q, hit, 1 (the count: `_on_ends` zeroes rows that do not end),
             lq, hit = self.disc.log_q_and_hit(state.disc.params, self._x(b), b.z)  # log q − log p under
-            lp = self.log_prior(state, b.s0 if self.prior_net else None, b.z)  # the prior of this moment
-            return jnp.stack([lq, hit, jnp.ones_like(lq), lq - lp], -1)
+            lp = self.log_prior(state, b.s0 if self.prior_net else None, b.z)  # the prior of this moment,
+            prior_hit = jnp.argmax(self.prior_logits(state, b.s0), -1) == b.z  # Ω = the prior's likeliest
+            return jnp.stack([lq, hit, jnp.ones_like(lq), lq - lp, prior_hit.astype(lq.dtype)], -1)
 
         s = jnp.sum(self._on_ends(tr, score), 0)
-        return {"fresh_sum": s[0], "fresh_hits": s[1], "fresh_n": s[2], "fresh_mi_sum": s[3]}
+        return {"fresh_sum": s[0], "fresh_hits": s[1], "fresh_n": s[2], "fresh_mi_sum": s[3],
+                "fresh_prior_hits": s[4]}
 
     def interval_metrics(self, state, sums):
         """End-paid kinds: fresh_log_q = E[log q(Ω|x)], fresh_acc and fresh_mi_bits = E[log q −
         log p] / ln 2 (eq. 1b's r_I as each option ends, with the q and prior of that step: an
         estimate of I(Ω; s_f|s0) on options q has not trained on, above log2 K where the prior
-        has moved away from options it drew) over the options that ended in this interval, each
+        has moved away from options it drew) and fresh_prior_acc (Ω is the prior's likeliest option
+        at s0: the accuracy of a guess without s_f, fresh_acc's baseline where the prior is not
+        uniform) over the options that ended in this interval, each
         scored as it ended (`step_stats`), fresh_ends their number (the means are NaN where it is
         0): the current policy's fresh options, which the discriminator has not trained on (on the
         end buffer's rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is
@@ -368,7 +372,8 @@ class OptionObjective(Objective):
         n = sums["fresh_n"]
         d = jnp.where(n > 0, n, jnp.nan)  # NaN where no option ended (as ep_return without episodes)
         return {"fresh_log_q": sums["fresh_sum"] / d, "fresh_acc": sums["fresh_hits"] / d, "fresh_ends": n,
-                "fresh_mi_bits": sums["fresh_mi_sum"] / d / np.log(2.0)}
+                "fresh_mi_bits": sums["fresh_mi_sum"] / d / np.log(2.0),
+                "fresh_prior_acc": sums["fresh_prior_hits"] / d}
 
     def curriculum_step(self, state, metrics):
         """VALOR: K ← min(int(1.5K + 1), K_max) when E[log P_D(c|τ)] over the interval's own
