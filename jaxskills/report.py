@@ -405,8 +405,8 @@ def make_report(run_dir, **opts):
     t0 = time.time()
     P = lambda name: os.path.join(out_dir, name)  # noqa: E731
     rows = read_metrics(run_dir)
-    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "fresh_prior_acc", "mi_bits", "fresh_mi_bits", "prior_loss",
-                        "prior_entropy", "valor_k", "ep_return")
+    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "fresh_prior_acc", "mi_bits", "fresh_mi_bits",
+                        "prior_loss", "prior_entropy", "valor_k", "ep_return")
             if any(k in r for r in rows)]  # (fresh_*: on the interval's option ends, before q trains on them)
     if rows and keys:
         imgs["training"] = plots.plot_training_curves(rows, keys, P("training.png"))

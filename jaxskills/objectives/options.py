@@ -47,9 +47,9 @@ effective_options = exp(prior_entropy), mi_bits = E[log q − log p] / ln 2 over
 batch (option-end rows: an estimate of I(Ω; s_f|s0); with `state`: of I(Ω; s)), log_q_mean,
 end_ready (1 once the end buffer holds a full batch), prior_loss (learned prior), valor_k.
 Per logging interval (`interval_metrics`), end-paid kinds: fresh_log_q, fresh_acc, fresh_mi_bits,
-fresh_prior_acc (the prior's guess, fresh_acc's baseline), fresh_ends, the discriminator on the interval's option ends, each scored as it ended (before the
-discriminator trains on it; disc_acc and mi_bits are on the end buffer's rows it trains on, which it
-can fit without generalising). The VALOR curriculum acts in `curriculum_step`, once per logging interval,
+fresh_prior_acc (the prior's guess, fresh_acc's baseline), fresh_ends, the discriminator on the
+interval's option ends, each scored as it ended (before the discriminator trains on it; disc_acc and
+mi_bits are on the end buffer's rows it trains on, which it can fit without generalising). The VALOR curriculum acts in `curriculum_step`, once per logging interval,
 on fresh_log_q (E[log P_D(c|τ)] over the interval's episodes), and only if every update of the
 interval had a full batch.
 """
@@ -131,7 +131,8 @@ class OptionObjective(Objective):
         self.at_end = spec.disc_input != "state"  # r_I only on the option's last transition
         self.uses_ends = self.at_end or self.prior_net is not None
         self.end_rows = spec.end_buffer_size if self.uses_ends else 0
-        self.nan_metrics = ("fresh_log_q", "fresh_acc", "fresh_mi_bits", "fresh_prior_acc") if self.at_end else ()
+        fresh = ("fresh_log_q", "fresh_acc", "fresh_mi_bits", "fresh_prior_acc")  # `interval_metrics`
+        self.nan_metrics = fresh if self.at_end else ()
         self.horizon = {"fixed": spec.option_length, "learned": spec.max_option_length,
                         "episode": spec.episode_length if self.at_end else 0}[spec.duration]
         self.extra_action_size = int(spec.duration == "learned")
@@ -361,12 +362,12 @@ class OptionObjective(Objective):
         estimate of I(Ω; s_f|s0) on options q has not trained on, above log2 K where the prior
         has moved away from options it drew) and fresh_prior_acc (Ω is the prior's likeliest option
         at s0: the accuracy of a guess without s_f, fresh_acc's baseline where the prior is not
-        uniform) over the options that ended in this interval, each
-        scored as it ended (`step_stats`), fresh_ends their number (the means are NaN where it is
-        0): the current policy's fresh options, which the discriminator has not trained on (on the
-        end buffer's rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is
-        fresh_log_q: E[log P_D(c|τ)] over the interval's episodes under the current K, as VALOR's
-        on-policy epoch, not over the buffer's older episodes of a smaller K."""
+        uniform) over the options that ended in this interval, each scored as it ended
+        (`step_stats`), fresh_ends their number (the means are NaN where it is 0): the current
+        policy's fresh options, which the discriminator has not trained on (on the end buffer's
+        rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is fresh_log_q:
+        E[log P_D(c|τ)] over the interval's episodes under the current K, as VALOR's on-policy
+        epoch, not over the buffer's older episodes of a smaller K."""
         if not self.at_end:
             return {}
         n = sums["fresh_n"]
