@@ -179,11 +179,16 @@ def main(argv=None):
                         "*_bias: each layer's bias inside its matmul; *_split: the critic's first layer and the policy's output layer as "
                         "two matmuls each; replaces --sac-pass/--no-join-disc/--flat-params/--overlap/--bias-in-dot/"
                         "--split-matmuls")
+    p.add_argument("--disc-passes", type=float, default=0.0,
+                   help="Config.disc_passes (what trains on option ends, VIC's q and p^C, VALOR's decoder, the "
+                        "proposal's prior, steps once per batch_size / P new ends; 0: every update)")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
     h = hidden_of(a)
     cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk)
+    if a.disc_passes:
+        cfg = dataclasses.replace(cfg, disc_passes=a.disc_passes)
     if a.variants:
         rows = {}
         for v in a.variants.split(","):

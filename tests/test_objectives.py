@@ -206,7 +206,14 @@ def test_valor_curriculum_grows_k_by_the_formula():
     assert int(next_k(jnp.asarray(3), 0.0, 50)) == 5
 
 
-@pytest.mark.parametrize("algo,ends", [("valor", 16), ("vic", 64)])
+def test_diayn_has_no_option_end_metrics():
+    """DIAYN (one option an episode, no end rows) logs no fresh_* metrics: its program is unchanged."""
+    o = Trainer(tiny(algo="diayn")).objective
+    assert not o.uses_ends and o.nan_metrics == () and o.step_stats(None, None) == {}
+    assert o.interval_metrics(None, {}) == {}
+
+
+@pytest.mark.parametrize("algo,ends", [("valor", 16), ("vic", 64), ("proposal", 64)])
 def test_fresh_metrics_score_each_option_end_as_it_ends(algo, ends):
     """fresh_log_q / fresh_acc (VALOR's curriculum gate: E[log P_D(c|τ)]) are the mean over the
     interval's option ends, each scored by the discriminator of the step it ended in (before it
@@ -335,11 +342,13 @@ def test_disc_passes_steps_q_and_prior_once_enough_new_option_ends_arrived():
     step = lambda ends: Transition(x * 0, jnp.zeros((n, 2)), x, jnp.arange(n) % K, x * 0.5,
                                    jnp.full(n, 5, jnp.int32), jnp.zeros(n), f, f, jnp.arange(n) < ends, ())
     moved = lambda a, b: not all(bool(jnp.all(u == v)) for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    first = {}
     for passes in (2.0, 0.0):
         d = OptionObjective(dataclasses.replace(spec, disc_passes=passes), obs)
         st = d.observe(d.init(jax.random.PRNGKey(0)), step(3))  # 3 new ends: not yet 4
         s1, m1 = jax.jit(d.update)(st, None, jax.random.PRNGKey(2))
         assert moved(s1.disc, st.disc) == moved(s1.prior, st.prior) == (passes == 0), passes
+        first[passes] = m1
         if passes:
             assert float(m1["end_steps"]) == 0.0 and float(s1.new_ends) == 3.0
             s2, m2 = jax.jit(d.update)(d.observe(s1, step(6)), None, jax.random.PRNGKey(3))  # 9 ≥ 4
@@ -353,6 +362,8 @@ def test_disc_passes_steps_q_and_prior_once_enough_new_option_ends_arrived():
             assert float(d.observe(d.observe(many, step(8)), step(8)).new_ends) == 32.0
         else:
             assert "end_steps" not in m1 and s1.new_ends == ()
+    for k in ("disc_loss", "disc_acc", "mi_bits", "prior_loss"):  # a skipped step reports what a step would
+        assert np.isfinite(float(first[0.0][k])) and np.allclose(first[2.0][k], first[0.0][k], atol=1e-6), k
 
 
 @pytest.mark.parametrize("disc_input", ["trajectory", "s0_sf"])

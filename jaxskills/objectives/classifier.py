@@ -96,6 +96,12 @@ class Classifier:
         (_, (m, log_q)), g = jax.value_and_grad(self._loss_log_q, has_aux=True)(st.params, x, z, weight)
         return self.apply_grad(st, g), m, jax.lax.stop_gradient(log_q)
 
+    def held_with_log_q(self, st: ClassifierState, x, z, weight=None):
+        """`step_with_log_q`'s outputs without the step (its other branch under a gate): (st,
+        metrics, log q), from the forward pass alone."""
+        _, (m, log_q) = self._loss_log_q(st.params, x, z, weight)
+        return st, m, log_q
+
     def apply_grad(self, st: ClassifierState, g) -> ClassifierState:
         """One Adam step along the loss gradient g."""
         upd, opt = self.opt.update(g, st.opt, st.params)

@@ -46,12 +46,13 @@ Metrics (returned by `update`): disc_loss, disc_acc, prior_entropy (nats, E_s0 H
 effective_options = exp(prior_entropy), mi_bits = E[log q − log p] / ln 2 over the discriminator's
 batch (option-end rows: an estimate of I(Ω; s_f|s0); with `state`: of I(Ω; s)), log_q_mean,
 end_ready (1 once the end buffer holds a full batch), prior_loss (learned prior), valor_k.
-Per logging interval (`interval_metrics`), end-paid kinds: fresh_log_q, fresh_acc, fresh_mi_bits,
-fresh_prior_acc (the prior's guess, fresh_acc's baseline), fresh_ends, the discriminator on the
-interval's option ends, each scored as it ended (before the discriminator trains on it; disc_acc and
-mi_bits are on the end buffer's rows it trains on, which it can fit without generalising). The VALOR curriculum acts in `curriculum_step`, once per logging interval,
-on fresh_log_q (E[log P_D(c|τ)] over the interval's episodes), and only if every update of the
-interval had a full batch.
+Per logging interval (`interval_metrics`), kinds with option ends (VIC, VALOR, the proposal's
+q(Ω|s_f)): fresh_log_q, fresh_acc, fresh_mi_bits, fresh_prior_acc (the prior's guess, fresh_acc's
+baseline), fresh_ends, the discriminator on the interval's option ends, each scored as it ended
+(before the discriminator trains on it; disc_acc and mi_bits are on the end buffer's rows it trains
+on, which it can fit without generalising). The VALOR curriculum acts in `curriculum_step`, once per
+logging interval, on fresh_log_q (E[log P_D(c|τ)] over the interval's episodes), and only if every
+update of the interval had a full batch.
 """
 from __future__ import annotations
 
@@ -132,7 +133,7 @@ class OptionObjective(Objective):
         self.uses_ends = self.at_end or self.prior_net is not None
         self.end_rows = spec.end_buffer_size if self.uses_ends else 0
         fresh = ("fresh_log_q", "fresh_acc", "fresh_mi_bits", "fresh_prior_acc")  # `interval_metrics`
-        self.nan_metrics = fresh if self.at_end else ()
+        self.nan_metrics = fresh if self.uses_ends else ()  # (DIAYN: none, its program unchanged)
         self.horizon = {"fixed": spec.option_length, "learned": spec.max_option_length,
                         "episode": spec.episode_length if self.at_end else 0}[spec.duration]
         self.extra_action_size = int(spec.duration == "learned")
@@ -263,6 +264,12 @@ class OptionObjective(Objective):
         go = state.new_ends >= need
         return go, jnp.where(go, state.new_ends - need, state.new_ends)
 
+    @staticmethod
+    def _gated(go, step, held):
+        """`step` where `go`, else `held` (same arguments and outputs, no optimiser step): a
+        `lax.cond`, so the skipped updates pay only the forward pass the metrics read."""
+        return lambda *a: jax.lax.cond(go, step, held, *a)
+
     def update(self, state, b, key):
         return self._update(state, b, key)[:2]
 
@@ -300,6 +307,10 @@ class OptionObjective(Objective):
             x, z, wd, s0 = self.disc.features(e.s0, e.s_f, e.memory), e.z, w, e.s0
         else:
             x, z, wd, s0 = b.next_obs, b.z, jnp.ones(b.z.shape), b.s0
+        go, new_ends = self._end_step_gate(state)
+        gated = go is not None  # --disc-passes: what trains on end rows steps only where `go`
+        if gated and self.at_end and disc_step is None:
+            disc_step = self._gated(go, self.disc.step_with_log_q, self.disc.held_with_log_q)
         # log q before the step, from the step's own forward pass
         disc, dm, log_q = (disc_step or self.disc.step_with_log_q)(state.disc, x, z, None if not self.at_end else wd)
         log_p = self.log_prior(state, s0, z)
@@ -312,7 +323,10 @@ class OptionObjective(Objective):
             lq = log_q if self.at_end else self.disc.log_q(state.disc.params, e.s_f, e.z)
             lp = log_p if self.at_end else self.log_prior(state, e.s0, e.z)
             ret = lq - lp if s.add_log_p else lq
-            prior, pm = self.prior_net.reinforce_step(state.prior, e.s0, e.z, ret, w, s.prior_entropy_coef)
+            prior_step = self.prior_net.reinforce_step
+            if gated:
+                prior_step = self._gated(go, prior_step, self.prior_net.reinforce_held)
+            prior, pm = prior_step(state.prior, e.s0, e.z, ret, w, s.prior_entropy_coef)
             m.update(pm)
             lp_all = self.prior_net.log_probs(state.prior.params, s0)
             ent = jnp.mean(-jnp.sum(jnp.exp(lp_all) * lp_all, -1))
@@ -321,11 +335,7 @@ class OptionObjective(Objective):
         m["prior_entropy"], m["effective_options"] = ent, jnp.exp(ent)
         if s.curriculum == "valor":
             m["valor_k"] = state.k.astype(jnp.float32)
-        go, new_ends = self._end_step_gate(state)
-        if go is not None:  # the step computed, kept only where enough new ends arrived
-            keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(go, a, b), new, old)
-            disc = keep(disc, state.disc) if self.at_end else disc
-            prior = keep(prior, state.prior)
+        if gated:
             m["end_steps"] = go.astype(jnp.float32)
         return state.replace(disc=disc, prior=prior, new_ends=new_ends), m, (None if self.at_end else log_q)
 
@@ -340,10 +350,12 @@ class OptionObjective(Objective):
         return log_q, new, m
 
     def step_stats(self, state, tr: Transition):
-        """End-paid kinds (VIC, VALOR): log q(Ω|x) of each option that ends in this step, scored
-        by the discriminator / decoder of this moment (before it trains on the row: the r_I the
-        option earns, without −log p), and whether Ω is its first choice, summed with their count."""
-        if not self.at_end:
+        """Kinds with option ends (VIC, VALOR, the proposal): log q(Ω|x) of each option that ends
+        in this step, scored by the discriminator / decoder of this moment (before it trains on the
+        row: the r_I the option earns, without −log p; the proposal's per-state q on s_f, the
+        return its prior is reinforced with), and whether Ω is its first choice, summed with their
+        count. DIAYN (one option an episode, no end rows): nothing."""
+        if not self.uses_ends:
             return {}
 
         def score(b):  # [n, 5]: log q, hit, 1 (the count: `_on_ends` zeroes rows that do not end),
@@ -368,7 +380,7 @@ class OptionObjective(Objective):
         rows, disc_acc and mi_bits, it is optimistic). VALOR's curriculum gate is fresh_log_q:
         E[log P_D(c|τ)] over the interval's episodes under the current K, as VALOR's on-policy
         epoch, not over the buffer's older episodes of a smaller K."""
-        if not self.at_end:
+        if not self.uses_ends:
             return {}
         n = sums["fresh_n"]
         d = jnp.where(n > 0, n, jnp.nan)  # NaN where no option ended (as ep_return without episodes)

@@ -64,6 +64,10 @@ class LearnedPrior(Classifier):
         """One optimiser step on `reinforce_loss` (jitted; also fine inside a trace)."""
         return self._step(st, s0, z, ret, weight, entropy_coef)
 
+    def reinforce_held(self, st, s0, z, ret, weight, entropy_coef=0.0):
+        """`reinforce_step`'s outputs without the step (its other branch under a gate): (st, metrics)."""
+        return st, reinforce_loss(st.params, self, s0, z, ret, weight, entropy_coef)[1]
+
     def _reinforce_step(self, st, s0, z, ret, weight, entropy_coef):
         (_, m), g = jax.value_and_grad(reinforce_loss, has_aux=True)(
             st.params, self, s0, z, ret, weight, entropy_coef)
