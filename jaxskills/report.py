@@ -258,6 +258,10 @@ def _word(n, zero="no"):
     return words[n] if 0 <= n < len(words) else str(n)
 
 
+def _options_end(n):
+    return "option ends" if n == 1 else "options end"
+
+
 def paper_text(counts, K, o, torso, has_esc):
     s = [f"Out of {K} options, {_word(counts['static'], 'none')} "
          f"{'holds' if counts['static'] == 1 else 'hold'} a static state over the last "
@@ -268,7 +272,8 @@ def paper_text(counts, K, o, torso, has_esc):
              f"within its first {o['untrained_steps']} steps).")
     if has_esc:
         if torso:
-            s.append(f"Furthermore, {_word(counts['unrecoverable'])} options end up in states that "
+            n = counts["unrecoverable"]
+            s.append(f"Furthermore, {_word(n)} {_options_end(n)} up in states that "
                      f"are completely unrecoverable, {_word(counts['semi-recoverable'], 'none')} in "
                      f"semi-recoverable states, and {_word(counts['recoverable'], 'none')} in recoverable "
                      f"states (from which some skill of the agent or a random policy changes the "
@@ -276,7 +281,8 @@ def paper_text(counts, K, o, torso, has_esc):
                      f"than {o['thr_height']} or orientation by more than {o['thr_orientation']} rad "
                      f"within {o['escape_steps']} steps).")
         else:
-            s.append(f"{_word(counts['unrecoverable']).capitalize()} options end in states no "
+            n = counts["unrecoverable"]
+            s.append(f"{_word(n).capitalize()} {_options_end(n)} in states no "
                      f"skill or random policy leaves by more than {o['thr_position']} within "
                      f"{o['escape_steps']} steps; {_word(counts['recoverable'])} are recoverable.")
     return " ".join(s)

@@ -314,3 +314,17 @@ def test_held_option_rollouts_restart_its_clock(duration, stop, expect):
     np.testing.assert_array_equal(rec["option_t"], [expect[:10]] * 2)
     rand, _ = roller.random(roller.reset_states(key, 2), jax.random.PRNGKey(1), 10)
     np.testing.assert_array_equal(rand["option_t"], [list(range(10))] * 2)
+
+
+def test_paper_text_counts_agree_with_their_nouns():
+    """The paper-style summary says "one option ends" / "two options end" (and none / no)."""
+    from jaxskills.report import paper_text
+
+    o = dict(static_frac=0.5, untrained_steps=100, thr_position=0.5, thr_height=0.1, thr_orientation=0.5,
+             escape_steps=100)
+    for n, want in ((1, "one option ends up"), (2, "two options end up"), (0, "no options end up")):
+        c = {"static": 1, "reachable_untrained": 2, "unrecoverable": n, "semi-recoverable": 0, "recoverable": 3}
+        t = paper_text(c, 10, o, torso=True, has_esc=True)
+        assert want in t and "none hold" not in t and "one holds" in t, t
+        t = paper_text(c, 10, o, torso=False, has_esc=True)
+        assert want.replace(" up", "").capitalize() in t, t
