@@ -1,0 +1,250 @@
+"""The study: each claim's metric on hand-built data (where it must pass and where it must fail),
+and `experiments.study --budget smoke` end to end on the maze cells (table, skip, resume, failure)."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from jaxskills.analysis import claims
+from jaxskills.analysis.classify import is_static
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+K, T = 10, 1000
+
+
+def rec(length=T, x_velocity=0.0, static=None, acc=1.0, steps=10_000_000, **kw):
+    r = {"episode_length": T, "env_steps": steps, "length": list(np.broadcast_to(length, K)),
+         "x_velocity": list(np.broadcast_to(x_velocity, K).astype(float)),
+         "return": [0.0] * K, "disc_acc": list(np.broadcast_to(acc, K).astype(float)),
+         "final": {"disc_loss": 0.1}}
+    if static is not None:
+        r["static"] = list(np.broadcast_to(static, K))
+        r["reachable_untrained"] = [True] * K
+    r.update(kw)
+    return r
+
+
+def row(rows, num):
+    return next(r for r in rows if r["claim"] == num)
+
+
+def test_verdict_rules():
+    V = claims.verdict
+    assert V(True, False, positive=True) == claims.REPRODUCED  # a behaviour seen early counts
+    assert V(True, False, positive=False) == claims.INCONCLUSIVE  # "never appears" needs the full budget
+    assert V(True, True, positive=False) == claims.REPRODUCED
+    assert V(False, False, positive=True) == claims.INCONCLUSIVE
+    assert V(False, True, positive=True) == claims.NOT_REPRODUCED
+    assert V(None, True, positive=True) == claims.NO_DATA
+
+
+def test_pendulum_balancing_vs_falling():
+    balancing = claims.evaluate_claims({"inverted_pendulum/diayn": [rec(T, steps=1_000_000)] * 2})
+    falling = claims.evaluate_claims({"inverted_pendulum/diayn": [rec(12, steps=1_000_000)] * 2})
+    assert row(balancing, 1)["verdict"] == claims.REPRODUCED
+    assert row(balancing, 1)["values"]["share"]["mean"] == 1.0
+    assert row(falling, 1)["verdict"] == claims.NOT_REPRODUCED
+    short = claims.evaluate_claims({"inverted_pendulum/diayn": [rec(12, steps=100_000)]})
+    assert row(short, 1)["verdict"] == claims.INCONCLUSIVE
+
+
+def test_mountain_car_goal():
+    assert claims.frac_reached_goal([300, 999, 500, 999], 999) == 0.5
+    hit = claims.evaluate_claims({"mountain_car/diayn": [dict(rec(400, steps=10 ** 6), episode_length=999)]})
+    miss = claims.evaluate_claims({"mountain_car/diayn": [dict(rec(999, steps=10 ** 6), episode_length=999)]})
+    assert row(hit, 2)["verdict"] == claims.REPRODUCED and row(miss, 2)["verdict"] == claims.NOT_REPRODUCED
+
+
+def test_hopper_needs_all_three_kinds():
+    v = np.array([1.0, 0.8, 0.0, 0.05, -0.5, -0.9, 1.2, 0.0, 0.3, -0.3])
+    diverse = claims.evaluate_claims({"hopper/diayn": [rec(T, v)]})
+    assert row(diverse, 3)["verdict"] == claims.REPRODUCED
+    assert claims.velocity_kinds(v) == {"forward": 4, "still": 3, "backward": 3, "spread": 2.1}
+    forward_only = claims.evaluate_claims({"hopper/diayn": [rec(T, np.abs(v) + 0.5)]})
+    assert row(forward_only, 3)["verdict"] == claims.NOT_REPRODUCED
+    fallen = claims.evaluate_claims({"hopper/diayn": [rec(30, v)]})
+    assert row(fallen, 3)["verdict"] == claims.NOT_REPRODUCED
+
+
+def _cheetah_traj(moving: bool, rng):
+    t = np.arange(T)[:, None]
+    base = rng.normal(size=(1, 17))
+    if moving:  # a gait: joints oscillate, velocity dims swing
+        return base + np.sin(0.3 * t + np.arange(17)) * 1.5
+    return base + 0.001 * rng.normal(size=(T, 17))  # a held pose
+
+
+def test_static_cheetah_vs_moving_cheetah():
+    rng = np.random.default_rng(0)
+    still = np.array([bool(is_static(_cheetah_traj(False, rng))) for _ in range(K)])
+    moving = np.array([bool(is_static(_cheetah_traj(True, rng))) for _ in range(K)])
+    assert still.all() and not moving.any()
+    held = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, 0.01, still, acc=0.98)] * 3})
+    running = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, np.linspace(-1, 6, K), moving)] * 3})
+    assert row(held, 4)["verdict"] == claims.REPRODUCED
+    assert row(running, 4)["verdict"] == claims.NOT_REPRODUCED
+    # static poses the discriminator cannot tell apart are not the paper's finding either
+    blind = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, 0.01, still, acc=0.1)]})
+    assert row(blind, 4)["verdict"] == claims.NOT_REPRODUCED
+    early = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, 0.01, still, steps=100_000)]})
+    assert row(early, 4)["verdict"] == claims.INCONCLUSIVE
+    ant = claims.evaluate_claims({"ant/diayn": [rec(T, 0.01, still)]})
+    assert row(ant, 5)["verdict"] == claims.REPRODUCED
+
+
+def test_budget_control_row():
+    ctrl = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, 0.0, True)],
+                                   "halfcheetah/diayn-utd1": [rec(T, 0.0, True)]})
+    moved = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, 0.0, True)],
+                                    "halfcheetah/diayn-utd1": [rec(T, 3.0, False)]})
+    assert row(ctrl, "4b")["verdict"] == claims.REPRODUCED
+    assert row(moved, "4b")["verdict"] == claims.NOT_REPRODUCED
+
+
+def _classes(counts):
+    return sum(([c] * n for c, n in counts.items()), [])
+
+
+def test_supplementary_counts():
+    paper = _classes({"unrecoverable": 9, "semi-recoverable": 6, "recoverable": 5})
+    reach = [True] * 11 + [False] * 9
+    r = dict(rec(T, 0.0, [True] * 20), recoverability=paper, reachable_untrained=reach,
+             length=[T] * 20, x_velocity=[0.0] * 20, disc_acc=[1.0] * 20)
+    assert row(claims.evaluate_claims({"halfcheetah/diayn": [r]}), 6)["verdict"] == claims.REPRODUCED
+    r2 = dict(r, recoverability=["recoverable"] * 20)
+    assert row(claims.evaluate_claims({"halfcheetah/diayn": [r2]}), 6)["verdict"] == claims.NOT_REPRODUCED
+
+
+def test_maze_first_room():
+    stay = {f"maze_square_bottleneck/{a}": [rec(50, frac_outside_start_room=0.0, steps=1)]
+            for a in ("diayn", "vic", "valor")}
+    leave = {"maze_square_bottleneck/diayn": [rec(50, frac_outside_start_room=0.6, steps=1)]}
+    assert row(claims.evaluate_claims(stay), 7)["verdict"] == claims.REPRODUCED
+    assert row(claims.evaluate_claims(leave), 7)["verdict"] == claims.NOT_REPRODUCED
+
+
+def test_proposal_fewer_static_options():
+    half = [True] * 5 + [False] * 5
+    diayn = dict(rec(T, 0.0, True, acc=1.0), recoverability=["unrecoverable"] * K)
+    better = dict(rec(T, 0.0, half, acc=np.r_[[0.3] * 5, [0.9] * 5]),
+                  recoverability=["unrecoverable"] * 3 + ["recoverable"] * 7)
+    good = claims.evaluate_claims({"halfcheetah/diayn": [diayn], "halfcheetah/proposal": [better],
+                                   "halfcheetah/vic": [better]})
+    same = claims.evaluate_claims({"halfcheetah/diayn": [diayn], "halfcheetah/proposal": [diayn],
+                                   "halfcheetah/vic": [better]})
+    assert row(good, 8)["verdict"] == claims.REPRODUCED
+    assert row(same, 8)["verdict"] == claims.NOT_REPRODUCED
+
+
+def test_bad_input_is_one_line_before_compiling(tmp_path):
+    from experiments import study
+
+    for argv, needle in ((["--budget", "huge"], "invalid choice"), (["--only", "nowhere"], "matches no cell"),
+                         (["--set", "not_a_field=1"], "not a Config field"), (["--seeds", "0"], "--seeds"),
+                         (["--set", "num_envs=-3"], "num-envs")):
+        full = ["--budget", "smoke", "--out", str(tmp_path / "s")] + argv if argv[0] != "--budget" else \
+            argv + ["--out", str(tmp_path / "s")]
+        r = subprocess.run([sys.executable, "-m", "experiments.study", *full], cwd=ROOT,
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, (argv, r.stderr)
+        assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (argv, r.stderr)
+        assert not (tmp_path / "s").exists()
+    assert study.select("hopper") == ["hopper/diayn"]
+    assert study.select("halfcheetah/vic") == ["halfcheetah/vic"]
+    assert "maze_square_bottleneck/valor" in study.select("maze*")
+
+
+# --- end to end ------------------------------------------------------------------------------
+MAZE_CELLS = "maze_square_bottleneck/diayn,maze_square_bottleneck/valor,maze_square_bottleneck/vic"
+
+
+def _study(out, *extra, env=None, **kw):
+    return subprocess.Popen([sys.executable, "-m", "experiments.study", "--budget", "smoke", "--seeds", "2",
+                             "--out", str(out), "--quiet", *extra], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _sessions(run_dir):
+    with open(os.path.join(run_dir, "run_info.json")) as f:
+        return json.load(f)["sessions"]
+
+
+def _strict(path):
+    def bad(c):
+        raise ValueError(f"{path}: non-strict JSON constant {c}")
+    with open(path) as f:
+        return json.loads(f.read(), parse_constant=bad)
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """Run 1 is interrupted mid-training; run 2 resumes it, runs the others, one of which crashes;
+    run 3 skips what is finished."""
+    out = tmp_path_factory.mktemp("study") / "smoke"
+    diayn = out / "runs" / "maze_square_bottleneck__diayn"
+    env = {**os.environ, "JAXSKILLS_PACE_S": "1.5"}  # a pause per interval, to interrupt between them
+    p = _study(out, "--only", "maze_square_bottleneck/diayn", "--set", "total_steps=400", env=env)
+    t0 = time.time()
+    while not (diayn / "metrics.jsonl").exists() and time.time() - t0 < 600 and p.poll() is None:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    first = p.communicate(timeout=600)
+    # a crashing cell: its run dir holds a config that cannot be read
+    vic = out / "runs" / "maze_square_bottleneck__vic"
+    vic.mkdir(parents=True)
+    (vic / "config.json").write_text("{not json")
+    second = _study(out, "--only", MAZE_CELLS, "--set", "total_steps=400").communicate(timeout=1200)
+    sessions_after_2 = _sessions(diayn)
+    third = _study(out, "--only", MAZE_CELLS, "--set", "total_steps=400")
+    third_out = third.communicate(timeout=600)
+    return {"out": out, "first_rc": p.returncode, "first": first, "second": second, "third": third_out,
+            "third_rc": third.returncode, "sessions_after_2": sessions_after_2}
+
+
+def test_smoke_interrupt_then_resume(smoke):
+    assert smoke["first_rc"] == 130, smoke["first"][1][-2000:]
+    s = _sessions(smoke["out"] / "runs" / "maze_square_bottleneck__diayn")
+    assert s[0]["status"] == "interrupted" and s[0]["end_step"] > 0
+    assert s[1]["start_step"] == s[0]["end_step"] and s[1]["status"] == "finished"
+    with open(smoke["out"] / "runs" / "maze_square_bottleneck__diayn" / "metrics.jsonl") as f:
+        steps = [json.loads(line)["env_steps"] for line in f]
+    assert steps == sorted(set(steps)) and steps[-1] == 400
+
+
+def test_smoke_failed_cell_is_reported_and_others_run(smoke):
+    study = _strict(smoke["out"] / "study.json")
+    cells = {c["cell"]: c for c in study["cells"]}
+    assert cells["maze_square_bottleneck/vic"]["state"] == "failed"
+    assert cells["maze_square_bottleneck/vic"]["reason"]
+    assert cells["maze_square_bottleneck/valor"]["state"] == "analysed"
+    assert cells["maze_square_bottleneck/diayn"]["state"] == "analysed"
+    assert cells["hopper/diayn"]["state"] == "new"
+    md = (smoke["out"] / "study.md").read_text()
+    assert "| maze_square_bottleneck/vic | failed |" in md
+
+
+def test_smoke_verdicts_come_from_the_run_dirs(smoke):
+    study = _strict(smoke["out"] / "study.json")
+    r7 = row(study["claims"], 7)
+    assert r7["verdict"] in (claims.REPRODUCED, claims.NOT_REPRODUCED)
+    run = smoke["out"] / "runs" / "maze_square_bottleneck__diayn"
+    ev = _strict(run / "eval.json")
+    want = [p["frac_outside_start_room"] for p in ev["per_seed"]]
+    assert r7["values"]["outside"]["diayn"]["per_seed"] == pytest.approx(want)
+    for r in study["claims"]:
+        if r["claim"] != 7:
+            assert r["verdict"] == claims.NO_DATA  # only the maze ran
+    page = (smoke["out"] / "study.html").read_text()
+    assert "data:image/png;base64," in page and "inconclusive" not in r7["verdict"]
+    assert (smoke["out"] / "img" / "dynamics_maze_square_bottleneck.png").exists()
+
+
+def test_smoke_rerun_skips_finished_cells(smoke):
+    assert smoke["third_rc"] == 0, smoke["third"][1][-2000:]
+    assert _sessions(smoke["out"] / "runs" / "maze_square_bottleneck__diayn") == smoke["sessions_after_2"]
+    assert len(_sessions(smoke["out"] / "runs" / "maze_square_bottleneck__valor")) == 1
