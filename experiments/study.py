@@ -334,7 +334,11 @@ def run_cell(cell, cfg, budget, deadline, log, quiet=False):
     with open(logf) as f:
         lines = [ln.strip() for ln in f if ln.strip()]
     errs = [ln for ln in lines if ln.startswith("error:")]
-    reason = (errs[-1] if errs else (lines[-1] if lines else "no output"))[:300]
+    said = [ln for ln in lines if not ln.startswith("$ ")]  # the child's own output
+    reason = errs[-1] if errs else (said[-1] if said else "no output")
+    if rc < 0:
+        reason = f"killed by {signal.Signals(-rc).name}" + (f" after: {said[-1]}" if said else "")
+    reason = reason[:300]
     write_json(_failed_path(cell), {"exit_code": rc, "reason": reason, "log": os.path.basename(logf)})
     log(f"  {cell.id} failed (exit {rc}): {reason}")
     return "failed"
