@@ -1,1 +1,1 @@
-import jaxskills  # noqa: F401  (its XLA defaults must be set before JAX starts a backend)
+"""Benchmarks of jaxskills (not installed with the package): `python -m benchmarks.run --suite NAME --out DIR`."""

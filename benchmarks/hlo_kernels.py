@@ -206,4 +206,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+    from jaxskills import cli_setup
+
+    cli_setup()
     main()

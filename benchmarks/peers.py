@@ -3,7 +3,7 @@
     python -m benchmarks.peers --env halfcheetah --backend spring --num-envs 256 --batch-size 256 \
         --utd 0.25 --hidden 256,256 --num-skills 5 [--peers brax_sac,qdax_diayn,sb3_sac] [--json PATH]
 
-XLA flags (--peer-flags): `ours` (default) runs every peer under the flags `import jaxskills` sets
+XLA flags (--peer-flags): `ours` (default) runs every peer under the flags `jaxskills.cli_setup()` sets
 (CONCURRENT command-buffer scheduling, WHILE/CONDITIONAL command buffers), so the ratio is of the
 code alone; `own` runs each peer in its own process under the XLA_FLAGS this process started with
 (brax's SAC too), i.e. what a user of that peer gets out of the box.
@@ -23,7 +23,7 @@ discriminator, brax's SAC does not).
 """
 from __future__ import annotations
 
-from benchmarks.common import add_config_args, add_update_args, hidden_of, update_knobs
+from benchmarks.common import add_config_args, hidden_of
 
 import argparse
 import json
@@ -96,15 +96,15 @@ def _without_json(argv):
 
 def peer_env(a, pythonpath=None) -> dict:
     """The environment of a peer's process: jaxskills' PYTHONPATH removed (or replaced by
-    `pythonpath`); under --peer-flags own, XLA_FLAGS as this process started (before `import
-    jaxskills` added its defaults) and JAXSKILLS_XLA_DEFAULTS=0."""
-    import jaxskills
+    `pythonpath`); under --peer-flags own, XLA_FLAGS as this process started (before
+    jaxskills.cli_setup() added its defaults) and JAXSKILLS_XLA_DEFAULTS=0."""
+    from jaxskills import xla
 
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # keep jaxskills' venv out
     if pythonpath:
         env["PYTHONPATH"] = pythonpath
     if a.peer_flags == "own":
-        env["XLA_FLAGS"], env["JAXSKILLS_XLA_DEFAULTS"] = jaxskills.USER_XLA_FLAGS, "0"
+        env["XLA_FLAGS"], env["JAXSKILLS_XLA_DEFAULTS"] = xla.user_flags(), "0"
     return env
 
 
@@ -168,15 +168,17 @@ PEERS = {"brax_sac": brax_sac, "qdax_diayn": qdax_diayn, "sb3_sac": sb3_sac}
 
 def parse_args(argv=None):
     """The command line (a.argv: the arguments as given, for a peer's child process)."""
+    from benchmarks.steps_per_sec import add_field_args
+
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p, algo=False)
     p.add_argument("--iters-per-chunk", type=int, default=200)
     p.add_argument("--peers", default="brax_sac")
     p.add_argument("--peer-steps", type=int, default=600_000, help="env steps of each peer run")
     p.add_argument("--peer-epochs", type=int, default=4)
-    add_update_args(p)  # ours: --sac-pass, --flat-params, --unroll, --overlap, --interleave, --static-ready, --no-join-disc (defaults: the trainer's)
+    add_field_args(p)  # ours: --sac-pass, --flat-params, --schedule, --set FIELD=VALUE (Config fields; defaults: the config's)
     p.add_argument("--peer-flags", choices=("ours", "own"), default="ours",
-                   help="XLA flags of the peers: ours (those `import jaxskills` sets, for all) or own (the XLA_FLAGS "
+                   help="XLA flags of the peers: ours (those jaxskills.cli_setup() sets, for all) or own (the XLA_FLAGS "
                         "this process started with, each peer in its own process: what its users get)")
     p.add_argument("--only-peer", choices=tuple(PEERS), default=None,
                    help="run just this peer here and print its result as one JSON line (--peer-flags own uses it)")
@@ -187,7 +189,7 @@ def parse_args(argv=None):
 
 
 def main(argv=None):
-    from benchmarks.steps_per_sec import bench_config, measure
+    from benchmarks.steps_per_sec import bench_config, field_overrides, measure, with_fields
 
     a = parse_args(argv)
     h = hidden_of(a)
@@ -198,7 +200,7 @@ def main(argv=None):
         return r
     cfg = bench_config(a.env, a.backend, "diayn", a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
-    ours = measure(cfg, chunks=3, **update_knobs(a))
+    ours = measure(with_fields(cfg, field_overrides(a)), chunks=3)
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
     out = {"config": {k: v for k, v in vars(a).items() if k != "argv"}, "device": str(jax.devices()[0]), "ours": ours, "peers": {},
            "xla_flags": os.environ.get("XLA_FLAGS", "")}
@@ -233,4 +235,7 @@ def _save(out, path):
 
 
 if __name__ == "__main__":
+    from jaxskills import cli_setup
+
+    cli_setup()
     main()

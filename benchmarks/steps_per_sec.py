@@ -1,56 +1,130 @@
 """Env steps/s and gradient updates/s of the fused training step (compile time separate).
 
-    python -m benchmarks.steps_per_sec --env halfcheetah --num-envs 256 --batch-size 256 --utd 0.25
-    python -m benchmarks.steps_per_sec ... --unfused     # also a Python loop over a jitted iteration
+    python -m benchmarks.steps_per_sec --env halfcheetah --backend spring --num-envs 256 --utd 0.25
+    python -m benchmarks.steps_per_sec ... --variants serial,overlap,interleave   # A/B in one process
+    python -m benchmarks.steps_per_sec ... --num-seeds 8    # also S seeds vmapped in one step
 
-Prints a line per mode and one JSON object (also written to --json PATH).
+Every setting is a field of `jaxskills.train.config.Config` (`--set FIELD=VALUE` for any other);
+a variant is a named set of such fields. Prints a line per variant and one JSON object (also
+written to --json PATH). The timed program is the one the training loop runs past min_replay.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import time
 
 import jax
 
-from benchmarks.common import add_config_args, add_update_args, emit, hidden_of, set_knobs, update_knobs
+from benchmarks.common import add_config_args, emit, hidden_of
+
+# how the updates are scheduled against the env step (`Config` fields, see schedule_fields)
+SCHEDULES = ("serial", "overlap", "interleave", "auto")
+
+# named Config overrides; "a+b" in --variants merges them
+VARIANTS = {
+    "default": {},
+    "separate": dict(sac_pass="separate"),  # SAC's losses one by one (the default on every backend)
+    "one_pass": dict(sac_pass="one"),  # SAC's losses in one forward/backward pass
+    "flat": dict(flat_params=True),  # one parameter vector per network (the GPU default)
+    "per_leaf": dict(flat_params=False),  # one array per layer (the CPU default)
+    **{s: dict(schedule=s) for s in SCHEDULES},
+}
 
 
-def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | None = None,
-            num_seeds: int = 1, sac_pass: str = "auto", unroll: int | None = None, flat_params: bool | None = None,
-            join_disc: bool = True, static_ready: bool = False, overlap: bool | None = None,
-            select_reset: bool = False, interleave: bool = False, bias_in_dot: bool = False,
-            split_matmuls: bool = False):
+def schedule_fields(name: str) -> dict:
+    """The Config fields of a schedule: `schedule=name` where Config has that field, else the
+    `overlap` / `interleave` pair it stands for (serial: env step, then the updates; overlap: the
+    updates sample the buffer before this iteration's insert; interleave: also the physics substeps
+    inside the update loop; auto: as the `fast` preset, interleave where it can run)."""
+    from jaxskills.train.config import Config
+
+    if name not in SCHEDULES:
+        raise ValueError(f"unknown schedule {name!r} (choose from {', '.join(SCHEDULES)})")
+    if "schedule" in {f.name for f in dataclasses.fields(Config)}:
+        return {"schedule": name}
+    return {"serial": dict(overlap=False, interleave=False), "overlap": dict(overlap=True, interleave=False),
+            "interleave": dict(overlap=True, interleave=True), "auto": dict(overlap=True, interleave=None)}[name]
+
+
+def with_fields(cfg, fields: dict):
+    """cfg with `fields` replaced (a `schedule` entry through schedule_fields)."""
+    fields = dict(fields)
+    if "schedule" in fields:
+        fields.update(schedule_fields(fields.pop("schedule")))
+    return dataclasses.replace(cfg, **fields)
+
+
+def variant_fields(name: str) -> dict:
+    out = {}
+    for part in name.split("+"):
+        if part not in VARIANTS:
+            raise ValueError(f"--variants: unknown {part!r} (choose from {', '.join(VARIANTS)}; join with +)")
+        out.update(VARIANTS[part])
+    return out
+
+
+def add_field_args(p):
+    """The Config fields a benchmark usually sets (defaults: the config's own)."""
+    from jaxskills.train.config import SAC_PASSES
+
+    p.add_argument("--sac-pass", choices=SAC_PASSES, default=None,
+                   help="Config.sac_pass: SAC's losses one by one or in one forward/backward pass")
+    p.add_argument("--flat-params", action=argparse.BooleanOptionalAction, default=None,
+                   help="Config.flat_params: each network's parameters as one vector (default: on a GPU)")
+    p.add_argument("--schedule", choices=SCHEDULES, default=None,
+                   help="the updates against the env step (serial, overlap, interleave, auto as --preset fast)")
+    p.add_argument("--disc-passes", type=float, default=None,
+                   help="Config.disc_passes (what trains on option ends steps once per batch_size / P new ends)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="any other Config field (a JSON value, or a string), repeatable")
+
+
+def field_overrides(a) -> dict:
+    """add_field_args' flags as Config overrides (None: left as the config has it)."""
+    out = {k: getattr(a, k) for k in ("sac_pass", "flat_params", "schedule", "disc_passes")
+           if getattr(a, k) is not None}
+    for item in a.set:
+        k, sep, v = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set {item!r}: expected FIELD=VALUE")
+        try:
+            v = json.loads(v)
+        except json.JSONDecodeError:
+            pass
+        out[k.replace("-", "_")] = tuple(v) if isinstance(v, list) else v
+    return out
+
+
+def _past_min_replay(tr, ts):
+    """The compiled chunk the training loop runs once the buffer holds min_replay rows."""
+    if getattr(tr, "ready_switch", False) and tr.update_every == 1:  # a second program without the readiness cond
+        return tr.train_chunk_fn(ready=True).lower(ts).compile()
+    return None
+
+
+def measure(cfg, chunks: int = 3, num_seeds: int = 1):
+    """Build a Trainer for cfg, fill its buffer past min_replay, time `chunks` compiled calls."""
     from jaxskills.train.trainer import Trainer
 
-    if sac_pass != "auto":  # A/B of SAC's one-pass update vs the separate losses (the default)
-        cfg = dataclasses.replace(cfg, sac_pass=sac_pass)
-    if overlap is not None:  # --overlap: the updates beside the env step
-        cfg = dataclasses.replace(cfg, overlap=overlap)
-    if interleave:  # --interleave: the env's physics substeps inside the update loop (needs --overlap)
-        cfg = dataclasses.replace(cfg, overlap=True, interleave=True)
     tr = Trainer(cfg)
-    tr.venv.reset_always = select_reset  # the env resets by select, no cond (VecEnv.reset_always)
-    set_knobs(tr, flat_params, join_disc, unroll, bias_in_dot, split_matmuls)
-    if static_ready and tr.update_every != 1:
-        raise ValueError(f"--static-ready needs >= 1 update per iteration (utd x num_envs >= 1), "
-                         f"got one every {tr.update_every} iterations")
     ts = tr.init()
     t0 = time.time()
     chunk = tr.chunk.lower(ts).compile()
     compile_s = time.time() - t0
-    # warm-up chunks: fill the buffer past min_replay, so every timed iteration updates
-    warm = 0
+    warm = 0  # warm-up chunks: fill the buffer past min_replay, so every timed iteration updates
     while True:
         ts, m = chunk(ts)
         warm += tr.steps_per_chunk
         if warm >= cfg.min_replay + tr.steps_per_chunk:
             break
     jax.block_until_ready(m)
-    if static_ready:  # past min_replay now: the training loop's program without the readiness cond
-        t0 = time.time()
-        chunk = tr.train_chunk_fn(ready=True).lower(ts).compile()
+    t0 = time.time()
+    ready = _past_min_replay(tr, ts)
+    if ready is not None:
+        chunk = ready
         compile_s += time.time() - t0
     t0 = time.time()
     ups = 0.0
@@ -60,15 +134,13 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
     jax.block_until_ready(ts)
     dt = time.time() - t0
     steps = chunks * tr.steps_per_chunk
-    out = {"env": cfg.env, "backend": cfg.backend, "num_envs": cfg.num_envs, "batch_size": cfg.batch_size,
-           "utd": cfg.utd, "num_skills": cfg.num_skills, "hidden": list(cfg.hidden),
+    out = {"env": cfg.env, "backend": cfg.backend, "algo": cfg.algo, "num_envs": cfg.num_envs,
+           "batch_size": cfg.batch_size, "utd": cfg.utd, "num_skills": cfg.num_skills, "hidden": list(cfg.hidden),
            "iters_per_chunk": tr.iters_per_chunk, "compile_s": compile_s,
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
-           "device": str(jax.devices()[0]), "card": jax.devices()[0].device_kind, "finite": bool(m["finite"]), "sac_one_pass": tr.sac.one_pass,
-           "update_unroll": tr.update_unroll, "flat_params": tr.sac.flat,
-           "join_disc": join_disc, "static_ready": static_ready, "overlap": cfg.overlap, "select_reset": select_reset,
-           "interleave": tr.interleave_env, "bias_in_dot": bias_in_dot,
-           "split_matmuls": split_matmuls, "xla_flags": os.environ.get("XLA_FLAGS", "")}
+           "device": str(jax.devices()[0]), "card": jax.devices()[0].device_kind, "finite": bool(m["finite"]),
+           "config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
+           "xla_flags": os.environ.get("XLA_FLAGS", "")}
     if num_seeds > 1:
         tss = tr.init_seeds(list(range(num_seeds)))
         t0 = time.time()
@@ -83,65 +155,7 @@ def measure(cfg, chunks: int = 3, unfused: bool = False, unfused_iters: int | No
         out["num_seeds"] = num_seeds
         out["seeds_env_steps_per_sec"] = num_seeds * steps / dt
         out["seeds_vs_sequential"] = out["seeds_env_steps_per_sec"] / out["env_steps_per_sec"]
-    if unfused:
-        n = unfused_iters or tr.iters_per_chunk
-        t0 = time.time()
-        it = tr.iterate.lower(ts).compile()
-        out["unfused_compile_s"] = time.time() - t0
-        ts, _ = it(ts)
-        jax.block_until_ready(ts)
-        t0 = time.time()
-        for _ in range(n):
-            ts, _ = it(ts)
-        jax.block_until_ready(ts)
-        dt = time.time() - t0
-        out["unfused_env_steps_per_sec"] = n * cfg.num_envs / dt
-        out["fusion_ratio"] = out["env_steps_per_sec"] / out["unfused_env_steps_per_sec"]
-        # the same loop reading one number back per iteration, as a loop that logs, checks for NaN
-        # or decides on the host does: the host then waits for every iteration (no async queue)
-        t0 = time.time()
-        for _ in range(n):
-            ts, mi = it(ts)
-            float(jax.tree.leaves(mi)[0])
-        dt = time.time() - t0
-        out["unfused_sync_env_steps_per_sec"] = n * cfg.num_envs / dt
-        out["fusion_ratio_sync"] = out["env_steps_per_sec"] / out["unfused_sync_env_steps_per_sec"]
     return out
-
-
-VARIANTS = {  # the update's layouts, A/B in one process (--variants)
-    "own": dict(sac_pass="one", join_disc=False, flat_params=False),  # SAC's one pass, the discriminator's own step, per-leaf
-    "join": dict(sac_pass="one", join_disc=True, flat_params=False),  # + the discriminator in the critic ensemble
-    "flat": dict(sac_pass="one", join_disc=False, flat_params=True),  # own step, one parameter vector per network
-    "join_flat": dict(sac_pass="one", join_disc=True, flat_params=True),  # the GPU default until batch 14
-    "sep": dict(sac_pass="separate", join_disc=False, flat_params=False),  # SAC's losses one by one (the CPU default)
-    "sep_flat": dict(sac_pass="separate", join_disc=False, flat_params=True),  # the GPU default since batch 14
-    "join_flat_static": dict(sac_pass="one", join_disc=True, flat_params=True, static_ready=True),  # no readiness cond
-    "sep_flat_static": dict(sac_pass="separate", join_disc=False, flat_params=True, static_ready=True),
-    # --overlap: the updates sample the buffer before this step's insert, independent of the env step
-    "sep_overlap": dict(sac_pass="separate", join_disc=False, flat_params=False, overlap=True),
-    "sep_flat_overlap": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True),
-    "sep_flat_overlap_static": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
-                                    static_ready=True),
-    # ... and the env's resets by select, without the per-step reset cond (VecEnv.reset_always)
-    "sep_flat_overlap_static_select": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
-                                           static_ready=True, select_reset=True),
-    # ... and the env's physics substeps inside the update loop (Trainer.interleave_env)
-    "sep_flat_overlap_static_inter": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
-                                          static_ready=True, interleave=True),
-    # ... and each layer's bias inside its matmul (Trainer.set_bias_in_dot)
-    "sep_flat_overlap_static_inter_bias": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
-                                               static_ready=True, interleave=True, bias_in_dot=True),
-    "sep_flat_overlap_static_bias": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
-                                         static_ready=True, bias_in_dot=True),
-    # ... and the critic's first layer and the policy's output layer as two matmuls each (Trainer.set_split_matmuls)
-    "sep_flat_overlap_static_inter_split": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
-                                                static_ready=True, interleave=True, split_matmuls=True),
-    "sep_flat_overlap_inter": dict(sac_pass="separate", join_disc=False, flat_params=True, overlap=True,
-                                   interleave=True),
-    "sep_flat_static_select": dict(sac_pass="separate", join_disc=False, flat_params=True, static_ready=True,
-                                   select_reset=True),
-}
 
 
 def bench_config(env, backend=None, algo="diayn", num_envs=64, num_skills=50, batch_size=256, utd=0.25,
@@ -161,59 +175,40 @@ def bench_config(env, backend=None, algo="diayn", num_envs=64, num_skills=50, ba
 
 
 def main(argv=None):
-
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p, backend=None, num_envs=64, num_skills=50)
     p.add_argument("--iters-per-chunk", type=int, default=100, help="iterations per compiled call")
     p.add_argument("--chunks", type=int, default=3, help="timed compiled calls")
-    p.add_argument("--unfused", action="store_true", help="also time a Python loop over a jitted iteration")
     p.add_argument("--num-seeds", type=int, default=1, help="also time S seeds vmapped in one step")
-    add_update_args(p)
+    add_field_args(p)
     p.add_argument("--variants", default=None,
-                   help="A/B in one process, comma-separated; SAC's one pass: own (the discriminator's own "
-                        "step), join (in SAC's critic ensemble), flat (own step, one parameter vector per "
-                        "network), join_flat; SAC's losses one by one with the discriminator's own step: sep, "
-                        "sep_flat (the GPU default); join_flat_static, sep_flat_static: without the "
-                        "per-iteration readiness cond; sep_overlap, sep_flat_overlap[_static]: --overlap; *_select: the "
-                        "env's resets by select, without the reset cond; *_inter: the env's substeps inside the update loop; "
-                        "*_bias: each layer's bias inside its matmul; *_split: the critic's first layer and the policy's output layer as "
-                        "two matmuls each; replaces --sac-pass/--no-join-disc/--flat-params/--overlap/--bias-in-dot/"
-                        "--split-matmuls")
-    p.add_argument("--disc-passes", type=float, default=0.0,
-                   help="Config.disc_passes (what trains on option ends, VIC's q and p^C, VALOR's decoder, the "
-                        "proposal's prior, steps once per batch_size / P new ends; 0: every update)")
+                   help=f"A/B in one process, comma-separated, each a named set of Config fields applied over the "
+                        f"flags above ({', '.join(VARIANTS)}; join with +, e.g. overlap+flat)")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
-    h = hidden_of(a)
-    cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, h,
+    cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, hidden_of(a),
                        a.episode_length, a.iters_per_chunk)
-    if a.disc_passes:
-        cfg = dataclasses.replace(cfg, disc_passes=a.disc_passes)
-    if a.variants:
+    try:
+        cfg = with_fields(cfg, field_overrides(a))
+        variants = [(v, variant_fields(v)) for v in a.variants.split(",")] if a.variants else None
+    except (ValueError, TypeError) as e:  # a flag the config can't take: one line, before compiling
+        p.error(str(e))
+    if variants:
         rows = {}
-        for v in a.variants.split(","):
-            if v not in VARIANTS:
-                p.error(f"--variants: unknown {v!r} (choose from {', '.join(VARIANTS)})")
+        for v, fields in variants:
             try:
-                r = measure(cfg, a.chunks, unroll=a.unroll, **{"sac_pass": a.sac_pass, **VARIANTS[v]})
+                r = measure(with_fields(cfg, fields), a.chunks)
             except Exception as e:  # one variant failing to compile or run (e.g. on a GPU) keeps the others
-                print(f"{v:10s} failed: {type(e).__name__}: {str(e).splitlines()[0][:300]}")
+                print(f"{v:12s} failed: {type(e).__name__}: {str(e).splitlines()[0][:300]}")
                 rows[v] = {"error": f"{type(e).__name__}: {e}"[:2000]}
                 continue
-            print(f"{v:10s} {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
-                  f"(compile {r['compile_s']:.1f}s) on {r['device']}")
+            print(f"{v:12s} {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
+                  f"(compile {r['compile_s']:.1f}s) on {r['device']}", flush=True)
             rows[v if v not in rows else f"{v}#{sum(k.split('#')[0] == v for k in rows) + 1}"] = r  # a repeat keeps both
         return emit({"variants": rows}, a.json)
-    try:
-        r = measure(cfg, a.chunks, a.unfused, num_seeds=a.num_seeds, **update_knobs(a))
-    except ValueError as e:  # a config the knobs can't take: one line, before compiling
-        p.error(str(e))
+    r = measure(cfg, a.chunks, num_seeds=a.num_seeds)
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
           f"(compile {r['compile_s']:.1f}s) on {r['device']}")
-    if a.unfused:
-        print(f"unfused: {r['unfused_env_steps_per_sec']:,.0f} env steps/s; fusion ratio {r['fusion_ratio']:.2f}x")
-        print(f"unfused, one number read back per iteration: {r['unfused_sync_env_steps_per_sec']:,.0f} env steps/s; "
-              f"fusion ratio {r['fusion_ratio_sync']:.2f}x")
     if a.num_seeds > 1:
         print(f"{a.num_seeds} seeds vmapped: {r['seeds_env_steps_per_sec']:,.0f} env steps/s in all, "
               f"{r['seeds_vs_sequential']:.2f}x one seed at a time")
@@ -221,4 +216,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+    from jaxskills import cli_setup
+
+    cli_setup()
     main()

@@ -131,6 +131,7 @@ def _resume_command(run_dir):
 
 def main(argv=None, *, env: str | None = None, algo: str = "diayn", description: str = "", **fixed_overrides):
     """Parse flags (preset and env first, so that --help shows the real defaults) and train."""
+    from jaxskills import cli_setup; cli_setup()  # XLA GPU defaults, quiet third-party start-up: before JAX starts
     argv = sys.argv[1:] if argv is None else argv
     pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     pre.add_argument("--preset", default="demo")

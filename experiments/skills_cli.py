@@ -26,6 +26,7 @@ def _defaults(kind, source):
 
 
 def main(argv=None, *, kind: str, description: str):
+    from jaxskills import cli_setup; cli_setup()  # XLA GPU defaults, quiet third-party start-up: before JAX starts
     from jaxskills.train import transfer
     from jaxskills.train.loop import ConfigError, load_config, require_run_dir
 

@@ -674,6 +674,7 @@ def build_parser():
 
 
 def main(argv=None):
+    from jaxskills import cli_setup; cli_setup()  # XLA GPU defaults, quiet third-party start-up: before JAX starts
     args = vars(build_parser().parse_args(argv))
     run_dir = args.pop("run_dir")
     try:

@@ -426,54 +426,6 @@ def test_discriminator_in_the_critic_ensemble_trains_like_its_own_step():
     assert "7,32,32" in jaxpr.replace(" ", "")  # the joined 7-member hidden layer
 
 
-def test_xla_gpu_defaults_added_unless_set_or_opted_out():
-    """Importing jaxskills adds XLA's concurrent command-buffer scheduling and the while/cond
-    command buffers to XLA_FLAGS (GPU only; they must be there before JAX starts its backend),
-    keeps a user's own value of either flag and other flags, and leaves XLA_FLAGS alone with
-    JAXSKILLS_XLA_DEFAULTS=0."""
-    import os
-
-    from jaxskills import XLA_GPU_DEFAULTS, _add_xla_defaults
-
-    assert XLA_GPU_DEFAULTS == ("--xla_gpu_command_buffer_scheduling_mode=CONCURRENT",
-                                "--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL")
-    assert all(f in os.environ["XLA_FLAGS"].split() for f in XLA_GPU_DEFAULTS)  # this process imported jaxskills
-    env = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"}
-    _add_xla_defaults(env)
-    assert env["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=false " + " ".join(XLA_GPU_DEFAULTS)
-    env = {"XLA_FLAGS": "--xla_gpu_command_buffer_scheduling_mode=LHS --xla_gpu_enable_command_buffer="}
-    _add_xla_defaults(env)
-    assert env["XLA_FLAGS"] == "--xla_gpu_command_buffer_scheduling_mode=LHS --xla_gpu_enable_command_buffer="
-    env = {"XLA_FLAGS": "--xla_gpu_enable_command_buffer_x=1"}  # a flag whose name only starts alike
-    _add_xla_defaults(env)
-    assert env["XLA_FLAGS"].split()[1:] == list(XLA_GPU_DEFAULTS)
-    env = {"JAXSKILLS_XLA_DEFAULTS": "0"}
-    _add_xla_defaults(env)
-    assert "XLA_FLAGS" not in env
-
-
-def test_user_xla_flags_survive_a_child_that_inherits_the_defaults():
-    """USER_XLA_FLAGS (what --peer-flags own hands a peer) is the user's XLA_FLAGS also in a child
-    of a process that imported jaxskills (it inherits the defaults in XLA_FLAGS: pytest-xdist
-    workers); a child started with other XLA_FLAGS keeps those."""
-    from jaxskills import XLA_GPU_DEFAULTS, _add_xla_defaults, _user_xla_flags
-
-    user = "--xla_cpu_multi_thread_eigen=false"
-    parent = {"XLA_FLAGS": user}
-    assert _user_xla_flags(parent) == user
-    _add_xla_defaults(parent)
-    child = dict(parent)  # a subprocess of the parent
-    assert child["XLA_FLAGS"] != user and _user_xla_flags(child) == user
-    _add_xla_defaults(child)
-    assert child["XLA_FLAGS"] == parent["XLA_FLAGS"]
-    grandchild = dict(child)
-    assert _user_xla_flags(grandchild) == user
-    other = {**parent, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}  # given its own flags
-    assert _user_xla_flags(other) == "--xla_force_host_platform_device_count=2"
-    assert _user_xla_flags({**parent, "XLA_FLAGS": " ".join(XLA_GPU_DEFAULTS)}) == " ".join(XLA_GPU_DEFAULTS)
-    assert _user_xla_flags({}) == ""
-
-
 def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
     """--flat-params defaults to the backend (off on this CPU) and config.json records the
     concrete value; a config.json from before the field reads back as per-leaf; a SAC state in

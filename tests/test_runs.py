@@ -85,8 +85,8 @@ def test_reference_run_layout(reference):
     s = info["sessions"][-1]
     assert info["config"]["env"] == "point_maze" and s["status"] == "finished" and s["end_step"] == 2400
     assert s["versions"]["jax"] == jax.__version__ and "git_commit" in s
-    from jaxskills import XLA_GPU_DEFAULTS  # the run's XLA flags, with the GPU defaults import jaxskills added
-    assert all(f in s["xla_flags"].split() for f in XLA_GPU_DEFAULTS)
+    from jaxskills.xla import GPU_DEFAULTS  # the run's XLA flags, with the GPU defaults its command line added
+    assert all(f in s["xla_flags"].split() for f in GPU_DEFAULTS)
     assert s["interleave"] is False  # what --interleave resolved to (point_maze has no physics substeps)
     assert s["end_buffer_rows"] == 0  # what --end-buffer-size 0 (auto) resolved to: DIAYN keeps none
     assert sorted(int(n) for n in os.listdir(os.path.join(reference, "checkpoints"))) == [1440, 1920, 2400]

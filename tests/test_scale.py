@@ -223,14 +223,11 @@ ENTRY %main (x: f32[4], k: pred[]) -> f32[4] {
 
 
 def test_update_knobs_carry_every_update_flag_to_measure_and_the_trainer():
-    """benchmarks.common.update_knobs maps every flag of add_update_args to a keyword of
-    steps_per_sec.measure (a new flag the scripts would silently drop fails here); set_knobs
-    applies the layout knobs to a Trainer."""
+    """benchmarks.common.update_knobs maps every flag of add_update_args to a keyword (a new flag
+    the scripts would silently drop fails here); set_knobs applies the layout knobs to a Trainer."""
     import argparse
-    import inspect
 
     from benchmarks.common import add_update_args, set_knobs, update_knobs
-    from benchmarks.steps_per_sec import measure
     from jaxskills.train.trainer import Trainer
 
     p = argparse.ArgumentParser()
@@ -241,7 +238,6 @@ def test_update_knobs_carry_every_update_flag_to_measure_and_the_trainer():
     assert set(k) == {"join_disc" if d == "no_join_disc" else d for d in vars(a)}
     assert k == dict(sac_pass="one", flat_params=True, join_disc=False, unroll=3, overlap=True, interleave=True,
                      static_ready=True, bias_in_dot=True, split_matmuls=True)
-    inspect.signature(measure).bind(None, **k)
     tr = Trainer(tiny(sac_pass="separate"))
     set_knobs(tr, flat_params=True, join_disc=False, unroll=3, split_matmuls=True)
     assert tr.sac.flat and not tr.join_disc and tr.update_unroll == 3 and tr.sac.q_net.split_input
@@ -311,17 +307,24 @@ def test_peers_writes_ours_before_any_peer_runs(tmp_path):
 
 def test_peers_own_flags_run_each_peer_under_the_users_xla_flags(monkeypatch, capsys):
     """--peer-flags own: a peer's process gets XLA_FLAGS as this process started (without the
-    defaults `import jaxskills` adds) and JAXSKILLS_XLA_DEFAULTS=0; brax's SAC then runs in a child
+    defaults jaxskills.cli_setup() adds) and JAXSKILLS_XLA_DEFAULTS=0; brax's SAC then runs in a child
     `benchmarks.peers --only-peer brax_sac` (no --json: the parent writes the file), which skips ours."""
     import argparse
     import sys
-    import jaxskills
     from benchmarks import peers
+    from jaxskills import xla
+
+    for k, v in (("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false"), ("JAXSKILLS_USER_XLA_FLAGS", ""),
+                 ("JAXSKILLS_XLA_DEFAULTS", "")):
+        monkeypatch.setenv(k, v)  # (restored after the test)
+    monkeypatch.delenv("JAXSKILLS_USER_XLA_FLAGS")
+    monkeypatch.delenv("JAXSKILLS_XLA_DEFAULTS")
+    xla.set_defaults()  # as the benchmark's command line does first
 
     probe = [sys.executable, "-c", "import json, os; print(json.dumps({'env_steps_per_sec': 1.0, "
              "'f': os.environ.get('XLA_FLAGS', ''), 'd': os.environ.get('JAXSKILLS_XLA_DEFAULTS')}))"]
     own = peers._run_runner("probe", None, [], argparse.Namespace(peer_flags="own"), cmd=probe)
-    assert own["f"] == jaxskills.USER_XLA_FLAGS and "command_buffer_scheduling_mode" not in own["f"]
+    assert own["f"] == "--xla_cpu_multi_thread_eigen=false" == xla.user_flags()
     assert own["d"] == "0" and own["xla_flags"] == own["f"]
     ours = peers._run_runner("probe", None, [], argparse.Namespace(peer_flags="ours"), cmd=probe)
     assert "command_buffer_scheduling_mode=CONCURRENT" in ours["f"] and ours["d"] is None
@@ -337,17 +340,3 @@ def test_peers_own_flags_run_each_peer_under_the_users_xla_flags(monkeypatch, ca
     r = peers.main(["--hidden", "16,8", "--only-peer", "fake"])  # no ours: returns at once
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert r == line and line["hidden"] == [16, 8] and "xla_flags" in line
-
-
-def test_benchmark_fusion_ratio_reports_both_unfused_loops():
-    """steps_per_sec --unfused times the fused chunk, a Python loop over the jitted iteration that
-    queues calls, and one that reads a number back each iteration; ratios follow from the rates."""
-    from benchmarks.steps_per_sec import main
-
-    r = main(["--env", "maze_open", "--backend", "generalized", "--num-envs", "4", "--batch-size", "32",
-              "--hidden", "16", "--num-skills", "4", "--iters-per-chunk", "20", "--chunks", "1", "--utd", "0.25",
-              "--unfused"])
-    for k in ("unfused_env_steps_per_sec", "unfused_sync_env_steps_per_sec"):
-        assert r[k] > 0
-    assert r["fusion_ratio"] == r["env_steps_per_sec"] / r["unfused_env_steps_per_sec"]
-    assert r["fusion_ratio_sync"] == r["env_steps_per_sec"] / r["unfused_sync_env_steps_per_sec"]
