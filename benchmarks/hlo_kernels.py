@@ -15,7 +15,7 @@ GPU dump read on the CPU), e.g. batch 14's: 97 kernels a trip, 54 (27 an update)
 
     python -m benchmarks.hlo_kernels --env halfcheetah --backend spring --num-envs 256 --utd 0.25 \
       --batch-size 256 --hidden 256,256 --num-skills 5 --sac-pass one --flat-params --unroll 2 \
-      --path --hlo docs/gpu_results14/hlo14_5.txt.gz
+      --path --hlo docs/results/h100-2026-12-15/hlo14_5.txt.gz
 """
 from __future__ import annotations
 
