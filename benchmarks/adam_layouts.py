@@ -2,7 +2,7 @@
 
     python -m benchmarks.adam_layouts [--hidden 256,256 --batch-size 256 --steps 200]
 
-A stand-in for one update's parameter traffic (docs/PERFORMANCE.md §5, next steps): a policy-,
+A stand-in for one update's parameter traffic (docs/PERFORMANCE.md §5): a policy-,
 a twin-critic- and a discriminator-sized MLP, a loss through all three on a random batch, and an
 Adam step, scanned `--steps` times. `tree`: optax.adam over the parameter PyTrees (one fused
 kernel per leaf on a GPU); `flat`: the parameters live in one float32 vector, unravelled (sliced)

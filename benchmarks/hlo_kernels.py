@@ -11,7 +11,8 @@ conditional its longest branch). Compiles the trainer's chunk, finds the while l
 optimised HLO and prints the update loop's body (the scan over an iteration's updates after the
 first, found by its trip count U − 1), then the other loops with the most kernels, each with a
 breakdown by kind. A kernel count, not a timing. `--hlo FILE` reads a stored program instead (a
-GPU dump read on the CPU), e.g. batch 14's: 97 kernels a trip, 54 (27 an update) on the path:
+GPU dump read on the CPU), e.g. the stored H100 program of 2026-12-15 (trainer of commit 688959b):
+97 kernels a trip, 54 (27 an update) on the path:
 
     python -m benchmarks.hlo_kernels --env halfcheetah --backend spring --num-envs 256 --utd 0.25 \
       --batch-size 256 --hidden 256,256 --num-skills 5 --sac-pass one --flat-params --unroll 2 \

@@ -8,28 +8,29 @@ all in one process. Prints one line per run and the split.
 """
 from __future__ import annotations
 
-from benchmarks.common import add_config_args, add_update_args, hidden_of, update_knobs
+from benchmarks.common import add_config_args, hidden_of
 
 import argparse
 
-from benchmarks.steps_per_sec import bench_config, measure
+from benchmarks.steps_per_sec import add_field_args, bench_config, field_overrides, measure, with_fields
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p, num_envs=50, utd=0.24, episode_length=100)
     p.add_argument("--iters-per-chunk", type=int, default=40)
-    add_update_args(p)
+    add_field_args(p)
     a = p.parse_args(argv)
-    if a.overlap or a.interleave:
-        p.error("--overlap/--interleave run the env step beside the updates: the split into their costs would not hold")
+    fields = field_overrides(a)
+    if fields.get("schedule", "serial") != "serial":
+        p.error("--schedule: only serial; the others run the env step beside the updates, so the split into their costs would not hold")
     h = hidden_of(a)
     n, u = a.num_envs, round(a.utd * a.num_envs)
     ms = {}
     for algo, utd in ((a.algo, a.utd), (a.algo, 1.0 / n), ("sac", a.utd)):
         cfg = bench_config(a.env, a.backend, algo, n, a.num_skills, a.batch_size, utd, h, a.episode_length,
                            a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
-        r = measure(cfg, chunks=3, **update_knobs(a))  # (--overlap/--interleave refused above)
+        r = measure(with_fields(cfg, fields), chunks=3)
         ms[algo, utd] = 1000 * n / r["env_steps_per_sec"]
         print(f"{algo} {round(utd * n)} updates/iter: {r['env_steps_per_sec']:,.0f} env steps/s, "
               f"{ms[algo, utd]:.2f} ms/iter", flush=True)

@@ -131,7 +131,7 @@ def test_spmd_two_devices_matches_one():
 def test_benchmark_sweep_writes_json_and_plot(tmp_path):
     """benchmarks.sweep (GPU scaling sweeps) runs end to end on a cheap env; an impossible point
     is recorded with its error instead of ending the sweep. --fast: each point as a `fast` run
-    trains it (overlap; no readiness cond where >= 1 update per iteration: 4 envs at UTD 0.25, not 2)."""
+    trains it (schedule auto), recorded in its row's config."""
     from benchmarks.sweep import main
 
     out = str(tmp_path / "sw")
@@ -139,8 +139,8 @@ def test_benchmark_sweep_writes_json_and_plot(tmp_path):
                  "--num-skills", "4", "--hidden", "16", "--batch-size", "32", "--steps-per-chunk", "400",
                  "--chunks", "1", "--fast", "--out", out])
     assert rows[1]["env_steps_per_sec"] > 0 and rows[1]["updates_per_sec"] > 0 and "error" in rows[2]
-    assert [r["static_ready"] for r in rows[:2]] == [False, True] and rows[0]["overlap"] and rows[1]["overlap"]
-    assert not rows[1]["interleave"]  # auto: off on the CPU
+    c = rows[1]["config"]  # the schedule a `fast` run trains with (on the CPU: not interleaved)
+    assert c.get("schedule", "auto" if c.get("overlap") and c.get("interleave") is None else None) == "auto"
     assert json.load(open(out + ".json"))[1]["swept"] == {"num_envs": 4}
     with open(str(tmp_path / "big.json"), "w") as f:  # --merge joins sweeps, sorted, measuring nothing
         json.dump([{**rows[1], "swept": {"num_envs": 64}}], f)
