@@ -35,10 +35,12 @@ import time
 # budget: the budget's envs and batch but the paper's one update per env step.
 DIAYN_ENVS = ("inverted_pendulum", "mountain_car", "hopper", "halfcheetah", "ant")
 MAZE = "maze_square_bottleneck"
-MATRIX = ([(f"{e}/diayn", e, "diayn", {}) for e in DIAYN_ENVS]
-          + [(f"halfcheetah/{a}", "halfcheetah", a, {}) for a in ("vic", "valor", "proposal")]
-          + [("halfcheetah/diayn-utd1", "halfcheetah", "diayn", {"utd": 1.0})]
-          + [(f"{MAZE}/{a}", MAZE, a, {}) for a in ("diayn", "vic", "valor")])
+# Cheapest first, so that a study cut short has decided what it could.
+MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {}) for a in ("diayn", "vic", "valor")]
+          + [(f"{e}/diayn", e, "diayn", {}) for e in DIAYN_ENVS[:4]]
+          + [(f"halfcheetah/{a}", "halfcheetah", a, {}) for a in ("proposal", "vic")]
+          + [("ant/diayn", "ant", "diayn", {}), ("halfcheetah/valor", "halfcheetah", "valor", {}),
+             ("halfcheetah/diayn-utd1", "halfcheetah", "diayn", {"utd": 1.0})])
 # cells whose claims need the recoverability classification (the escape tests of the report)
 CLASSIFY_ENVS = ("halfcheetah", "ant")
 
@@ -76,7 +78,7 @@ BUDGETS = {
         seed_steps_per_sec=20_000.0, compile_seconds=60.0),
     "cpu": Budget(
         "cpu", "demo",
-        {"inverted_pendulum": 200_000, "mountain_car": 200_000, MAZE: 60_000, "*": 100_000},
+        {"inverted_pendulum": 200_000, "mountain_car": 200_000, MAZE: 100_000, "*": 100_000},
         {"num_skills": 50, "buffer_size": 200_000},
         {"escape_skills": False, "gif_skills": 0, "grid_skills": 10, "row_skills": 10,
          "frame_height": 120, "frame_width": 160},
@@ -292,7 +294,8 @@ def _flags(kw, env):
 
 def train_command(cell, budget):
     if os.path.exists(os.path.join(cell.run_dir, "config.json")):
-        return [sys.executable, "-m", "experiments.run", "--resume", cell.run_dir]
+        return [sys.executable, "-m", "experiments.run", "--resume", cell.run_dir,
+                "--total-steps", str(cell.overrides["total_steps"])]
     return ([sys.executable, "-m", "experiments.run", "--preset", budget.preset]
             + _flags(cell.overrides, cell.env) + ["--run-dir", cell.run_dir])
 

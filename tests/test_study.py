@@ -113,7 +113,7 @@ def _classes(counts):
 def test_supplementary_counts():
     paper = _classes({"unrecoverable": 9, "semi-recoverable": 6, "recoverable": 5})
     reach = [True] * 11 + [False] * 9
-    r = dict(rec(T, 0.0, [True] * 20), recoverability=paper, reachable_untrained=reach,
+    r = dict(rec(T, 0.0, True), static=[True] * 20, recoverability=paper, reachable_untrained=reach,
              length=[T] * 20, x_velocity=[0.0] * 20, disc_acc=[1.0] * 20)
     assert row(claims.evaluate_claims({"halfcheetah/diayn": [r]}), 6)["verdict"] == claims.REPRODUCED
     r2 = dict(r, recoverability=["recoverable"] * 20)
@@ -121,11 +121,13 @@ def test_supplementary_counts():
 
 
 def test_maze_first_room():
-    stay = {f"maze_square_bottleneck/{a}": [rec(50, frac_outside_start_room=0.0, steps=1)]
+    stay = {f"maze_square_bottleneck/{a}": [rec(50, frac_outside_start_room=0.0, steps=10 ** 6)]
             for a in ("diayn", "vic", "valor")}
-    leave = {"maze_square_bottleneck/diayn": [rec(50, frac_outside_start_room=0.6, steps=1)]}
+    leave = {"maze_square_bottleneck/diayn": [rec(50, frac_outside_start_room=0.6, steps=10 ** 6)]}
+    early = {"maze_square_bottleneck/diayn": [rec(50, frac_outside_start_room=0.0, steps=60_000)]}
     assert row(claims.evaluate_claims(stay), 7)["verdict"] == claims.REPRODUCED
     assert row(claims.evaluate_claims(leave), 7)["verdict"] == claims.NOT_REPRODUCED
+    assert row(claims.evaluate_claims(early), 7)["verdict"] == claims.INCONCLUSIVE
 
 
 def test_proposal_fewer_static_options():
@@ -160,7 +162,7 @@ def test_bad_input_is_one_line_before_compiling(tmp_path):
 
 
 # --- end to end ------------------------------------------------------------------------------
-MAZE_CELLS = "maze_square_bottleneck/diayn,maze_square_bottleneck/valor,maze_square_bottleneck/vic"
+CELLS = "maze_square_bottleneck/diayn,maze_square_bottleneck/vic,mountain_car"
 
 
 def _study(out, *extra, env=None, **kw):
@@ -198,9 +200,9 @@ def smoke(tmp_path_factory):
     vic = out / "runs" / "maze_square_bottleneck__vic"
     vic.mkdir(parents=True)
     (vic / "config.json").write_text("{not json")
-    second = _study(out, "--only", MAZE_CELLS, "--set", "total_steps=400").communicate(timeout=1200)
+    second = _study(out, "--only", CELLS, "--set", "total_steps=400").communicate(timeout=1200)
     sessions_after_2 = _sessions(diayn)
-    third = _study(out, "--only", MAZE_CELLS, "--set", "total_steps=400")
+    third = _study(out, "--only", CELLS, "--set", "total_steps=400")
     third_out = third.communicate(timeout=600)
     return {"out": out, "first_rc": p.returncode, "first": first, "second": second, "third": third_out,
             "third_rc": third.returncode, "sessions_after_2": sessions_after_2}
@@ -221,7 +223,7 @@ def test_smoke_failed_cell_is_reported_and_others_run(smoke):
     cells = {c["cell"]: c for c in study["cells"]}
     assert cells["maze_square_bottleneck/vic"]["state"] == "failed"
     assert cells["maze_square_bottleneck/vic"]["reason"]
-    assert cells["maze_square_bottleneck/valor"]["state"] == "analysed"
+    assert cells["mountain_car/diayn"]["state"] == "analysed"
     assert cells["maze_square_bottleneck/diayn"]["state"] == "analysed"
     assert cells["hopper/diayn"]["state"] == "new"
     md = (smoke["out"] / "study.md").read_text()
@@ -231,20 +233,24 @@ def test_smoke_failed_cell_is_reported_and_others_run(smoke):
 def test_smoke_verdicts_come_from_the_run_dirs(smoke):
     study = _strict(smoke["out"] / "study.json")
     r7 = row(study["claims"], 7)
-    assert r7["verdict"] in (claims.REPRODUCED, claims.NOT_REPRODUCED)
+    assert r7["verdict"] == claims.INCONCLUSIVE  # 400 env steps decide nothing
     run = smoke["out"] / "runs" / "maze_square_bottleneck__diayn"
     ev = _strict(run / "eval.json")
     want = [p["frac_outside_start_room"] for p in ev["per_seed"]]
     assert r7["values"]["outside"]["diayn"]["per_seed"] == pytest.approx(want)
+    r2 = row(study["claims"], 2)
+    mc = _strict(smoke["out"] / "runs" / "mountain_car__diayn" / "eval.json")
+    want = [claims.frac_reached_goal(p["length"], 40) for p in mc["per_seed"]]
+    assert r2["values"]["share"]["per_seed"] == pytest.approx(want)
     for r in study["claims"]:
-        if r["claim"] != 7:
-            assert r["verdict"] == claims.NO_DATA  # only the maze ran
+        if r["claim"] not in (2, 7):
+            assert r["verdict"] == claims.NO_DATA, r  # only the maze and MountainCar ran
     page = (smoke["out"] / "study.html").read_text()
-    assert "data:image/png;base64," in page and "inconclusive" not in r7["verdict"]
+    assert "data:image/png;base64," in page
     assert (smoke["out"] / "img" / "dynamics_maze_square_bottleneck.png").exists()
 
 
 def test_smoke_rerun_skips_finished_cells(smoke):
     assert smoke["third_rc"] == 0, smoke["third"][1][-2000:]
     assert _sessions(smoke["out"] / "runs" / "maze_square_bottleneck__diayn") == smoke["sessions_after_2"]
-    assert len(_sessions(smoke["out"] / "runs" / "maze_square_bottleneck__valor")) == 1
+    assert len(_sessions(smoke["out"] / "runs" / "mountain_car__diayn")) == 1

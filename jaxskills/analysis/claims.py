@@ -48,11 +48,14 @@ LEAVE_ROOM_MAX = 0.1
 # The paper's env-step totals (Eysenbach et al.'s budgets, which §IV replicates).
 PAPER_STEPS = {"inverted_pendulum": 1_000_000, "mountain_car": 1_000_000, "humanoid": 20_000_000}
 PAPER_STEPS_DEFAULT = 10_000_000
+# EDL's mazes have no budget in the seed paper; Campos et al. train their skills for long: a
+# claim about where they end is decided at 1M env steps (100k episodes of 10 skills).
+MAZE_STEPS = 1_000_000
 
 
 def paper_steps(env: str) -> int:
     if env.startswith(("maze_", "point_maze", "grid_")):
-        return 0  # EDL's mazes: no budget in the seed paper; any run decides
+        return MAZE_STEPS
     return PAPER_STEPS.get(env, PAPER_STEPS_DEFAULT)
 
 
@@ -277,10 +280,10 @@ def claim_maze(by_cell):
     cov = {a: _stats([r.get("coverage_cells") for r in by_cell.get(f"{env}/{a}", [])])
            for a in ("diayn", "vic", "valor")}
     if st["diayn"] is None:
-        return _row(7, "§III, §V", text, metric, thr, "n/a", None, False, True, cells)
+        return _row(7, "§III, §V", text, metric, thr, "n/a", None, False, False, cells)
     measured = "; ".join(f"{a} {_fmt(st[a], True)} ({_fmt(cov[a])} cells)" for a in st)
     return _row(7, "§III, §V", text, metric, thr, measured, st["diayn"]["mean"] <= LEAVE_ROOM_MAX,
-                True, True, cells, {"outside": st, "cells_visited": cov})
+                _decided(by_cell[f"{env}/diayn"], env), False, cells, {"outside": st, "cells_visited": cov})
 
 
 def claim_proposal(by_cell):
