@@ -36,7 +36,7 @@ import time
 DIAYN_ENVS = ("inverted_pendulum", "mountain_car", "hopper", "halfcheetah", "ant")
 MAZE = "maze_square_bottleneck"
 # Cheapest first, so that a study cut short has decided what it could.
-MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {}) for a in ("diayn", "vic", "valor")]
+MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("diayn", "vic", "valor")]  # EDL's 10
           + [(f"{e}/diayn", e, "diayn", {}) for e in DIAYN_ENVS[:4]]
           + [(f"halfcheetah/{a}", "halfcheetah", a, {}) for a in ("proposal", "vic")]
           + [("ant/diayn", "ant", "diayn", {}), ("halfcheetah/valor", "halfcheetah", "valor", {}),
