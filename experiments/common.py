@@ -16,6 +16,7 @@ import inspect
 import os
 import re
 import shlex
+import signal
 import sys
 import time
 import typing
@@ -70,6 +71,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see --help)\n")
 
 
+def _algo_help(text):
+    from jaxskills.objectives.registry import algo_names
+
+    return f"{text}: {' | '.join(algo_names())}"
+
+
 def build_parser(defaults: Config, description: str, fixed=()) -> argparse.ArgumentParser:
     p = _Parser(description=description, formatter_class=_Formatter, allow_abbrev=False,
                                 epilog="exit codes: 0 done, 2 bad flags or run dir refused, 3 non-finite "
@@ -101,6 +108,10 @@ def build_parser(defaults: Config, description: str, fixed=()) -> argparse.Argum
         kw = {"default": d, "dest": f.name, "help": helps.get(f.name, f.name.replace("_", " "))}
         if f.name == "preset":
             kw.update(choices=list(PRESETS))
+        elif f.name == "algo":
+            kw.update(help=_algo_help(kw["help"]))
+        elif f.name == "backend" and "env" in fixed and not _is_brax(defaults.env):
+            kw.update(help=argparse.SUPPRESS)  # brax's pipeline: nothing to choose for this env
         elif t is bool or t == typing.Optional[bool]:
             kw.update(action=argparse.BooleanOptionalAction)
         elif "Tuple" in str(t) or "tuple" in str(t):
@@ -123,19 +134,38 @@ def _given(parser, argv):
     return out
 
 
-def _resume_command(run_dir):
+def _is_brax(env):
+    from jaxskills.envs.brax_env import BRAX_ENVS
+
+    return env in BRAX_ENVS
+
+
+def _module():
+    """The module run as `python -m ...` (experiments.common when called from Python)."""
     spec = getattr(sys.modules.get("__main__"), "__spec__", None)
-    mod = spec.name if spec and spec.name else "experiments.common"
-    return f"python -m {mod} --resume {shlex.quote(run_dir)}"
+    return spec.name if spec and spec.name else "experiments.common"
 
 
-def main(argv=None, *, env: str | None = None, algo: str = "diayn", description: str = "", **fixed_overrides):
-    """Parse flags (preset and env first, so that --help shows the real defaults) and train."""
+def _resume_command(run_dir):
+    return f"python -m {_module()} --resume {shlex.quote(run_dir)}"
+
+
+def main(argv=None, *, env: str | None = None, algo: str | None = None, description: str = "", **fixed_overrides):
+    """Parse flags (preset and env first, so that --help shows the real defaults) and train.
+
+    env / algo: what a per-env / per-algorithm module trains (None: any, from --env / --algo;
+    the default algorithm is diayn); --resume of a run of another env or algorithm is refused."""
     argv = sys.argv[1:] if argv is None else argv
+    given_env = [argv[i + 1] if a == "--env" and i + 1 < len(argv) else a[6:] for i, a in enumerate(argv)
+                 if a == "--env" or a.startswith("--env=")]
+    if env is not None and given_env:
+        print(f"error: --env: python -m {_module()} trains {env}; for another env use "
+              f"python -m experiments.run --algo {algo or 'diayn'} --env {given_env[0]}", file=sys.stderr)
+        return 2
     pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     pre.add_argument("--preset", default="demo")
     pre.add_argument("--env", default=env or "halfcheetah")
-    pre.add_argument("--algo", default=algo)
+    pre.add_argument("--algo", default=algo or "diayn")
     known, _ = pre.parse_known_args(argv)
     fixed = tuple(k for k in ("env",) if env is not None)
     try:
@@ -143,9 +173,9 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    parser = build_parser(defaults, description or f"Train {algo} on {env or 'an env'}", fixed)
+    parser = build_parser(defaults, description or f"Train {algo or 'diayn'} on {env or 'an env'}", fixed)
     args = parser.parse_args(argv)
-    from jaxskills.train.loop import ConfigError, load_config, require_run_dir, train
+    from jaxskills.train.loop import ConfigError, check_resume, load_config, require_run_dir, train
 
     vals = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if f.name not in fixed}
     vals = {k: (_tuple(v) if isinstance(v, str) and isinstance(getattr(defaults, k), tuple) else v)
@@ -166,12 +196,14 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
                 raise ConfigError("\n".join(errs))
             require_run_dir(args.resume, "--resume")
             cfg = load_config(args.resume)
-            if env is not None and cfg.env != env:
-                raise ConfigError(f"--resume {args.resume}: that run trains {cfg.env}, not {env}; "
-                                 f"use python -m experiments.common --resume {args.resume}")
+            if (env is not None and cfg.env != env) or (algo is not None and cfg.algo != algo):
+                raise ConfigError(f"--resume {args.resume}: that run trains {cfg.algo} on {cfg.env}; "
+                                  f"python -m {_module()} trains {algo or 'any algorithm'} on {env or 'any env'}: "
+                                  f"use python -m experiments.run --resume {args.resume}")
             for name in ("total_steps", "eval_episodes"):
                 if name in _given(parser, argv):
                     cfg = dataclasses.replace(cfg, **{name: vals[name]})
+            check_resume(args.resume, cfg)
         else:
             cfg = Config(**vals)
         if run_dir is None:
@@ -180,9 +212,11 @@ def main(argv=None, *, env: str | None = None, algo: str = "diayn", description:
         state["run_dir"] = run_dir
         trainer = None
         if cfg.skills_from:  # start from that skill run's SAC networks (as experiments.finetune does)
-            from jaxskills.train.transfer import warm_trainer
+            from jaxskills.train.transfer import require_task_reward, warm_trainer
 
             require_run_dir(cfg.skills_from, "--skills-from")
+            if cfg.algo in ("sac", "controller") and not args.resume:
+                require_task_reward(cfg, "finetuning" if cfg.algo == "sac" else "controller")
             trainer = warm_trainer(cfg, run_dir, bool(args.resume))
         train(cfg, run_dir, resume=bool(args.resume), overwrite=args.overwrite, quiet=args.quiet,
               checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes,
@@ -199,6 +233,7 @@ def guarded(body, state, resume_command):
 
     try:
         body()
+        print(state["run_dir"], flush=True)  # alone on stdout: RUN=$(python -m experiments.diayn_maze --quiet)
     except ConfigError as e:
         for line in str(e).splitlines():
             print(f"error: {line}", file=sys.stderr)
@@ -209,12 +244,14 @@ def guarded(body, state, resume_command):
     except Interrupted as e:
         print(f"{e.where}; resume with: {resume_command(e.run_dir)}", file=sys.stderr)
         return 128 + e.signum
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:  # SIGINT (or SIGTERM, `StartupInterrupted`) during start-up
         rd = state.get("run_dir")
         hint = f"resume with: {resume_command(rd)}" if rd and os.path.exists(os.path.join(rd, "config.json")) \
             else "start again"
-        print(f"interrupted before training started (no checkpoint yet); {hint}", file=sys.stderr)
-        return 130
+        signum = getattr(e, "signum", signal.SIGINT)
+        print(f"stopped by {signal.Signals(signum).name} before training started (no checkpoint yet); {hint}",
+              file=sys.stderr)
+        return 128 + signum
     return 0
 
 

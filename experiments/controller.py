@@ -12,4 +12,4 @@ import sys
 from experiments.skills_cli import main
 
 if __name__ == "__main__":
-    sys.exit(main(kind="controller", description=__doc__.splitlines()[0]))
+    sys.exit(main(kind="controller", description=__doc__))

@@ -13,4 +13,4 @@ import sys
 from experiments.skills_cli import main
 
 if __name__ == "__main__":
-    sys.exit(main(kind="finetune", description=__doc__.splitlines()[0]))
+    sys.exit(main(kind="finetune", description=__doc__))

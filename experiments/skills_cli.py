@@ -26,6 +26,7 @@ def _defaults(kind, source):
 
 
 def main(argv=None, *, kind: str, description: str):
+    """`description`: the command's docstring; --help shows its first paragraph."""
     from jaxskills.train import transfer
     from jaxskills.train.loop import ConfigError, load_config, require_run_dir
 
@@ -42,7 +43,12 @@ def main(argv=None, *, kind: str, description: str):
                 require_run_dir(d, flag)
         defaults = load_config(known.resume) if known.resume else \
             _defaults(kind, known.source) if known.source else Config(algo="sac" if kind == "finetune" else kind)
-        parser = build_parser(defaults, description, FIXED)
+        parser = build_parser(defaults, " ".join(description.split("\n\n")[0].split()), FIXED)
+        if not (known.resume or known.source):  # the defaults are the skill run's, not Config's
+            fields = {f.name for f in dataclasses.fields(Config)}
+            for act in parser._actions:
+                if act.dest in fields and act.help != argparse.SUPPRESS:
+                    act.help = f"{act.help} (default: the --from run's value)"
         parser.add_argument("--from", dest="source", metavar="RUN_DIR", default=None,
                             help="the skill run (its newest checkpoint) whose skills are used")
         if kind == "finetune":

@@ -55,9 +55,13 @@ DEFAULTS = dict(
     static_frac=0.5, static_step=0.05, static_dev=0.1,
     untrained="both", untrained_episodes=32, untrained_steps=100, untrained_quantile=0.95,
     untrained_threshold=None,
-    escape_steps=100, escape_random=8, escape_skills=True, escape_batch=512,
+    escape_steps=None, escape_random=8, escape_skills=True, escape_batch=512,
     thr_position=0.5, thr_height=0.1, thr_orientation=0.5, torso=0, cell=1.0, quiet=False,
 )
+
+
+class ReportError(RuntimeError):
+    """The run cannot be reported as asked (the CLI prints one line, exit code 2)."""
 
 
 # --- loading --------------------------------------------------------------------------------
@@ -75,7 +79,7 @@ def load_run(run_dir, log=print):
     from jaxskills.train.trainer import Trainer
 
     if not os.path.exists(os.path.join(run_dir, "config.json")):
-        raise FileNotFoundError(f"{run_dir}: no config.json (not a run dir?)")
+        raise FileNotFoundError(f"{run_dir}: no config.json there (not a run dir)")
     cfg = load_config(run_dir)
     tr = Trainer(cfg)
     notes = []
@@ -122,16 +126,12 @@ def read_metrics(run_dir):
 
 
 def start_room_fn(env):
-    """in-start-room predicate on [..., 2] positions for layouts with a start room, else None."""
-    layout = getattr(env, "layout", None)
-    if hasattr(env, "segments"):
-        if layout == "square_bottleneck":
-            return lambda xy: np.asarray(xy)[..., 1] < 4.5
-        if layout == "four_rooms":
-            return lambda xy: (np.asarray(xy)[..., 0] < 5) & (np.asarray(xy)[..., 1] < 5)
-    if hasattr(env, "walls") and layout == "four_rooms":
-        return lambda xy: (np.asarray(xy)[..., 0] < 5.5) & (np.asarray(xy)[..., 1] < 5.5)
-    return None
+    """in-start-room predicate on [..., 2] positions for layouts with a start room, else None:
+    the env's own `in_start_room` (what eval.json's frac_outside_start_room uses too)."""
+    f = getattr(env, "in_start_room", None)
+    if f is None or f(np.zeros(2, np.float32)) is None:
+        return None
+    return lambda xy: np.asarray(f(np.asarray(xy, np.float32)))
 
 
 # --- the measurements -------------------------------------------------------------------------
@@ -310,13 +310,19 @@ def make_report(run_dir, **opts):
         log(f"  {name}: {timings[name]:.1f}s")
 
     out_dir = o["out"] or os.path.join(run_dir, "report")
-    os.makedirs(out_dir, exist_ok=True)
     t0 = time.time()
     cfg, tr, step, ts, notes = load_run(run_dir, log)
     if cfg.num_seeds > 1:  # a --num-seeds run: report one of its seeds
+        if not 0 <= int(o["seed_index"]) < cfg.num_seeds:
+            raise ReportError(f"--seed-index {o['seed_index']}: must be in [0, --num-seeds ({cfg.num_seeds}))")
         ts = tr.seed_state(ts, int(o["seed_index"]))
         notes.append(f"--num-seeds {cfg.num_seeds} run: reporting seed index {o['seed_index']} "
                      f"(seed {tr.seeds[int(o['seed_index'])]})")
+    elif int(o["seed_index"]) != 0:
+        raise ReportError(f"--seed-index {o['seed_index']}: this run trained one seed (--num-seeds 1)")
+    if o["escape_steps"] is None:  # the paper's 100 steps, within the run's episodes
+        o["escape_steps"] = min(100, cfg.episode_length)
+    os.makedirs(out_dir, exist_ok=True)  # only once the run has loaded: a refused dir stays as it was
     tick("load", t0)
     env = tr.venv.env
     K = int(tr.objective.num_options)
@@ -521,10 +527,7 @@ def _read_json(path):
 
 
 def _escape_plot(esc, o, path, torso):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from jaxskills.analysis.plots import plt
 
     ms = ("position", "height", "orientation") if torso else ("position",)
     thr = {"position": o["thr_position"], "height": o["thr_height"],
@@ -542,8 +545,8 @@ def _escape_plot(esc, o, path, torso):
         ax.set_ylabel(f"max {m} change", fontsize=8)
         ax.set_xticks(x, [str(i) for i in x], fontsize=7 if K > 20 else 9)
     axes[0, 0].legend(fontsize=7)
-    axes[0, 0].set_title(f"largest torso change within {o['escape_steps']} steps from the "
-                         f"settled state (dashed: threshold)", fontsize=9)
+    axes[0, 0].set_title(f"largest {'torso' if torso else 'position'} change within {o['escape_steps']} "
+                         f"steps\nfrom each settled state (dashed: threshold)", fontsize=9)
     axes[-1, 0].set_xlabel("skill (settled state)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -557,7 +560,8 @@ def _sections(s, imgs, gifs, cfg, rows):
            "final_poses": "final poses of sampled skills (paper supplementary figure)",
            "return": "per-skill return (env reward)", "velocity": "per-skill forward velocity",
            "accuracy": "per-skill discriminator accuracy", "xy": "traces",
-           "escape": "largest torso change from each settled state"}
+           "escape": f"largest {'torso' if s['classification']['has_torso'] else 'position'} change "
+                     f"from each settled state"}
     img = lambda *ks: [(cap[k], imgs[k]) for k in ks if k in imgs]  # noqa: E731
     c = s["classification"]
     o = s["options"]
@@ -628,10 +632,34 @@ def _defaulted(group, defaults, specs):
                            help=f"{help} (default: %(default)s)".lstrip())
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad options in one line (argparse would print the whole usage block before it)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see --help)\n")
+
+
+# options that must be at least this (checked before the run loads)
+_MINIMUM = {"steps": 1, "frame_height": 8, "frame_width": 8, "row_frames": 1, "row_skills": 0,
+            "grid_skills": 1, "gif_skills": 0, "gif_frames": 1, "gif_fps": 1, "untrained_episodes": 1,
+            "untrained_steps": 1, "escape_steps": 1, "escape_random": 0, "escape_batch": 1, "seed_index": 0,
+            "seed": 0}
+
+
+def check_options(o) -> list:
+    """One line per option out of range (None: the option's default from the run)."""
+    errs = [f"--{k.replace('_', '-')} must be >= {lo}, got {o[k]}" for k, lo in _MINIMUM.items()
+            if o.get(k) is not None and o[k] < lo]
+    for k in ("static_frac", "untrained_quantile"):
+        if not 0 < o[k] <= 1:
+            errs.append(f"--{k.replace('_', '-')} must be in (0, 1], got {o[k]}")
+    return errs
+
+
 def build_parser():
     d = DEFAULTS
-    p = argparse.ArgumentParser(prog="python -m jaxskills.report", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = _Parser(prog="python -m jaxskills.report", description=__doc__,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", help="a run dir (config.json, checkpoints/, metrics.jsonl)")
     a = p.add_argument
     a("--seed", type=int, default=d["seed"], help="PRNG seed of the rollouts (default: %(default)s)")
@@ -659,8 +687,10 @@ def build_parser():
                       ("--untrained-quantile", float, "threshold = this quantile of the reference's own NN distances")])
     g.add_argument("--untrained-threshold", type=float, default=None,
                    help="fixed NN distance threshold in std units (default: from the quantile)")
-    _defaulted(g, d, [("--escape-steps", int, "T: steps each escape attempt runs from the settled state"),
-                      ("--escape-random", int, "random policies per settled state")])
+    g.add_argument("--escape-steps", type=int, default=None,
+                   help="T: steps each escape attempt runs from the settled state "
+                        "(default: 100, or the run's --episode-length if shorter)")
+    _defaulted(g, d, [("--escape-random", int, "random policies per settled state")])
     g.add_argument("--no-escape-skills", dest="escape_skills", action="store_false",
                    help="do not try the agent's skills from the settled states (K x K rollouts)")
     _defaulted(g, d, [("--escape-batch", int, "rollouts per compiled batch in the escape tests"),
@@ -676,11 +706,19 @@ def build_parser():
 def main(argv=None):
     args = vars(build_parser().parse_args(argv))
     run_dir = args.pop("run_dir")
+    errs = check_options(args)
+    if args["out"] and os.path.exists(args["out"]) and not os.path.isdir(args["out"]):
+        errs.append(f"--out {args['out']}: a file, not a folder")
+    if errs:
+        for e in errs:
+            print(f"error: {e}", file=sys.stderr)
+        return 2
     try:
         make_report(run_dir, **args)
     except (FileNotFoundError, RuntimeError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
+    print(os.path.join(run_dir, "report.html"), flush=True)  # alone on stdout, as the training commands' run dir
     return 0
 
 

@@ -10,11 +10,12 @@ from __future__ import annotations
 import base64
 import datetime
 import html
-import json
 import math
 import os
 
 import numpy as np
+
+from jaxskills.jsonio import write_json
 
 _MIME = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".jpeg": "image/jpeg",
          ".svg": "image/svg+xml"}
@@ -88,23 +89,7 @@ def write_report(run_dir, sections, title=None, filename="report.html") -> str:
     return path
 
 
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if hasattr(o, "__array__") and not isinstance(o, (str, bytes)):
-        a = np.asarray(o)
-        return _jsonable(a.tolist()) if a.ndim else _jsonable(a.item())
-    if isinstance(o, float) and not math.isfinite(o):
-        return None  # strict JSON has no NaN/inf
-    return o
-
-
 def write_summary(run_dir, summary, filename="summary.json") -> str:
     """Write `summary` (numpy/jax arrays converted, NaN -> null) to run_dir/summary.json."""
     os.makedirs(run_dir, exist_ok=True)
-    path = os.path.join(run_dir, filename)
-    with open(path, "w", encoding="utf-8") as f:
-        json.dump(_jsonable(summary), f, indent=2, sort_keys=True)
-    return path
+    return write_json(os.path.join(run_dir, filename), summary, indent=2, sort_keys=True)

@@ -39,10 +39,10 @@ def plot_training_curves(metrics_rows, keys=None, path="curves.png", x_key="env_
     fig, axes = plt.subplots(n_rows, n_cols, figsize=(4 * n_cols, 2.8 * n_rows), squeeze=False)
     for ax, k in zip(axes.flat, keys):
         pts = curve_points(metrics_rows, k, x_key)
+        title = k
         if pts:
-            x, y = zip(*pts)
-            ax.plot(x, y, marker="." if len(pts) < 30 else None)
-        ax.set_title(k, fontsize=9)
+            title = plot_curve(ax, pts, k)
+        ax.set_title(title, fontsize=9)
         ax.set_xlabel(x_key if any(x_key in r for r in metrics_rows) else "log step", fontsize=8)
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(keys):]:
@@ -51,6 +51,21 @@ def plot_training_curves(metrics_rows, keys=None, path="curves.png", x_key="env_
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return str(path)
+
+
+def plot_curve(ax, pts, key):
+    """One metric's [(x, y)] on `ax`, without matplotlib's offset notation (which shows float
+    rounding, e.g. a uniform prior's entropy, as a "drop" of 2e-7); a constant is a flat line
+    titled with its value. Returns the panel's title."""
+    x, y = (np.asarray(v, np.float64) for v in zip(*pts))
+    ax.ticklabel_format(axis="y", useOffset=False)
+    if np.ptp(y) <= 1e-6 * max(1.0, float(np.abs(y).max())):
+        v = float(np.mean(y))
+        ax.plot(x, np.full_like(y, v), marker="." if len(pts) < 30 else None)
+        ax.set_ylim(v - max(1.0, abs(v)) * 0.05, v + max(1.0, abs(v)) * 0.05)
+        return f"{key} (constant: {v:.4g})"
+    ax.plot(x, y, marker="." if len(pts) < 30 else None)
+    return key
 
 
 def plot_per_skill_bars(values, ylabel, path, labels=None, title=None) -> str:

@@ -35,6 +35,7 @@ class Env:
     default_episode_length: int = 1000
     has_position: bool = False  # pos is meaningful (coverage metrics, x-y traces)
     has_renderer: bool = False  # MuJoCo rendering possible (brax envs)
+    task_reward: bool = True  # a reward of its own, which finetuning and the skill controller maximise
 
     def reset(self, key: jax.Array) -> EnvState:
         raise NotImplementedError

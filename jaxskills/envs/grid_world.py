@@ -46,6 +46,9 @@ LAYOUTS = {
 #############""",
 }
 
+# the start room of a layout: cells with x < X and y < Y
+START_ROOMS = {"four_rooms": (5.5, 5.5)}  # the lower-left room (x, y in 1..5)
+
 # stay, up, down, left, right as (dx, dy)
 MOVES = np.array([[0, 0], [0, 1], [0, -1], [-1, 0], [1, 0]], np.int32)
 
@@ -76,6 +79,7 @@ class GridWorld(Env):
     action_size = 2
     default_episode_length = 50
     has_position = True
+    task_reward = False
 
     def __init__(self, layout: str = "four_rooms", name: str | None = None, onehot: bool = False):
         self.layout = layout
@@ -84,6 +88,14 @@ class GridWorld(Env):
         self.height, self.width = self.walls.shape
         self.onehot = onehot
         self.observation_size = self.height * self.width if onehot else 2
+
+    def in_start_room(self, xy):
+        """Whether cells [..., 2] (x, y) lie in the start room (None: the layout defines none)."""
+        if self.layout not in START_ROOMS:
+            return None
+        X, Y = START_ROOMS[self.layout]
+        xy = jnp.asarray(xy)
+        return (xy[..., 0] < X) & (xy[..., 1] < Y)
 
     def _state(self, cell, x_vel=0.0):
         if self.onehot:

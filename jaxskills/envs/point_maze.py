@@ -27,7 +27,7 @@ LAYOUTS = {
     "square_bottleneck": dict(size=(10, 10), start=(5.0, 2.0), start_room_y=4.5,
                               walls=[(0, 4.5, 2, 4.5), (3, 4.5, 10, 4.5)]),
     "open": dict(size=(10, 10), start=(5.0, 5.0), walls=[]),
-    "four_rooms": dict(size=(10, 10), start=(2.5, 2.5),
+    "four_rooms": dict(size=(10, 10), start=(2.5, 2.5), start_room_xy=(5, 5),  # the lower-left room
                        walls=[(5, 0, 5, 2), (5, 3, 5, 7), (5, 8, 5, 10),
                               (0, 5, 2, 5), (3, 5, 7, 5), (8, 5, 10, 5)]),
 }
@@ -79,6 +79,7 @@ class PointMaze(Env):
     action_size = 2
     default_episode_length = 50
     has_position = True
+    task_reward = False
 
     def __init__(self, layout: str = "square_bottleneck", name: str | None = None,
                  max_step: float = 0.95):
@@ -89,12 +90,16 @@ class PointMaze(Env):
         self.segments = layout_segments(layout)  # for plotting and tests
         self.max_step = float(max_step)
         self.start_room_y = LAYOUTS[layout].get("start_room_y")
+        self.start_room_xy = LAYOUTS[layout].get("start_room_xy")
 
     def in_start_room(self, xy):
         """Whether positions [..., 2] lie in the start room (None: the layout defines none)."""
-        if self.start_room_y is None:
-            return None
-        return jnp.asarray(xy)[..., 1] < self.start_room_y
+        xy = jnp.asarray(xy)
+        if self.start_room_y is not None:
+            return xy[..., 1] < self.start_room_y
+        if self.start_room_xy is not None:
+            return (xy[..., 0] < self.start_room_xy[0]) & (xy[..., 1] < self.start_room_xy[1])
+        return None
 
     def reset(self, key: jax.Array) -> EnvState:
         p = jnp.asarray(self.start)

@@ -48,6 +48,20 @@ class Transition:
     memory: Any  # memory after this step
 
 
+def option_end_sums(tr: Transition, done: jax.Array) -> dict:
+    """Per-iteration sums over the step's rows [num_envs] of the options that end there, by
+    their own rule or the env's reset (`done`), and of their lengths (`tr.t` counts this step)."""
+    end = tr.option_end | done
+    return {"option_ends": jnp.sum(end), "option_length_sum": jnp.sum(jnp.where(end, tr.t, 0))}
+
+
+def mean_option_length(sums: dict) -> jax.Array:
+    """Mean length of the options that ended in the interval (`option_end_sums` summed over it);
+    NaN where none ended (an option longer than the interval: no length is known yet)."""
+    n = sums["option_ends"].astype(jnp.float32)
+    return sums["option_length_sum"].astype(jnp.float32) / jnp.where(n > 0, n, jnp.nan)
+
+
 class Objective:
     """Defaults implement a fixed uniform prior and options that last the whole episode."""
 

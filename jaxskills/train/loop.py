@@ -26,13 +26,14 @@ import time
 import jax
 import numpy as np
 
+from jaxskills.jsonio import write_json
 from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.config import Config, resolve_auto, validate
 from jaxskills.train.logging import MetricsLogger, Progress
 
-# NaN by design in an interval where no episode ended (and the objective's `nan_metrics`, e.g.
-# fresh_*, where no option ended)
-NOT_LOSSES = ("ep_return", "ep_length")
+# NaN by design in an interval where no episode (option) ended (and the objective's `nan_metrics`,
+# e.g. fresh_*, where no option ended)
+NOT_LOSSES = ("ep_return", "ep_length", "mean_option_length")
 
 
 class ConfigError(ValueError):
@@ -51,6 +52,18 @@ class RunError(RuntimeError):
 
 class NonFiniteError(RunError):
     """A loss or parameter became NaN/Inf (exit code 3); the newest checkpoint is the last good one."""
+
+
+class StartupInterrupted(KeyboardInterrupt):
+    """SIGINT/SIGTERM before training started (start-up, compilation): nothing to checkpoint."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+def _raise_startup(signum):
+    raise StartupInterrupted(signum)
 
 
 class Interrupted(Exception):
@@ -74,13 +87,6 @@ def load_config(run_dir: str) -> Config:
     d = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in names}
     d.setdefault("flat_params", False)  # runs from before the field: per-leaf parameters
     return Config(**d)
-
-
-def _write_json(path, obj):
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1)
-    os.replace(tmp, path)
 
 
 def _git(*args):
@@ -115,23 +121,64 @@ def _looks_like_run_dir(d):
     return any(os.path.exists(os.path.join(d, n)) for n in ("config.json", "run_info.json", "metrics.jsonl"))
 
 
-def prepare_run_dir(run_dir: str, resume: bool, overwrite: bool) -> None:
-    """Refuse to touch an existing run dir unless --resume or --overwrite; check before writing."""
+def check_run_dir(run_dir: str, resume: bool, overwrite: bool) -> bool:
+    """ConfigError unless `run_dir` may be used as asked: a new or empty dir, --resume of a run,
+    or --overwrite of a run dir. Writes nothing; returns whether it exists and is not empty."""
     exists = os.path.isdir(run_dir) and any(os.scandir(run_dir))
     if resume and overwrite:
         raise ConfigError("--resume and --overwrite exclude each other")
     if resume:
         require_run_dir(run_dir, "--resume")
-        return
+        return exists
+    if os.path.exists(run_dir) and not os.path.isdir(run_dir):
+        raise ConfigError(f"run dir {run_dir} is a file, not a directory")
     if exists and not overwrite:
         raise ConfigError(f"run dir {run_dir} exists: pass --resume {run_dir} to continue it "
                               f"or --overwrite to delete it and start again")
     if exists and not _looks_like_run_dir(run_dir):
         raise ConfigError(f"--overwrite: {run_dir} is not empty and does not look like a run dir "
                               f"(no config.json); refusing to delete it")
+    return exists
+
+
+def prepare_run_dir(run_dir: str, resume: bool, overwrite: bool) -> None:
+    """`check_run_dir`, then (a new run) delete the old dir with --overwrite and create it."""
+    exists = check_run_dir(run_dir, resume, overwrite)
+    if resume:
+        return
     if exists:
         shutil.rmtree(run_dir)
     os.makedirs(run_dir, exist_ok=True)
+
+
+def planned_steps(cfg: Config) -> tuple[int, int]:
+    """(env steps per logging interval, total env steps): --total-steps rounded up to whole
+    intervals of --log-every // --num-envs iterations (the arithmetic of `Trainer`)."""
+    iters = max(1, cfg.log_every // max(cfg.num_envs, 1))
+    spc = iters * cfg.num_envs
+    return spc, -(-max(cfg.total_steps, 0) // spc) * spc
+
+
+def newest_checkpoint_step(run_dir: str) -> int | None:
+    """Env step of the newest checkpoint directory in run_dir/checkpoints (None: none yet)."""
+    d = os.path.join(run_dir, "checkpoints")
+    steps = [int(n) for n in os.listdir(d) if n.isdigit()] if os.path.isdir(d) else []
+    return max(steps) if steps else None
+
+
+def check_resume(run_dir: str, cfg: Config) -> None:
+    """Before --resume compiles or writes anything: one-line ConfigError where the (new)
+    --total-steps is below the run's newest checkpoint, or where the run is finished already."""
+    step = newest_checkpoint_step(run_dir)
+    if step is None:
+        return
+    _, total = planned_steps(cfg)
+    if total < step:
+        raise ConfigError(f"--resume {run_dir}: the run is at env step {step:,}; --total-steps "
+                          f"{cfg.total_steps:,} is below it (give more to extend the run)")
+    if total == step and os.path.exists(os.path.join(run_dir, "eval.json")):
+        raise ConfigError(f"--resume {run_dir}: the run finished at env step {step:,} (eval.json "
+                          f"written); give --total-steps above {step:,} to extend it")
 
 
 def _to_py(tree):
@@ -215,6 +262,8 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     that interval is logged or saved. stop_after_chunks: test hook, stop (with a checkpoint)."""
     from jaxskills.train.trainer import Trainer
 
+    if resume and run_dir:  # before validation: a --total-steps below the run's step is the problem
+        check_resume(run_dir, cfg)
     _check_loop_args(cfg, checkpoint_every, keep_checkpoints, checkpoint_minutes)
     cfg = resolve_auto(cfg)  # config.json records the layout this machine trains in
     try:  # before the run dir: what only the built env can tell (e.g. --interleave's substeps)
@@ -230,10 +279,10 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         if resume and os.path.exists(info_path):
             with open(info_path) as f:
                 info["sessions"] = json.load(f).get("sessions", [])
-        _write_json(os.path.join(run_dir, "config.json"), cdict)  # on resume: new total_steps
+        write_json(os.path.join(run_dir, "config.json"), cdict)  # on resume: new total_steps
         info["sessions"].append({**session_info(), "interleave": tr.interleave_env,  # what --interleave and
                                  "end_buffer_rows": tr.objective.end_rows})  # 0 (auto) resolved to
-        _write_json(info_path, info)
+        write_json(info_path, info)
     sess = info["sessions"][-1] if info else {}
 
     clock = {"train_seconds": 0.0, "checkpoint_seconds": 0.0}  # compiled calls incl. their host reads; saves
@@ -242,68 +291,87 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         if info:
             sess.update({k: round(v, 2) for k, v in clock.items()})
             sess.update(status=status, ended=time.strftime("%Y-%m-%dT%H:%M:%S%z"), **kw)
-            _write_json(os.path.join(run_dir, "run_info.json"), info)
+            write_json(os.path.join(run_dir, "run_info.json"), info)
 
     spc = tr.steps_per_chunk
     prog = Progress(tr.num_chunks * spc, quiet)
-    ts = tr.init_state(cfg.seed)  # --num-seeds > 1: the seeds stacked on a leading axis
-    start_chunk = filled_from = 0
-    if run_dir:
-        ckpt = Checkpointer(os.path.join(run_dir, "checkpoints"), keep_checkpoints, checkpoint_buffer)
-        if resume:
-            had = ckpt.steps()
-            got = ckpt.restore_latest(ts, cdict)
-            if got is None and had:
-                raise RunError(f"--resume {run_dir}: none of the checkpoints {had} is usable "
-                               f"(see above); nothing was changed in checkpoints/")
-            if got is not None:
-                step, ts, meta = got
-                if step % spc:
-                    raise RunError(f"--resume: checkpoint step {step} is not a multiple of the "
-                                   f"logging interval ({spc} env steps)")
-                start_chunk = step // spc
-                prog.message(f"resumed {run_dir} at env step {step:,}")
-                if not meta.get("has_buffer", True):
-                    filled_from = start_chunk
-                    prog.message(f"the checkpoint has no replay buffer (--no-checkpoint-buffer): "
-                                 f"updates resume once {cfg.min_replay:,} new rows are in it")
-            else:
-                prog.message(f"--resume {run_dir}: no checkpoint yet, starting from the beginning")
-            if start_chunk < tr.num_chunks and os.path.exists(os.path.join(run_dir, "eval.json")):
-                os.remove(os.path.join(run_dir, "eval.json"))  # it described an earlier end
-        logger = MetricsLogger(run_dir, resume_step=start_chunk * spc if resume else None)
-    if checkpoint_every is None:  # auto: every interval while checkpoints are small, else by time
-        nbytes = _state_bytes(ts, checkpoint_buffer)
-        if nbytes <= AUTO_EVERY_INTERVAL_BYTES:
-            checkpoint_every = spc
-        elif not checkpoint_minutes:
-            checkpoint_minutes = AUTO_CHECKPOINT_MINUTES
-        if ckpt:
-            prog.message(f"checkpoints ({nbytes / 1e6:,.0f} MB): " + (
-                "every logging interval" if checkpoint_every else f"every {checkpoint_minutes:g} min")
-                + ", at the end and on SIGINT/SIGTERM")
-    every = max(1, -(-checkpoint_every // spc)) if checkpoint_every else None
-    last_save = [time.time()]
-    sess.update(start_step=start_chunk * spc)
+    if tr.num_chunks * spc != cfg.total_steps:
+        prog.message(f"--total-steps {cfg.total_steps:,} rounded up to {tr.num_chunks * spc:,}: whole logging "
+                     f"intervals of {spc:,} env steps (--log-every {cfg.log_every:,}, --num-envs {cfg.num_envs})")
+    start_chunk = 0
+    # until the first compiled call: SIGINT/SIGTERM stop at once (nothing to save yet), and the
+    # session is recorded as interrupted; from then on they stop after the current interval
+    on_signal = lambda signum, frame: _raise_startup(signum)  # noqa: E731
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} \
+        if run_dir and threading.current_thread() is threading.main_thread() else {}
+    try:
+        ts = tr.init_state(cfg.seed)  # --num-seeds > 1: the seeds stacked on a leading axis
+        filled_from = 0
+        if run_dir:
+            ckpt = Checkpointer(os.path.join(run_dir, "checkpoints"), keep_checkpoints, checkpoint_buffer)
+            if resume:
+                had = ckpt.steps()
+                got = ckpt.restore_latest(ts, cdict)
+                if got is None and had:
+                    raise RunError(f"--resume {run_dir}: none of the checkpoints {had} is usable "
+                                   f"(see above); nothing was changed in checkpoints/")
+                if got is not None:
+                    step, ts, meta = got
+                    if step % spc:
+                        raise RunError(f"--resume: checkpoint step {step} is not a multiple of the "
+                                       f"logging interval ({spc} env steps)")
+                    start_chunk = step // spc
+                    prog.message(f"resumed {run_dir} ({cfg.algo} on {cfg.env}) at env step {step:,}")
+                    if not meta.get("has_buffer", True):
+                        filled_from = start_chunk
+                        prog.message(f"the checkpoint has no replay buffer (--no-checkpoint-buffer): "
+                                     f"updates resume once {cfg.min_replay:,} new rows are in it")
+                else:
+                    prog.message(f"--resume {run_dir}: no checkpoint yet, starting from the beginning")
+                if start_chunk < tr.num_chunks and os.path.exists(os.path.join(run_dir, "eval.json")):
+                    os.remove(os.path.join(run_dir, "eval.json"))  # it described an earlier end
+            logger = MetricsLogger(run_dir, resume_step=start_chunk * spc if resume else None)
+        if checkpoint_every is None:  # auto: every interval while checkpoints are small, else by time
+            nbytes = _state_bytes(ts, checkpoint_buffer)
+            if nbytes <= AUTO_EVERY_INTERVAL_BYTES:
+                checkpoint_every = spc
+            elif not checkpoint_minutes:
+                checkpoint_minutes = AUTO_CHECKPOINT_MINUTES
+            if ckpt:
+                prog.message(f"checkpoints ({nbytes / 1e6:,.0f} MB): " + (
+                    "every logging interval" if checkpoint_every else f"every {checkpoint_minutes:g} min")
+                    + ", at the end and on SIGINT/SIGTERM")
+        every = max(1, -(-checkpoint_every // spc)) if checkpoint_every else None
+        last_save = [time.time()]
+        sess.update(start_step=start_chunk * spc)
 
-    # past min_replay (on a GPU) a second program without the per-iteration readiness cond
-    ready_from = tr.ready_from_chunk(filled_from)
-    is_ready = lambda c: ready_from is not None and c >= ready_from
-    progs = {}
+        # past min_replay (on a GPU) a second program without the per-iteration readiness cond
+        ready_from = tr.ready_from_chunk(filled_from)
+        is_ready = lambda c: ready_from is not None and c >= ready_from
+        progs = {}
 
-    def compiled(ready: bool, ts):
-        if ready not in progs:
-            what = "the step past min_replay" if progs else "the training step"
-            t = time.time()
-            progs[ready] = tr.train_chunk_fn(ready).lower(ts).compile()
-            t = time.time() - t
-            sess["compile_seconds"] = round(sess.get("compile_seconds", 0.0) + t, 2)
-            prog.exclude(t)  # not training time
-            prog.message(f"compiled {what} in {t:.1f}s ({tr.iters_per_chunk} iterations x {cfg.num_envs} "
-                         f"envs per call{', no readiness check' if ready else ''})")
-        return progs[ready]
+        def compiled(ready: bool, ts):
+            if ready not in progs:
+                what = "the step past min_replay" if progs else "the training step"
+                t = time.time()
+                progs[ready] = tr.train_chunk_fn(ready).lower(ts).compile()
+                t = time.time() - t
+                sess["compile_seconds"] = round(sess.get("compile_seconds", 0.0) + t, 2)
+                prog.exclude(t)  # not training time
+                prog.message(f"compiled {what} in {t:.1f}s ({tr.iters_per_chunk} iterations x {cfg.num_envs} "
+                             f"envs per call{', no readiness check' if ready else ''})")
+            return progs[ready]
 
-    compiled(is_ready(start_chunk), ts)
+        compiled(is_ready(start_chunk), ts)
+    except KeyboardInterrupt as e:
+        end_session("interrupted", end_step=start_chunk * spc,
+                    signal=signal.Signals(getattr(e, "signum", signal.SIGINT)).name)
+        for s_, h in old.items():
+            signal.signal(s_, h)
+        for part in (logger, ckpt):
+            if part:
+                part.close()
+        raise
 
     stop = {"sig": None}
 
@@ -313,8 +381,8 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                          f"(with a checkpoint)")
         stop["sig"] = signum
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} \
-        if run_dir and threading.current_thread() is threading.main_thread() else {}
+    for s in old:
+        signal.signal(s, handler)
     rows = []
     done = saved = start_chunk
     pace = float(os.environ.get("JAXSKILLS_PACE_S", "0") or 0)
@@ -377,7 +445,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         return tr, ts, rows, None
     ev = evaluate_seeds(tr, ts)
     if run_dir:
-        _write_json(os.path.join(run_dir, "eval.json"), ev)
+        write_json(os.path.join(run_dir, "eval.json"), ev)
         end_session("finished", end_step=done * spc)
         prog.message(f"done: results in {run_dir} (config.json, metrics.jsonl, eval.json, tb/, checkpoints/)")
     return tr, ts, rows, ev

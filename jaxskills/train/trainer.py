@@ -22,7 +22,7 @@ from flax import struct
 
 from jaxskills.envs import make_env
 from jaxskills.envs.wrappers import VecState
-from jaxskills.objectives.base import OptionState, Transition
+from jaxskills.objectives.base import OptionState, Transition, mean_option_length, option_end_sums
 from jaxskills.objectives.registry import make_objective
 from jaxskills.rl import replay
 from jaxskills.rl.sac import SAC, Batch, SACConfig, SACState
@@ -506,7 +506,7 @@ class Trainer:
         stats = {"updated": ready.astype(jnp.float32), "episodes": jnp.sum(done),
                  "ep_return_sum": jnp.sum(done * out.ep_return),
                  "ep_length_sum": jnp.sum(done * out.ep_length),
-                 "option_ends": jnp.sum(tr.option_end | out.done),
+                 **option_end_sums(tr, out.done),
                  "rows_finite": all_finite(tr),  # a NaN state must not pass into the buffer unseen
                  **self.objective.step_stats(ts.obj, tr)}
         ts = TrainState(sac, obj, env, opt, buf, key, it)
@@ -522,7 +522,7 @@ class Trainer:
         ne = jnp.sum(s["episodes"])
         out["ep_return"] = jnp.where(ne > 0, jnp.sum(s["ep_return_sum"]) / jnp.maximum(ne, 1), jnp.nan)
         out["ep_length"] = jnp.where(ne > 0, jnp.sum(s["ep_length_sum"]) / jnp.maximum(ne, 1), jnp.nan)
-        out["mean_option_length"] = (self.iters_per_chunk * self.cfg.num_envs) / jnp.maximum(jnp.sum(s["option_ends"]), 1)
+        out["mean_option_length"] = mean_option_length({k: jnp.sum(s[k]) for k in ("option_ends", "option_length_sum")})
         out["updates"] = jnp.sum(w) * self.updates_per_iter
         out.update(self.objective.interval_metrics(ts.obj, {k: jnp.sum(v) for k, v in s.items()}))
         ts = ts.replace(obj=self.objective.curriculum_step(ts.obj, out))

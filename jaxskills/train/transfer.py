@@ -19,14 +19,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxskills.envs import make_base_env, make_env
 from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.config import Config, resolve_axes, validate
-from jaxskills.train.loop import ConfigError, RunError, _write_json, load_config, require_run_dir, train
+from jaxskills.jsonio import write_json
+from jaxskills.train.loop import (ConfigError, RunError, check_resume, check_run_dir, load_config, newest_checkpoint_step,
+                                  planned_steps, require_run_dir, train)
 from jaxskills.train.trainer import Trainer
 
 
@@ -68,9 +72,10 @@ def skill_config(src: Config, **changes) -> Config:
 
 
 class WarmStart(Trainer):
-    """A Trainer whose fresh state (`init`) has the given SAC policy, critics and target critics."""
+    """A Trainer whose fresh state (`init`) has the given SAC policy, critics and target critics
+    (of a skill run with config `src_cfg`, if given: a misfit then names the env it trained)."""
 
-    def __init__(self, cfg: Config, sac_src):
+    def __init__(self, cfg: Config, sac_src, src_cfg: Config | None = None):
         try:
             validate(cfg)
         except ValueError as e:
@@ -81,6 +86,12 @@ class WarmStart(Trainer):
         shape = lambda t: jax.tree.map(lambda x: (x.shape, x.dtype), t)
         for part in ("policy", "q"):
             if shape(getattr(want, part)) != shape(getattr(sac_src, part)):
+                if src_cfg is not None and src_cfg.env != cfg.env:
+                    src = make_env(src_cfg.env, src_cfg.backend, 1, 1)
+                    raise ConfigError(
+                        f"--env {cfg.env}: the skill run trained {src_cfg.env} (observation {src.observation_size}, "
+                        f"action {src.action_size}); {cfg.env} has observation {self.obs_size}, action "
+                        f"{self.act_size}: its skill networks do not fit; use the skill run's env or one of its sizes")
                 raise ConfigError(
                     f"the skill run's {part} network does not fit this run (policy input "
                     f"{self.objective.policy_input_size}, --hidden {cfg.hidden}, --num-skills "
@@ -104,8 +115,56 @@ def warm_trainer(cfg, run_dir, resume):
     return WarmStart(cfg, load_skills(cfg.skills_from)[1])
 
 
-def _resumed_config(run_dir, changes):
-    return dataclasses.replace(load_config(run_dir), **{k: v for k, v in changes.items() if v is not None})
+def _resumed_config(run_dir, changes, check=True):
+    """The run's config with the --resume flags' `changes`, checked before anything compiles:
+    `check_resume` (unless check=False) and `validate`."""
+    cfg = dataclasses.replace(load_config(run_dir), **{k: v for k, v in changes.items() if v is not None})
+    if check:
+        check_resume(run_dir, cfg)
+    try:
+        validate(cfg)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    return cfg
+
+
+def _finished(run_dir, cfg) -> bool:
+    """Whether the run in `run_dir` trained all of cfg's steps and wrote eval.json."""
+    return os.path.exists(os.path.join(run_dir, "eval.json")) and newest_checkpoint_step(run_dir) == planned_steps(cfg)[1]
+
+
+def _new_run(source, run_dir, overwrite, what, **changes):
+    """Before anything is loaded or compiled for a new finetune / controller run: the run dir may
+    be used, the skill run is a run, and the target env has a reward to maximise. Returns
+    (the skill run's config, the new run's config)."""
+    check_run_dir(run_dir, False, overwrite)
+    require_run_dir(source, "--from")
+    src_cfg = load_config(source)
+    cfg = (controller_config(src_cfg, source, **changes) if what == "controller" else
+           skill_config(src_cfg, algo="sac", skills_from=os.path.abspath(source), **changes))
+    require_task_reward(cfg, what)
+    return src_cfg, cfg
+
+
+def require_task_reward(cfg, what):
+    """One-line ConfigError where cfg's env has no reward of its own (the mazes, the grids):
+    finetuning or a controller there would maximise a reward of 0."""
+    from jaxskills.envs.brax_env import BRAX_ENVS
+
+    if cfg.env in BRAX_ENVS:  # every brax env has a reward (and building one takes seconds)
+        return
+    try:
+        env = make_base_env(cfg.env, cfg.backend)
+    except ValueError as e:
+        raise ConfigError(f"--env: {e}") from None
+    if not env.task_reward:
+        raise ConfigError(f"--env {cfg.env} has no task reward (its reward is always 0): the {what} would "
+                          f"maximise nothing; give --env with a reward of its own (e.g. halfcheetah, mountain_car)")
+
+
+def _say(train_kw, text):
+    if not train_kw.get("quiet"):
+        print(text, file=sys.stderr, flush=True)
 
 
 def _np(x):
@@ -113,10 +172,10 @@ def _np(x):
 
 
 # --- finetune ----------------------------------------------------------------------------------
-def select_skill(cfg: Config, sac_src):
+def select_skill(cfg: Config, sac_src, src_cfg: Config | None = None):
     """Deterministic return of every skill on cfg's env -> (best skill, per-skill returns): the
     rollouts of `Trainer.evaluate` (same key and episodes, so they equal the run's first evaluation)."""
-    tr = WarmStart(dataclasses.replace(cfg, fixed_skill=0), sac_src)
+    tr = WarmStart(dataclasses.replace(cfg, fixed_skill=0), sac_src, src_cfg)
     K, E = cfg.num_skills, cfg.eval_episodes
 
     @jax.jit
@@ -133,28 +192,42 @@ def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = T
     """New run (source, changes: Config fields) or `resume` (changes: total_steps/eval_episodes).
     Returns {"finetune": (trainer, state, rows, eval), "baseline": ... or None, "selection": ...}."""
     sel_path = os.path.join(run_dir, "finetune.json")
+    b_dir = os.path.join(run_dir, "baseline")
     if resume:
-        cfg = _resumed_config(run_dir, changes)
+        cfg = _resumed_config(run_dir, changes, check=False)
+        b_cfg = dataclasses.replace(cfg, skills_from="")
+        # a finished finetuning part with an unfinished baseline: on to the baseline
+        skip = baseline and _finished(run_dir, cfg) and not _finished(b_dir, b_cfg)
+        if not skip:
+            check_resume(run_dir, cfg)
         sel = json.load(open(sel_path)) if os.path.exists(sel_path) else None
     else:
-        src_cfg, sac, step = load_skills(source)
-        cfg = skill_config(src_cfg, algo="sac", skills_from=os.path.abspath(source), **changes)
-        best, rets = select_skill(cfg, sac)
+        src_cfg, cfg = _new_run(source, run_dir, train_kw.get("overwrite", False), "finetuning", **changes)
+        _, sac, step = load_skills(source)
+        best, rets = select_skill(cfg, sac, src_cfg)
         cfg = dataclasses.replace(cfg, fixed_skill=best)
+        b_cfg = dataclasses.replace(cfg, skills_from="")
         sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env, "best_skill": best,
                "skill_returns": rets, "initial_return": rets[best]}
-    tr = WarmStart(cfg, sac) if not resume else warm_trainer(cfg, run_dir, resume)
-    try:
-        out = train(cfg, run_dir, resume=resume, trainer=tr, **train_kw)
-    finally:
-        if sel is not None and os.path.exists(os.path.join(run_dir, "config.json")):
-            _write_json(sel_path, sel)
+        others = [r for k, r in enumerate(rets) if k != best]
+        tie = " (tied: the first of them)" if rets.count(rets[best]) > 1 else ""
+        _say(train_kw, f"finetuning skill {best} of {len(rets)}: the best deterministic return on {cfg.env}, "
+                       f"{rets[best]:.4g}{tie}; the other skills {min(others):.4g} to {max(others):.4g} "
+                       f"(finetune.json)")
+    if resume and skip:
+        with open(os.path.join(run_dir, "eval.json")) as f:
+            out = (None, None, [], json.load(f))
+    else:
+        tr = WarmStart(cfg, sac, src_cfg) if not resume else warm_trainer(cfg, run_dir, resume)
+        try:
+            out = train(cfg, run_dir, resume=resume, trainer=tr, **train_kw)
+        finally:  # a new run's selection, once train() has made the run dir
+            if not resume and os.path.exists(os.path.join(run_dir, "config.json")):
+                write_json(sel_path, sel)
     res = {"finetune": out, "baseline": None, "selection": sel}
     if not baseline or out[3] is None:
         return res
-    b_dir = os.path.join(run_dir, "baseline")
     b_resume = os.path.exists(os.path.join(b_dir, "config.json"))
-    b_cfg = dataclasses.replace(cfg, skills_from="")
     res["baseline"] = train(b_cfg, b_dir, resume=b_resume, **train_kw)
     if res["baseline"][3] is not None:
         write_comparison(run_dir, cfg.fixed_skill, sel)
@@ -175,7 +248,7 @@ def write_comparison(run_dir, skill, sel):
         out[name] = {"initial_return": init, "final_return": ev["return"][skill],
                      "env_steps": [r["env_steps"] for r in rows],
                      "train_ep_return": [r.get("ep_return") for r in rows]}
-    _write_json(os.path.join(run_dir, "comparison.json"), out)
+    write_json(os.path.join(run_dir, "comparison.json"), out)
     fig, ax = plt.subplots(figsize=(5, 3.2))
     for name, c in (("finetune", "tab:blue"), ("scratch", "tab:orange")):
         o = out[name]
@@ -208,15 +281,19 @@ def control(source: str | None, run_dir: str, changes: dict, resume: bool = Fals
         cfg = _resumed_config(run_dir, changes)
         tr = warm_trainer(cfg, run_dir, True)
     else:
-        src_cfg, sac, _ = load_skills(source)
-        cfg = controller_config(src_cfg, source, **changes)
-        tr = WarmStart(cfg, sac)
+        src_cfg, cfg = _new_run(source, run_dir, train_kw.get("overwrite", False), "controller", **changes)
+        _, sac, _ = load_skills(source)
+        tr = WarmStart(cfg, sac, src_cfg)
     tr, ts, rows, ev = train(cfg, run_dir, resume=resume, trainer=tr, **train_kw)
     if ev is None:
         return tr, ts, rows, ev
     ev.update(evaluate_controller(tr, ts, ev["return"]))
     if run_dir:
-        _write_json(os.path.join(run_dir, "eval.json"), ev)
+        write_json(os.path.join(run_dir, "eval.json"), ev)
+    _say(train_kw, f"controller return {ev['controller_return']:.4g} on {cfg.env}, against "
+                   f"{ev['random_skills_return']:.4g} for a random skill every {cfg.switch_every} steps and "
+                   f"{ev['best_skill_return']:.4g} for the best single skill ({ev['best_skill']}, held for the "
+                   f"whole episode)")
     return tr, ts, rows, ev
 
 
