@@ -189,7 +189,9 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
         if args.resume:
             errs = [f"{_flag(k)}: cannot be changed on --resume (the run's config is "
                     f"{os.path.join(args.resume, 'config.json')}); start a new run instead"
-                    for k in sorted(_given(parser, argv) - set(RESUME_FLAGS)) if k != "run_dir"]
+                    for k in sorted(_given(parser, argv) - set(RESUME_FLAGS)) if k not in ("run_dir", "overwrite")]
+            if args.overwrite:
+                errs.append("--resume and --overwrite exclude each other")
             if args.run_dir and os.path.abspath(args.run_dir) != os.path.abspath(args.resume):
                 errs.append("--run-dir: give either --run-dir or --resume RUN_DIR, not both")
             if errs:

@@ -60,10 +60,18 @@ def main(argv=None, *, kind: str, description: str):
         fields = {f.name for f in dataclasses.fields(Config)} - set(FIXED)
         changes = {k: getattr(args, k) for k in given & fields}
         if args.resume:
+            if args.source:
+                raise ConfigError("--from: give either --from RUN_DIR (a new run) or --resume RUN_DIR (continue one)")
             bad = sorted(given - set(RESUME_FLAGS) - {"run_dir", "baseline"})
             if bad:
                 raise ConfigError("\n".join(f"--{k.replace('_', '-')}: cannot be changed on --resume (the run's "
                                             f"config is {os.path.join(args.resume, 'config.json')})" for k in bad))
+            if args.run_dir and os.path.abspath(args.run_dir) != os.path.abspath(args.resume):
+                raise ConfigError("--run-dir: give either --run-dir or --resume RUN_DIR, not both")
+            want = "sac" if kind == "finetune" else "controller"
+            if defaults.algo != want or not defaults.skills_from:
+                raise ConfigError(f"--resume {args.resume}: that run trains {defaults.algo} on {defaults.env}, "
+                                  f"not a {kind} run; use python -m experiments.run --resume {args.resume}")
             run_dir = state["run_dir"] = args.resume
         elif not args.source:
             raise ConfigError("--from RUN_DIR (a skill run) is required, or --resume RUN_DIR")

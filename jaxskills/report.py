@@ -529,6 +529,17 @@ def _read_json(path):
 def _escape_plot(esc, o, path, torso):
     from jaxskills.analysis.plots import plt
 
+    fig = escape_figure(esc, o, torso)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return str(path)
+
+
+def escape_figure(esc, o, torso):
+    """Per skill, the largest change any skill / a random policy makes from its settled state:
+    torso position, height and orientation, or (no torso: a point) the position alone."""
+    from jaxskills.analysis.plots import plt
+
     ms = ("position", "height", "orientation") if torso else ("position",)
     thr = {"position": o["thr_position"], "height": o["thr_height"],
            "orientation": o["thr_orientation"]}
@@ -549,9 +560,7 @@ def _escape_plot(esc, o, path, torso):
                          f"steps\nfrom each settled state (dashed: threshold)", fontsize=9)
     axes[-1, 0].set_xlabel("skill (settled state)")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return str(path)
+    return fig
 
 
 def _sections(s, imgs, gifs, cfg, rows):

@@ -391,3 +391,56 @@ def test_end_paid_reward_on_compacted_rows_equals_all_rows(disc_input):
         assert (int(jnp.sum(end)) <= o._compact_rows(B)) == (n_end == 3)
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
         assert bool(jnp.all((got != 0) == end))
+
+
+def _option_lengths_per_interval(T, k, iters, n_intervals):
+    """Mean length of the options that end in each interval of `iters` env steps (None: none
+    ended), for options of k steps (None: one per episode) cut by a T-step time limit."""
+    out, lengths, t = [], [], 0
+    for it in range(1, iters * n_intervals + 1):
+        t += 1
+        if (k and t == k) or it % T == 0:  # the option's own end, or the episode's
+            lengths.append(t)
+            t = 0
+        if it % iters == 0:
+            out.append(float(np.mean(lengths)) if lengths else None)
+            lengths = []
+    return out
+
+
+@pytest.mark.parametrize("algo,k", [("diayn", None), ("vic", 7)])
+def test_mean_option_length_is_over_the_options_that_ended(algo, k):
+    """30-step episodes, 10-step intervals: DIAYN's 30-step options end in every third interval
+    (NaN in the others, not interval steps / max(ends, 1)); VIC's k = 7 ends at 7, 14, 21, 28 and
+    the time limit cuts the fifth at 2."""
+    cfg = tiny(algo=algo, num_envs=2, episode_length=30, log_every=20, total_steps=120, batch_size=16,
+               min_replay=16, buffer_size=400, option_length=k or 50, num_skills=2)
+    tr = Trainer(cfg)
+    ts = tr.init()
+    got = []
+    for _ in range(tr.num_chunks):
+        ts, m = tr.chunk(ts)
+        v = float(m["mean_option_length"])
+        got.append(None if np.isnan(v) else round(v, 4))
+    want = _option_lengths_per_interval(30, k, tr.iters_per_chunk, tr.num_chunks)
+    assert got == [None if w is None else round(w, 4) for w in want], (got, want)
+    assert (None in got) == (k is None)
+
+
+def test_mean_option_length_of_learned_terminations():
+    """Learned stops (capped at 4 steps): the mean of the lengths `t` of the rows where an option
+    ends by its stop action, its cap or the time limit, as the trainer sums them."""
+    from jaxskills.objectives.base import mean_option_length, option_end_sums
+
+    tr = Trainer(tiny(algo="vic", duration="learned", max_option_length=4, num_envs=16, episode_length=10))
+    ts = tr.init()
+    step = jax.jit(lambda ts, k: tr._env_step(ts, k))
+    lengths, sums = [], {"option_ends": 0, "option_length_sum": 0}
+    for i in range(12):
+        env, opt, t, out = step(ts, jax.random.PRNGKey(i))
+        end = np.asarray(t.option_end | out.done)
+        lengths += np.asarray(t.t)[end].tolist()
+        sums = {k: sums[k] + v for k, v in option_end_sums(t, out.done).items()}
+        ts = ts.replace(env=env, opt=opt)
+    assert len(set(lengths)) > 1 and max(lengths) <= 4  # stops of several lengths
+    np.testing.assert_allclose(float(mean_option_length(sums)), np.mean(lengths), rtol=1e-6)

@@ -62,10 +62,6 @@ class StartupInterrupted(KeyboardInterrupt):
         super().__init__(signal.Signals(signum).name)
 
 
-def _raise_startup(signum):
-    raise StartupInterrupted(signum)
-
-
 class Interrupted(Exception):
     """SIGINT/SIGTERM: a checkpoint was written (if any interval ran) and the run stopped."""
 
@@ -299,10 +295,18 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         prog.message(f"--total-steps {cfg.total_steps:,} rounded up to {tr.num_chunks * spc:,}: whole logging "
                      f"intervals of {spc:,} env steps (--log-every {cfg.log_every:,}, --num-envs {cfg.num_envs})")
     start_chunk = 0
-    # until the first compiled call: SIGINT/SIGTERM stop at once (nothing to save yet), and the
-    # session is recorded as interrupted; from then on they stop after the current interval
-    on_signal = lambda signum, frame: _raise_startup(signum)  # noqa: E731
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} \
+    # SIGINT/SIGTERM: during start-up and the first compile (C++ code, which a Python signal
+    # handler cannot interrupt) the run stops once it returns, nothing to save yet, the session
+    # recorded as interrupted; from then on after the current interval, with a checkpoint
+    stop = {"sig": None, "training": False}
+
+    def handler(signum, frame):
+        if stop["sig"] is None and stop["training"]:
+            prog.message(f"got {signal.Signals(signum).name}: stopping after the current interval "
+                         f"(with a checkpoint)")
+        stop["sig"] = signum
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} \
         if run_dir and threading.current_thread() is threading.main_thread() else {}
     try:
         ts = tr.init_state(cfg.seed)  # --num-seeds > 1: the seeds stacked on a leading axis
@@ -327,7 +331,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                         prog.message(f"the checkpoint has no replay buffer (--no-checkpoint-buffer): "
                                      f"updates resume once {cfg.min_replay:,} new rows are in it")
                 else:
-                    prog.message(f"--resume {run_dir}: no checkpoint yet, starting from the beginning")
+                    prog.message(f"--resume {run_dir} ({cfg.algo} on {cfg.env}): no checkpoint yet, starting from the beginning")
                 if start_chunk < tr.num_chunks and os.path.exists(os.path.join(run_dir, "eval.json")):
                     os.remove(os.path.join(run_dir, "eval.json"))  # it described an earlier end
             logger = MetricsLogger(run_dir, resume_step=start_chunk * spc if resume else None)
@@ -363,7 +367,9 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             return progs[ready]
 
         compiled(is_ready(start_chunk), ts)
-    except KeyboardInterrupt as e:
+        if stop["sig"] is not None:
+            raise StartupInterrupted(stop["sig"])
+    except KeyboardInterrupt as e:  # StartupInterrupted, or SIGINT's default where no handler is set
         end_session("interrupted", end_step=start_chunk * spc,
                     signal=signal.Signals(getattr(e, "signum", signal.SIGINT)).name)
         for s_, h in old.items():
@@ -372,17 +378,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             if part:
                 part.close()
         raise
-
-    stop = {"sig": None}
-
-    def handler(signum, frame):
-        if stop["sig"] is None:
-            prog.message(f"got {signal.Signals(signum).name}: stopping after the current interval "
-                         f"(with a checkpoint)")
-        stop["sig"] = signum
-
-    for s in old:
-        signal.signal(s, handler)
+    stop["training"] = True
     rows = []
     done = saved = start_chunk
     pace = float(os.environ.get("JAXSKILLS_PACE_S", "0") or 0)
