@@ -191,6 +191,12 @@ def _changes(rec, torso: bool):
     return {"position": d, "height": np.zeros_like(d), "orientation": np.zeros_like(d)}
 
 
+def escape_steps(o, cfg) -> int:
+    """--escape-steps, by default the paper's 100 steps or the run's episode length if shorter
+    (a window longer than the episodes the skills were trained on measures something else)."""
+    return int(o["escape_steps"]) if o["escape_steps"] is not None else min(100, cfg.episode_length)
+
+
 def escape_tests(roller, policy, last, o, key, K):
     """For each settled state k: changes by every skill [K, K] and by random policies [K, M]."""
     import jax
@@ -320,8 +326,7 @@ def make_report(run_dir, **opts):
                      f"(seed {tr.seeds[int(o['seed_index'])]})")
     elif int(o["seed_index"]) != 0:
         raise ReportError(f"--seed-index {o['seed_index']}: this run trained one seed (--num-seeds 1)")
-    if o["escape_steps"] is None:  # the paper's 100 steps, within the run's episodes
-        o["escape_steps"] = min(100, cfg.episode_length)
+    o["escape_steps"] = escape_steps(o, cfg)
     os.makedirs(out_dir, exist_ok=True)  # only once the run has loaded: a refused dir stays as it was
     tick("load", t0)
     env = tr.venv.env

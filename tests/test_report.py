@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from tests.test_analysis import CHROMIUM, _chromium, _loaded
+from tests.test_cli import assert_strict_json_tree
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FAST = ["--escape-steps", "10", "--escape-random", "2", "--untrained-steps", "10",
@@ -67,6 +68,7 @@ def test_report_writes_page_summary_and_figures(maze_run):
     assert s["options"]["escape_steps"] == 10 and s["checkpoint_step"] == 128
     page = open(os.path.join(d, "report.html"), encoding="utf-8").read()
     assert "final disc_acc" in page and "final fresh_acc" not in page  # DIAYN: no option ends
+    assert "summary.json" in assert_strict_json_tree(d)
 
 
 def test_images_nonblank_and_frames_change(maze_run):
@@ -99,6 +101,66 @@ def test_report_refuses_non_run_dir(tmp_path):
     from jaxskills.report import main
 
     assert main([str(tmp_path), "--quiet"]) == 2
+    assert os.listdir(tmp_path) == []  # no report/ made before refusing (tests/test_cli.py: every case)
+
+
+def test_escape_window_and_figure_fit_the_env():
+    """50-step episodes: a 50-step escape window by default (not 100); the figure of a point
+    (no torso) says position, and its title lies inside the figure."""
+    from jaxskills.report import DEFAULTS, escape_figure, escape_steps
+    from jaxskills.train.config import make_config
+
+    cfg = make_config("demo", "maze_square_bottleneck")
+    o = dict(DEFAULTS)
+    assert escape_steps(o, cfg) == 50 and escape_steps(dict(o, escape_steps=7), cfg) == 7
+    assert escape_steps(o, make_config("demo", "halfcheetah")) == 100
+    K = 10
+    esc = {n: {"position": np.random.default_rng(0).uniform(size=(K, 3))} for n in ("skills", "random")}
+    fig = escape_figure(esc, dict(o, escape_steps=50), torso=False)
+    fig.canvas.draw()
+    title = fig.axes[0].title
+    assert "torso" not in title.get_text() and "within 50 steps" in title.get_text()
+    box, page = title.get_window_extent(), fig.bbox
+    assert box.x0 >= page.x0 and box.x1 <= page.x1 and box.y1 <= page.y1, (box, page)
+
+
+def test_a_constant_metric_is_a_flat_line_without_offset():
+    """A uniform prior's entropy (log 10, float rounding of 2e-7) is drawn flat, titled with its
+    value, with no offset notation on its axis; a varying metric keeps its curve."""
+    from jaxskills.analysis.plots import plot_curve, plt
+
+    fig, (a, b) = plt.subplots(1, 2)
+    v = float(np.log(10))
+    title = plot_curve(a, [(i, v - (2e-7 if i % 2 else 0)) for i in range(10)], "prior_entropy")
+    assert title == "prior_entropy (constant: 2.303)"
+    assert plot_curve(b, [(i, float(i)) for i in range(10)], "disc_loss") == "disc_loss"
+    fig.canvas.draw()
+    lo, hi = a.get_ylim()
+    assert hi - lo > 0.1 and a.yaxis.get_offset_text().get_text() == ""
+    assert np.ptp(a.lines[0].get_ydata()) == 0 and np.ptp(b.lines[0].get_ydata()) == 9
+    plt.close(fig)
+
+
+@pytest.mark.parametrize("env", ["grid_four_rooms", "maze_four_rooms", "maze_square_bottleneck"])
+def test_eval_json_and_the_report_use_the_same_start_room(env):
+    """eval.json's frac_outside_start_room (`Trainer.evaluate`) and the report's (`start_room_fn`)
+    come from the env's one `in_start_room`, also in the four-rooms grid and maze."""
+    from jaxskills.envs import make_base_env
+    from jaxskills.report import start_room_fn
+
+    e = make_base_env(env)
+    room = start_room_fn(e)
+    assert room is not None
+    start = np.asarray(e.start, np.float32)
+    assert bool(room(start)) and not bool(room(start + 5.0))
+    if env == "grid_four_rooms":  # (one compile of the evaluation)
+        from jaxskills.train.trainer import Trainer
+        from tests.conftest import tiny
+
+        tr = Trainer(tiny(env=env, num_skills=2, num_envs=2, episode_length=10))
+        ev = tr.evaluate(tr.init())
+        want = np.mean(~room(np.asarray(ev["final_pos"])))
+        assert float(ev["frac_outside_start_room"]) == pytest.approx(want)
 
 
 @pytest.mark.skipif(not os.path.exists(CHROMIUM),

@@ -18,6 +18,7 @@ from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.loop import config_dict
 from jaxskills.train.trainer import Trainer
 from tests.conftest import tiny
+from tests.test_cli import assert_strict_json_tree, strict_load
 
 DIRS = np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]], np.float32)  # skill z moves along DIRS[z]
 BUDGET = dict(total_steps=3840, log_every=960, utd=0.5, batch_size=128, min_replay=128, alpha=0.02)
@@ -58,10 +59,12 @@ def skill_run(tmp_path_factory):
     return d, ret
 
 
-def test_finetune_starts_from_the_best_skill_and_improves(skill_run, tmp_path):
+def test_finetune_starts_from_the_best_skill_and_improves(skill_run, tmp_path, capsys):
     src, src_ret = skill_run
     run = str(tmp_path / "ft")
-    res = transfer.finetune(src, run, dict(BUDGET), baseline=True, quiet=True)
+    res = transfer.finetune(src, run, dict(BUDGET), baseline=True, quiet=False)
+    assert f"finetuning skill 0 of 4: the best deterministic return on test_point_goal, {src_ret[0]:.4g}" \
+        in capsys.readouterr().err  # which skill, and why
     sel = res["selection"]
     assert sel["best_skill"] == 0
     np.testing.assert_allclose(sel["skill_returns"], src_ret, rtol=1e-5)
@@ -88,6 +91,10 @@ def test_finetune_starts_from_the_best_skill_and_improves(skill_run, tmp_path):
     comp = json.load(open(os.path.join(run, "comparison.json")))
     assert comp["finetune"]["final_return"] == pytest.approx(final)
     assert len(comp["scratch"]["train_ep_return"]) == len(rows) == 4
+    files = assert_strict_json_tree(run)  # eval.json's disc_acc (no discriminator) is null, not NaN
+    assert {"config.json", "run_info.json", "eval.json", "finetune.json", "comparison.json", "summary.json",
+            "baseline/eval.json"} <= set(files), files
+    assert strict_load(os.path.join(run, "eval.json"))["disc_acc"][0] is None
 
 
 def test_controller_switches_every_k_and_beats_random_skills(skill_run, tmp_path):
@@ -137,6 +144,8 @@ def test_controller_run_resumes_exactly(skill_run, tmp_path):
     strip = lambda d: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in read_metrics(d)]
     assert len(strip(cut)) == 2 and strip(cut) == strip(full)
     assert ev_cut["controller_return"] == ev_full["controller_return"]
+    for d in (full, cut):
+        assert "eval.json" in assert_strict_json_tree(d)
 
 
 def test_skills_from_on_the_generic_command_line_starts_from_that_run(skill_run, tmp_path, monkeypatch):
