@@ -143,6 +143,7 @@ CASES = [
     ("experiments.vic_maze", ["--resume", "{RUN}", "--total-steps", "16"], f"the run is at env step {STEPS}"),
     ("experiments.vic_maze", ["--resume", "{RUN}"], f"the run finished at env step {STEPS}"),
     ("experiments.diayn_maze", ["--resume", "{RUN}"], "that run trains vic on maze_square_bottleneck"),
+    ("experiments.diayn_maze", ["--resume", "{RUN}", "--total-steps", "256"], "that run trains vic"),
     ("experiments.finetune", ["--resume", "{RUN}"], "that run trains vic on maze_square_bottleneck, not a finetune run"),
     ("experiments.controller", ["--resume", "{RUN}"], "not a controller run"),
     ("experiments.finetune", ["--from", "{RUN}", "--env", "halfcheetah", "--run-dir", "{NEW}"],
