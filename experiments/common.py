@@ -11,6 +11,7 @@ writing a checkpoint.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import inspect
 import os
@@ -234,7 +235,8 @@ def guarded(body, state, resume_command):
     from jaxskills.train.loop import ConfigError, Interrupted, RunError
 
     try:
-        body()
+        with contextlib.redirect_stdout(sys.stderr):  # what libraries print (mujoco's "Failed to import warp")
+            body()
         print(state["run_dir"], flush=True)  # alone on stdout: RUN=$(python -m experiments.diayn_maze --quiet)
     except ConfigError as e:
         for line in str(e).splitlines():
