@@ -165,6 +165,8 @@ CASES = [
     ("jaxskills.report", ["{EMPTY}"], "no config.json there (not a run dir)"),
     ("jaxskills.report", ["{EMPTY}", "--out", "{OUT}"], "no config.json there (not a run dir)"),
     ("jaxskills.report", ["{OTHER}", "--out", "{OUT}"], "no config.json there (not a run dir)"),
+    ("jaxskills.report", ["{RUN}", "--out", "{OTHER}/notes.txt"], "a file, not a folder"),
+    ("experiments.run", [*MAZE, "--run-dir", "{OTHER}/notes.txt"], "is a file, not a directory"),
 ]
 
 
