@@ -213,6 +213,10 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = os.path.join("runs", f"{cfg.algo}_{cfg.env}_{cfg.preset}_s{cfg.seed}_{stamp}")
         state["run_dir"] = run_dir
+        with contextlib.redirect_stdout(sys.stderr):  # what libraries print (mujoco's "Failed to import warp")
+            run(cfg, run_dir)
+
+    def run(cfg, run_dir):
         trainer = None
         if cfg.skills_from:  # start from that skill run's SAC networks (as experiments.finetune does)
             from jaxskills.train.transfer import require_task_reward, warm_trainer
@@ -235,8 +239,7 @@ def guarded(body, state, resume_command):
     from jaxskills.train.loop import ConfigError, Interrupted, RunError
 
     try:
-        with contextlib.redirect_stdout(sys.stderr):  # what libraries print (mujoco's "Failed to import warp")
-            body()
+        body()
         print(state["run_dir"], flush=True)  # alone on stdout: RUN=$(python -m experiments.diayn_maze --quiet)
     except ConfigError as e:
         for line in str(e).splitlines():

@@ -4,6 +4,7 @@ from a preset); --resume RUN_DIR continues such a run like any other (experiment
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import sys
@@ -84,9 +85,10 @@ def main(argv=None, *, kind: str, description: str):
                   checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes)
         if not args.resume:
             kw["overwrite"] = args.overwrite
-        if kind == "finetune":
-            transfer.finetune(args.source, run_dir, changes, baseline=args.baseline, **kw)
-        else:
-            transfer.control(args.source, run_dir, changes, **kw)
+        with contextlib.redirect_stdout(sys.stderr):  # what libraries print (mujoco's "Failed to import warp")
+            if kind == "finetune":
+                transfer.finetune(args.source, run_dir, changes, baseline=args.baseline, **kw)
+            else:
+                transfer.control(args.source, run_dir, changes, **kw)
 
     return guarded(body, state, lambda d: f"python -m experiments.{kind} --resume {d}")
