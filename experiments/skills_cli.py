@@ -4,6 +4,7 @@ from a preset); --resume RUN_DIR continues such a run like any other (experiment
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import sys
@@ -26,6 +27,7 @@ def _defaults(kind, source):
 
 
 def main(argv=None, *, kind: str, description: str):
+    """`description`: the command's docstring; --help shows its first paragraph."""
     from jaxskills import cli_setup; cli_setup()  # XLA GPU defaults, quiet third-party start-up: before JAX starts
     from jaxskills.train import transfer
     from jaxskills.train.loop import ConfigError, load_config, require_run_dir
@@ -43,7 +45,12 @@ def main(argv=None, *, kind: str, description: str):
                 require_run_dir(d, flag)
         defaults = load_config(known.resume) if known.resume else \
             _defaults(kind, known.source) if known.source else Config(algo="sac" if kind == "finetune" else kind)
-        parser = build_parser(defaults, description, FIXED)
+        parser = build_parser(defaults, " ".join(description.split("\n\n")[0].split()), FIXED)
+        if not (known.resume or known.source):  # the defaults are the skill run's, not Config's
+            fields = {f.name for f in dataclasses.fields(Config)}
+            for act in parser._actions:
+                if act.dest in fields and act.help != argparse.SUPPRESS:
+                    act.help = f"{act.help} (default: the --from run's value)"
         parser.add_argument("--from", dest="source", metavar="RUN_DIR", default=None,
                             help="the skill run (its newest checkpoint) whose skills are used")
         if kind == "finetune":
@@ -55,10 +62,18 @@ def main(argv=None, *, kind: str, description: str):
         fields = {f.name for f in dataclasses.fields(Config)} - set(FIXED)
         changes = {k: getattr(args, k) for k in given & fields}
         if args.resume:
+            if args.source:
+                raise ConfigError("--from: give either --from RUN_DIR (a new run) or --resume RUN_DIR (continue one)")
             bad = sorted(given - set(RESUME_FLAGS) - {"run_dir", "baseline"})
             if bad:
                 raise ConfigError("\n".join(f"--{k.replace('_', '-')}: cannot be changed on --resume (the run's "
                                             f"config is {os.path.join(args.resume, 'config.json')})" for k in bad))
+            if args.run_dir and os.path.abspath(args.run_dir) != os.path.abspath(args.resume):
+                raise ConfigError("--run-dir: give either --run-dir or --resume RUN_DIR, not both")
+            want = "sac" if kind == "finetune" else "controller"
+            if defaults.algo != want or not defaults.skills_from:
+                raise ConfigError(f"--resume {args.resume}: that run trains {defaults.algo} on {defaults.env}, "
+                                  f"not a {kind} run; use python -m experiments.run --resume {args.resume}")
             run_dir = state["run_dir"] = args.resume
         elif not args.source:
             raise ConfigError("--from RUN_DIR (a skill run) is required, or --resume RUN_DIR")
@@ -71,9 +86,10 @@ def main(argv=None, *, kind: str, description: str):
                   checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes)
         if not args.resume:
             kw["overwrite"] = args.overwrite
-        if kind == "finetune":
-            transfer.finetune(args.source, run_dir, changes, baseline=args.baseline, **kw)
-        else:
-            transfer.control(args.source, run_dir, changes, **kw)
+        with contextlib.redirect_stdout(sys.stderr):  # what libraries print (mujoco's "Failed to import warp")
+            if kind == "finetune":
+                transfer.finetune(args.source, run_dir, changes, baseline=args.baseline, **kw)
+            else:
+                transfer.control(args.source, run_dir, changes, **kw)
 
     return guarded(body, state, lambda d: f"python -m experiments.{kind} --resume {d}")

@@ -269,13 +269,10 @@ def _analysis_path(cell):
 
 def write_json(path, obj):
     """Strict JSON (non-finite numbers as null), written atomically."""
-    from jaxskills.analysis.html import _jsonable
+    from jaxskills import jsonio
 
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(_jsonable(obj), f, indent=1, allow_nan=False)
-    os.replace(tmp, path)
+    jsonio.write_json(path, obj)
 
 
 # --- training one cell -----------------------------------------------------------------------------
@@ -625,6 +622,7 @@ def _spec(budget, seeds, sets):
 
 
 def main(argv=None) -> int:
+    from jaxskills import cli_setup; cli_setup()  # XLA GPU defaults, quiet third-party start-up: before JAX starts
     args = build_parser().parse_args(argv)
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     try:
