@@ -353,8 +353,10 @@ def _poll(child, cell, cfg, deadline, stopped, log, quiet, t0):
         step = _last_step(cell.run_dir)
         sps = step and _last_row(cell.run_dir).get("steps_per_sec", 0)
         eta = (cfg.total_steps - step) / sps if sps else float("nan")
-        msg = (f"  {cell.id}: {step:,}/{cfg.total_steps:,} env steps, {sps or 0:,.0f} steps/s, "
-               f"ETA {_fmt_s(eta) if math.isfinite(eta) else '?'} ({_fmt_s(time.time() - t0)})")
+        left = ("evaluating" if step >= cfg.total_steps else "compiling or resuming" if not sps
+                else f"ETA {_fmt_s(eta)}" if math.isfinite(eta) else "")
+        msg = (f"  {cell.id}: {step:,}/{cfg.total_steps:,} env steps, {sps or 0:,.0f} steps/s, {left} "
+               f"({_fmt_s(time.time() - t0)})")
         print(f"\r{msg:<100}", end="", file=sys.stderr, flush=True)
 
 
