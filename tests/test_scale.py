@@ -340,3 +340,33 @@ def test_peers_own_flags_run_each_peer_under_the_users_xla_flags(monkeypatch, ca
     r = peers.main(["--hidden", "16,8", "--only-peer", "fake"])  # no ours: returns at once
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert r == line and line["hidden"] == [16, 8] and "xla_flags" in line
+
+
+VALOR_SEEDS_INIT = textwrap.dedent('''
+    import jax, numpy as np
+    from jaxskills.train.config import make_config, resolve_auto
+    from jaxskills.train.trainer import Trainer
+    cfg = resolve_auto(make_config("demo", env="maze_square_bottleneck", algo="valor", num_skills=4, num_envs=4,
+                                   batch_size=32, buffer_size=1000, min_replay=40, log_every=80, hidden=(16, 16),
+                                   disc_hidden=(16, 16), episode_length=40, seed=5, num_seeds=2))
+    tr = Trainer(cfg)
+    ts = jax.block_until_ready(tr.init_state())
+    for i, seed in enumerate(tr.seeds):  # each seed's state is a lone run's
+        for a, b in zip(jax.tree.leaves(tr.seed_state(ts, i)), jax.tree.leaves(tr.init(seed))):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    print("INIT_OK")
+''')
+
+
+def test_valor_num_seeds_init_does_not_hang_on_the_cpu():
+    """--algo valor --num-seeds 2 on the CPU: jit(vmap(init)) batched the LSTM decoder's orthogonal
+    initialisers' QRs (8 independent batched LAPACK QRs of 64×64), which hangs jaxlib 0.10.2's CPU
+    runtime forever (every thread idle); `init_seeds` initialises the seeds one by one. A hang fails
+    here by the subprocess timeout instead of blocking the suite."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    try:
+        r = subprocess.run([sys.executable, "-c", VALOR_SEEDS_INIT], cwd=ROOT, env=env, capture_output=True,
+                           text=True, timeout=180)
+    except subprocess.TimeoutExpired:
+        pytest.fail("init_state() of --algo valor --num-seeds 2 hung (> 180 s)")
+    assert "INIT_OK" in r.stdout, r.stderr[-3000:]

@@ -168,8 +168,12 @@ class Trainer:
     # --- many seeds in one compiled step (vmap over a leading seed axis) -----------------
     def init_seeds(self, seeds) -> TrainState:
         """S independent TrainStates stacked on a leading axis (the iteration counter shared)."""
-        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds, jnp.uint32))
-        ts = jax.jit(jax.vmap(self._init))(keys)
+        # one seed at a time, then stacked, not jit(vmap(_init)): a vmapped init batches the orthogonal
+        # initialisers' QRs (VALOR's LSTM decoder: 8 of 64×64), and on the CPU (jaxlib 0.10.2) several
+        # independent batched LAPACK QRs in one program hang it forever, every thread idle (docs/RUNS.md)
+        init = jax.jit(self._init)
+        per = [init(jax.random.PRNGKey(int(s))) for s in seeds]  # as a lone run of seed s
+        ts = jax.tree.map(lambda *x: jnp.stack(x), *per)
         buf = ts.buffer.replace(pos=ts.buffer.pos[0], size=ts.buffer.size[0])
         return ts.replace(iteration=ts.iteration[0], buffer=buf)
 
