@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 
 
 def mj_model_of(env_or_model):
-    """The MjModel behind a jaxskills BraxEnv, a brax System, or an MjModel itself."""
+    """The MjModel behind a jaxskills BraxEnv or PlaygroundEnv, a brax System, or an MjModel itself."""
     m = env_or_model
     for attr in ("sys", "mj_model"):
         if hasattr(m, attr):
@@ -29,7 +29,8 @@ def mj_model_of(env_or_model):
 def qpos_of(states) -> np.ndarray:
     """[T, nq] joint positions from a time-stacked brax pipeline state (or EnvState)."""
     s = getattr(states, "inner", states)
-    return np.asarray(s.q)
+    s = getattr(s, "data", s)  # Playground: (mjx.Data, info)
+    return np.asarray(s.q if hasattr(s, "q") else s.qpos)
 
 
 def tracking_camera(distance: float = 2.5, elevation: float = -10.0, azimuth: float = 90.0):

@@ -8,7 +8,7 @@ only what the report needs, so 50 skills x 1000 steps of HalfCheetah stay a few 
     reward [n, T]       valid [n, T] (no termination before step t, like rollout_options)
     option_t [n, T]     steps into the held skill's current option when acting at step t
     state_valid [n, T+1] (s_t was reached: s_0 and every s_{t+1} of a valid step)
-    q [n, T+1, nq], torso_pos [n, T+1, 3], torso_rot [n, T+1, 4]   (brax envs only)
+    q [n, T+1, nq], torso_pos [n, T+1, 3], torso_rot [n, T+1, 4]   (brax and Playground envs only)
 
 and `last`, the batched EnvState of the last valid state (the terminal one where the episode
 terminated, else s_T): the "settled" state that the escape tests start from. Physics goes on
@@ -24,7 +24,8 @@ from jaxskills.objectives.base import OptionState
 
 
 def has_torso(env) -> bool:
-    """True for envs whose inner state is a brax pipeline state (q and body transforms x)."""
+    """True for envs with MuJoCo bodies: a brax pipeline state (q and body transforms x) or an
+    env with `torso_record` (MuJoCo Playground's mjx.Data)."""
     return bool(getattr(env, "has_renderer", False))
 
 
@@ -47,9 +48,12 @@ class Roller:
     def _select(self, s):
         rec = {"obs": s.obs, "pos": s.pos, "x_vel": s.x_vel}
         if has_torso(self.env):
-            rec["q"] = s.inner.q
-            rec["torso_pos"] = s.inner.x.pos[..., self.torso, :]
-            rec["torso_rot"] = s.inner.x.rot[..., self.torso, :]
+            if hasattr(self.env, "torso_record"):  # an env that says where its pose is (Playground's mjx.Data)
+                rec.update(self.env.torso_record(s.inner, self.torso))
+            else:  # a brax pipeline state
+                rec["q"] = s.inner.q
+                rec["torso_pos"] = s.inner.x.pos[..., self.torso, :]
+                rec["torso_rot"] = s.inner.x.rot[..., self.torso, :]
         return rec
 
     def reset_states(self, key, n: int):

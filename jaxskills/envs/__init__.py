@@ -1,7 +1,9 @@
 """`make_env(name, backend=..., episode_length=...)`: one entry point for every env.
 
 Brax envs (halfcheetah, hopper, ant, walker2d, humanoid, inverted_pendulum) go through
-`brax_env.BraxEnv`; pure-JAX envs register a factory with `register`. Returns a `VecEnv`
+`brax_env.BraxEnv`; MuJoCo Playground's DM Control tasks (dmc_walker_walk, ...; the optional
+`.[playground]` extra) through `playground_env.PlaygroundEnv`; pure-JAX envs register a factory
+with `register`. Returns a `VecEnv`
 (vmapped, time limit, auto-reset keeping the true final observation).
 """
 from __future__ import annotations
@@ -34,7 +36,14 @@ def env_names():
     from jaxskills.envs.brax_env import BRAX_ENVS
 
     _load_builtin()
-    return tuple(BRAX_ENVS) + tuple(sorted(_REGISTRY))
+    return tuple(BRAX_ENVS) + playground_names() + tuple(sorted(_REGISTRY))
+
+
+def playground_names():
+    """The MuJoCo Playground DMC tasks (listed whether or not the extra is installed)."""
+    from jaxskills.envs.playground_env import PLAYGROUND_ENVS
+
+    return tuple(PLAYGROUND_ENVS)
 
 
 def _load_builtin():
@@ -58,6 +67,13 @@ def check_env_name(name: str, backend: str | None = None) -> None:
         raise ValueError(f"unknown env '{name}'; choose one of: {', '.join(names)}")
     if name in BRAX_ENVS and backend is not None and backend not in BACKENDS:
         raise ValueError(f"unknown backend '{backend}'; choose one of: {', '.join(BACKENDS)}")
+    if name in playground_names():
+        from jaxskills.envs import playground_env
+
+        playground_env.check_backend(name, backend)
+        missing = playground_env.missing_message(name)
+        if missing:
+            raise ValueError(missing)
 
 
 def make_base_env(name: str, backend: str | None = None) -> Env:
@@ -67,6 +83,10 @@ def make_base_env(name: str, backend: str | None = None) -> Env:
     backend = backend or DEFAULT_BACKEND
     if name in BRAX_ENVS:
         return _brax_factory(name)(backend)
+    if name in playground_names():
+        from jaxskills.envs.playground_env import PlaygroundEnv
+
+        return PlaygroundEnv(name, backend)
     return _REGISTRY[name](backend)
 
 

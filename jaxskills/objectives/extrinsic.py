@@ -5,6 +5,14 @@ Eysenbach et al.: fix the best skill z*, continue SAC on the task reward). The p
 the one-hot(z) of all K skills so a skill's networks load unchanged; with `inputs` (the objective
 the skills were trained with, see `skill_inputs`) it is exactly that objective's input (e.g. VIC's
 time left in the option) and action size (a learned stop decision, then ignored).
+
+With `skill_every` k > 0 the skill is not held: a uniformly random one is drawn at every reset and
+every k steps, as URLB fine-tunes its skill agents (rll-research/url_benchmark: `finetune.py` calls
+`agent.init_meta()` at each episode start and `agent.update_meta()` every step, and
+`agent/diayn.py:update_meta` draws a new uniformly random one-hot skill every
+`update_skill_every_step` = 50 steps, `agent/diayn.yaml`). The policy then learns the task reward
+under every skill's input. The critic bootstraps across a skill switch with the row's own skill
+(URLB's replay rows carry the skill of s_t for s_{t+1} too); only termination cuts it.
 """
 from __future__ import annotations
 
@@ -23,19 +31,27 @@ def skill_inputs(cfg, obs_size):
 
 class Extrinsic(Objective):
     def __init__(self, num_options: int, obs_size: int, skill: int = 0, reward_scale: float = 1.0,
-                 inputs: Objective | None = None):
+                 inputs: Objective | None = None, skill_every: int = 0):
         if not 0 <= skill < num_options:
             raise ValueError(f"--fixed-skill must be in [0, {num_options - 1}], got {skill}")
         self.num_options, self.obs_size = num_options, obs_size
         self.skill, self.reward_scale, self.inputs = skill, reward_scale, inputs
+        self.skill_every = int(skill_every)
         self.extra_action_size = inputs.extra_action_size if inputs else 0
 
     def init(self, key):
         return ()
 
     def prior_logits(self, state, s0):
+        if self.skill_every > 0:  # URLB: a uniformly random skill
+            return super().prior_logits(state, s0)
         onehot = jnp.arange(self.num_options) == self.skill
         return jnp.broadcast_to(jnp.where(onehot, 0.0, -jnp.inf), s0.shape[:-1] + (self.num_options,))
+
+    def option_ends(self, state, opt, next_obs, action=None):
+        if self.skill_every > 0:  # a new random skill every k steps
+            return opt.t >= self.skill_every
+        return super().option_ends(state, opt, next_obs, action)
 
     def policy_input(self, obs, z, t):
         return self.inputs.policy_input(obs, z, t) if self.inputs else super().policy_input(obs, z, t)

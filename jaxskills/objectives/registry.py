@@ -13,7 +13,8 @@ def _sac(cfg, obs_size):
     """Policy input and action size as the skills of `cfg`'s switches (obs ⊕ one-hot if all auto)."""
     from jaxskills.objectives.extrinsic import Extrinsic, skill_inputs
 
-    return Extrinsic(cfg.num_skills, obs_size, cfg.fixed_skill, cfg.reward_scale, skill_inputs(cfg, obs_size))
+    return Extrinsic(cfg.num_skills, obs_size, cfg.fixed_skill, cfg.reward_scale, skill_inputs(cfg, obs_size),
+                     skill_every=getattr(cfg, "skill_every", 0))
 
 
 def _controller(cfg, obs_size):

@@ -84,6 +84,7 @@ class Config:
     disc_passes: float = 0.0  # end-paid discriminator and learned prior: step only once --batch-size / this many new option ends have arrived since the last step, so each end row is trained on about this many times (VIC's Algorithm 1: once); 0: a step on every SAC update
     end_buffer_size: int = 0  # option-end rows kept for the end-paid discriminator and the prior; 0: auto (the newest max(64, 2 x num_envs); controller 10000)
     fixed_skill: int = 0  # algo=sac: the skill whose one-hot the policy sees (finetuning)
+    skill_every: int = 0  # algo=sac: 0 holds --fixed-skill; k > 0 draws a uniformly random skill at every reset and every k steps instead (URLB's fine-tuning of skill agents, k = 50)
     reward_scale: float = 1.0  # algo=sac: multiplies the env's reward
     switch_every: int = 100  # algo=controller: the meta-policy picks a frozen skill every k steps
     meta_epsilon: float = 0.1  # algo=controller: ε of the ε-greedy meta-policy while training
@@ -247,6 +248,7 @@ def validate(cfg: Config) -> None:
     need(cfg.random_steps >= 0, f"--random-steps must be >= 0, got {cfg.random_steps}")
     need(cfg.log_every >= cfg.num_envs, f"--log-every ({cfg.log_every}) must be >= --num-envs ({cfg.num_envs})")
     need(cfg.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {cfg.eval_episodes}")
+    need(cfg.skill_every >= 0, f"--skill-every must be >= 0 (0: hold --fixed-skill), got {cfg.skill_every}")
     need(cfg.switch_every >= 1, f"--switch-every must be >= 1 env steps, got {cfg.switch_every}")
     need(0 <= cfg.meta_epsilon <= 1, f"--meta-epsilon must be in [0, 1], got {cfg.meta_epsilon}")
     _validate_axes(cfg, need)

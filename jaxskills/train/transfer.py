@@ -139,10 +139,14 @@ def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = T
     else:
         src_cfg, sac, step = load_skills(source)
         cfg = skill_config(src_cfg, algo="sac", skills_from=os.path.abspath(source), **changes)
-        best, rets = select_skill(cfg, sac)
-        cfg = dataclasses.replace(cfg, fixed_skill=best)
-        sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env, "best_skill": best,
-               "skill_returns": rets, "initial_return": rets[best]}
+        if cfg.skill_every > 0:  # URLB's choice: a uniformly random skill every k steps, none selected
+            sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env,
+                   "skill_choice": f"uniformly random, redrawn every {cfg.skill_every} steps and at each reset (URLB)"}
+        else:
+            best, rets = select_skill(cfg, sac)
+            cfg = dataclasses.replace(cfg, fixed_skill=best)
+            sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env, "best_skill": best,
+                   "skill_returns": rets, "initial_return": rets[best]}
     tr = WarmStart(cfg, sac) if not resume else warm_trainer(cfg, run_dir, resume)
     try:
         out = train(cfg, run_dir, resume=resume, trainer=tr, **train_kw)
@@ -154,11 +158,27 @@ def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = T
         return res
     b_dir = os.path.join(run_dir, "baseline")
     b_resume = os.path.exists(os.path.join(b_dir, "config.json"))
-    b_cfg = dataclasses.replace(cfg, skills_from="")
+    b_cfg = baseline_config(cfg)
     res["baseline"] = train(b_cfg, b_dir, resume=b_resume, **train_kw)
     if res["baseline"][3] is not None:
         write_comparison(run_dir, cfg.fixed_skill, sel)
     return res
+
+
+def baseline_config(cfg: Config) -> Config:
+    """SAC from scratch with a finetune run's config and budget: no skill run, one fixed skill
+    input (under URLB's random skills, `skill_every`, skill 0 held: plain SAC, as URLB's DDPG)."""
+    if cfg.skill_every > 0:
+        return dataclasses.replace(cfg, skills_from="", skill_every=0, fixed_skill=0)
+    return dataclasses.replace(cfg, skills_from="")
+
+
+def task_return(cfg: Config, ev: dict) -> float:
+    """The downstream return of a finetune / scratch run from its eval.json: the held skill's
+    deterministic return, or under random skills (`skill_every`) the mean over all skills (URLB's
+    evaluation holds one uniformly random skill for its episodes: this is its expectation)."""
+    r = np.asarray(ev["return"], np.float64)
+    return float(r.mean()) if cfg.skill_every > 0 else float(r[cfg.fixed_skill])
 
 
 def write_comparison(run_dir, skill, sel):
@@ -172,7 +192,7 @@ def write_comparison(run_dir, skill, sel):
                           ("scratch", os.path.join(run_dir, "baseline"), None)):
         rows = read_metrics(d)
         ev = json.load(open(os.path.join(d, "eval.json")))
-        out[name] = {"initial_return": init, "final_return": ev["return"][skill],
+        out[name] = {"initial_return": init, "final_return": task_return(load_config(d), ev),
                      "env_steps": [r["env_steps"] for r in rows],
                      "train_ep_return": [r.get("ep_return") for r in rows]}
     _write_json(os.path.join(run_dir, "comparison.json"), out)
