@@ -81,6 +81,17 @@ def verify_manifest(step_dir: str) -> None:
             raise ValueError(f"file {rel} has changed since it was written (CRC mismatch)")
 
 
+def _drop_empty(tree):
+    """Zero-size arrays as None: orbax refuses to save them (MJX's Data has several, e.g. `act` of a
+    model without actuator activations: MuJoCo Playground's envs)."""
+    return jax.tree.map(lambda x: None if getattr(x, "size", 1) == 0 else x, tree)
+
+
+def _fill_empty(template, restored):
+    """The restored tree with `_drop_empty`'s None leaves back as the template's zero-size arrays."""
+    return jax.tree.map(lambda t, r: t if r is None else r, template, restored, is_leaf=lambda x: x is None)
+
+
 def _err_line(e: Exception) -> str:
     s = str(e).strip()
     return (s.splitlines()[0] if s else type(e).__name__)[:200]
@@ -108,9 +119,9 @@ class Checkpointer:
                 self.log(f"removed {name}: a checkpoint whose save was interrupted")
 
     def _strip(self, ts):
-        if self.save_buffer:
-            return ts
-        return ts.replace(buffer=ts.buffer.replace(data=(), size=ts.buffer.size * 0))
+        if not self.save_buffer:
+            ts = ts.replace(buffer=ts.buffer.replace(data=(), size=ts.buffer.size * 0))
+        return _drop_empty(ts)
 
     def step_dir(self, step: int) -> str:
         return os.path.join(self.directory, str(int(step)))
@@ -136,9 +147,10 @@ class Checkpointer:
         has_buf = meta.get("has_buffer", True)
         tmpl = template if has_buf else template.replace(
             buffer=template.buffer.replace(data=()))
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, tmpl)
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _drop_empty(tmpl))
         st = self.mngr.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(abstract)))["state"]
+        st = _fill_empty(tmpl, st)
         if not has_buf:
             st = st.replace(buffer=template.buffer)
         return st, meta
