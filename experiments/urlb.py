@@ -27,8 +27,9 @@ have no published numbers.
 
 OUT gets `pretrain_s<seed>/`, `<task>_finetune_s<seed>/`, `<task>_scratch_s<seed>/` (ordinary run
 dirs), `urlb.json` (the settings; a rerun with others is refused), `results.json` (strict JSON),
-`table.md` and `curves.png`. Rerunning the command continues: finished parts (an eval.json) are
-skipped, interrupted ones resumed from their newest checkpoint.
+`table.md` and `curves.png` (of the tasks and seeds asked for this time). Rerunning the command
+continues: finished parts (an eval.json) are skipped, interrupted ones resumed from their newest
+checkpoint; a rerun may ask for other --tasks / --seeds in the same OUT, not other settings.
 """
 from __future__ import annotations
 
@@ -157,15 +158,18 @@ def run_all(st, out, quiet=False, train_kw=None):
     train_kw = dict(quiet=quiet, checkpoint_every=None, **(train_kw or {}))
     os.makedirs(out, exist_ok=True)
     sp = os.path.join(out, "urlb.json")
+    # other tasks or seeds may join an OUT (each part is its own run dir); other settings may not
+    union = dict(st)
     if os.path.exists(sp):
         old = json.load(open(sp))
-        diff = sorted(k for k in set(old) | set(st) if old.get(k) != st.get(k))
+        diff = sorted(k for k in set(old) | set(st) if k not in ("tasks", "seeds") and old.get(k) != st.get(k))
         if diff:
             raise ConfigError(f"--out {out} holds results made with other settings ({', '.join(diff)}: "
                               f"{', '.join(f'{k}={old.get(k)!r}' for k in diff)}); use another --out")
-    else:
-        with open(sp, "w") as f:
-            json.dump(st, f, indent=1)
+        union["tasks"] = old["tasks"] + [t for t in st["tasks"] if t not in old["tasks"]]
+        union["seeds"] = sorted(set(old["seeds"]) | set(st["seeds"]))
+    with open(sp, "w") as f:
+        json.dump(union, f, indent=1)
     for seed in st["seeds"]:
         pre = os.path.join(out, f"pretrain_s{seed}")
         if not _done(pre):
