@@ -195,7 +195,7 @@ def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = T
     b_dir = os.path.join(run_dir, "baseline")
     if resume:
         cfg = _resumed_config(run_dir, changes, check=False)
-        b_cfg = dataclasses.replace(cfg, skills_from="")
+        b_cfg = baseline_config(cfg)
         # a finished finetuning part with an unfinished baseline: on to the baseline
         skip = baseline and _finished(run_dir, cfg) and not _finished(b_dir, b_cfg)
         if not skip:
@@ -204,16 +204,23 @@ def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = T
     else:
         src_cfg, cfg = _new_run(source, run_dir, train_kw.get("overwrite", False), "finetuning", **changes)
         _, sac, step = load_skills(source)
-        best, rets = select_skill(cfg, sac, src_cfg)
-        cfg = dataclasses.replace(cfg, fixed_skill=best)
-        b_cfg = dataclasses.replace(cfg, skills_from="")
-        sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env, "best_skill": best,
-               "skill_returns": rets, "initial_return": rets[best]}
-        others = [r for k, r in enumerate(rets) if k != best]
-        tie = " (tied: the first of them)" if rets.count(rets[best]) > 1 else ""
-        _say(train_kw, f"finetuning skill {best} of {len(rets)}: the best deterministic return on {cfg.env}, "
-                       f"{rets[best]:.4g}{tie}; the other skills {min(others):.4g} to {max(others):.4g} "
-                       f"(finetune.json)")
+        if cfg.skill_every > 0:  # URLB's choice: a uniformly random skill every k steps, none selected
+            sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env,
+                   "skill_choice": f"uniformly random, redrawn every {cfg.skill_every} steps and at each "
+                                   f"reset (URLB)"}
+            _say(train_kw, f"finetuning with a uniformly random skill every {cfg.skill_every} steps "
+                           f"(URLB's choice; finetune.json)")
+        else:
+            best, rets = select_skill(cfg, sac, src_cfg)
+            cfg = dataclasses.replace(cfg, fixed_skill=best)
+            sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env, "best_skill": best,
+                   "skill_returns": rets, "initial_return": rets[best]}
+            others = [r for k, r in enumerate(rets) if k != best]
+            tie = " (tied: the first of them)" if rets.count(rets[best]) > 1 else ""
+            _say(train_kw, f"finetuning skill {best} of {len(rets)}: the best deterministic return on "
+                           f"{cfg.env}, {rets[best]:.4g}{tie}; the other skills {min(others):.4g} to "
+                           f"{max(others):.4g} (finetune.json)")
+        b_cfg = baseline_config(cfg)
     if resume and skip:
         with open(os.path.join(run_dir, "eval.json")) as f:
             out = (None, None, [], json.load(f))
@@ -234,6 +241,22 @@ def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = T
     return res
 
 
+def baseline_config(cfg: Config) -> Config:
+    """SAC from scratch with a finetune run's config and budget: no skill run, one fixed skill
+    input (under URLB's random skills, `skill_every`, skill 0 held: plain SAC, as URLB's DDPG)."""
+    if cfg.skill_every > 0:
+        return dataclasses.replace(cfg, skills_from="", skill_every=0, fixed_skill=0)
+    return dataclasses.replace(cfg, skills_from="")
+
+
+def task_return(cfg: Config, ev: dict) -> float:
+    """The downstream return of a finetune / scratch run from its eval.json: the held skill's
+    deterministic return, or under random skills (`skill_every`) the mean over all skills (URLB's
+    evaluation holds one uniformly random skill for its episodes: this is its expectation)."""
+    r = np.asarray(ev["return"], np.float64)
+    return float(r.mean()) if cfg.skill_every > 0 else float(r[cfg.fixed_skill])
+
+
 def write_comparison(run_dir, skill, sel):
     """comparison.json and comparison.png: training return curves and deterministic returns of the
     finetuned skill and of SAC from scratch (same config, seed and budget)."""
@@ -245,7 +268,7 @@ def write_comparison(run_dir, skill, sel):
                           ("scratch", os.path.join(run_dir, "baseline"), None)):
         rows = read_metrics(d)
         ev = json.load(open(os.path.join(d, "eval.json")))
-        out[name] = {"initial_return": init, "final_return": ev["return"][skill],
+        out[name] = {"initial_return": init, "final_return": task_return(load_config(d), ev),
                      "env_steps": [r["env_steps"] for r in rows],
                      "train_ep_return": [r.get("ep_return") for r in rows]}
     write_json(os.path.join(run_dir, "comparison.json"), out)
