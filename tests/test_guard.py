@@ -1,0 +1,27 @@
+"""The trainer's numbers do not move: fixed-seed short runs log what `tests/data/guard_numbers.json`
+recorded (see `tests/guard.py` for the runs and the command that wrote the file)."""
+import json
+import math
+import os
+
+import pytest
+
+from tests import guard
+
+REF = json.load(open(os.path.join(os.path.dirname(__file__), "data", "guard_numbers.json")))
+
+
+@pytest.mark.parametrize("name", sorted(guard.RUNS))
+def test_fixed_seed_run_logs_the_recorded_numbers(name):
+    ref = {r["env_steps"]: r for r in REF[name]}
+    rows = guard.run(name)
+    # every interval that updates is logged, at the same env step; the ones before the buffer
+    # holds min_replay rows (no update: nothing to compare but the env's) may be absent
+    assert [r["env_steps"] for r in rows if r["updates"]] == [s for s, r in ref.items() if r["updates"]]
+    for row in rows:
+        want = ref[row["env_steps"]]
+        assert sorted(row) == sorted(want), row["env_steps"]
+        for k, v in row.items():
+            w = want[k]
+            same = (math.isnan(v) and math.isnan(w)) if isinstance(v, float) and math.isnan(w) else v == w
+            assert same or math.isclose(v, w, rel_tol=2e-5, abs_tol=1e-6), (row["env_steps"], k, v, w)
