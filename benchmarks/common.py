@@ -1,7 +1,6 @@
 """Small pieces the benchmark scripts share."""
 from __future__ import annotations
 
-import inspect
 import json
 
 
@@ -31,8 +30,8 @@ def add_config_args(p, *, backend="spring", num_envs=256, num_skills=5, utd=0.25
 
 
 def add_update_args(p):
-    """How the update is laid out (A/B knobs; the defaults are the trainer's)."""
-    from jaxskills.train.config import SAC_PASSES
+    """How the training program is laid out (the defaults are the trainer's)."""
+    from jaxskills.train.config import SAC_PASSES, SCHEDULES
 
     p.add_argument("--sac-pass", choices=SAC_PASSES, default="auto",
                    help="SAC's losses one by one or in one forward/backward pass (auto: one by one, every backend)")
@@ -40,45 +39,28 @@ def add_update_args(p):
                    help="each network's parameters as one vector (one Adam kernel per network)")
     p.add_argument("--unroll", type=int, default=None,
                    help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
-    p.add_argument("--overlap", action="store_true",
-                   help="the updates sample the buffer before this iteration's env step (Config.overlap)")
-    p.add_argument("--interleave", action="store_true",
-                   help="the env's physics substeps inside the update loop (Config.interleave; implies --overlap)")
-    p.add_argument("--static-ready", action="store_true",
-                   help="time chunks compiled without the per-iteration readiness cond (after warm-up; what a GPU run trains with past min_replay)")
-    p.add_argument("--bias-in-dot", action="store_true",
-                   help="each layer's bias inside its matmul, [1, x] [b; W] (Trainer.set_bias_in_dot; same parameters)")
-    p.add_argument("--split-matmuls", action="store_true",
-                   help="the critic's first layer (s W_s + a W_a + b) and the policy's output layer (mean, log-std) "
-                        "as two matmuls each, no concatenation (Trainer.set_split_matmuls; same parameters)")
-    p.add_argument("--no-join-disc", action="store_true",
-                   help="the discriminator's own step, not a member of SAC's critic ensemble (one pass)")
+    p.add_argument("--schedule", choices=SCHEDULES, default=None,
+                   help="an iteration's order (Config.schedule; default: the config's)")
+    p.add_argument("--overlap", dest="schedule", action="store_const", const="overlap", help="--schedule overlap")
+    p.add_argument("--interleave", dest="schedule", action="store_const", const="interleave",
+                   help="--schedule interleave")
 
 
 def update_knobs(a) -> dict:
-    """`add_update_args`' flags as `steps_per_sec.measure`'s keyword arguments (None: the trainer's)."""
-    return dict(sac_pass=a.sac_pass, flat_params=a.flat_params or None, join_disc=not a.no_join_disc,
-                unroll=a.unroll, overlap=a.overlap or None, interleave=a.interleave, static_ready=a.static_ready,
-                bias_in_dot=a.bias_in_dot, split_matmuls=a.split_matmuls)
+    """`add_update_args`' flags as `trainer`'s (and `steps_per_sec.measure`'s) keyword arguments."""
+    return dict(sac_pass=a.sac_pass, flat_params=a.flat_params or None, unroll=a.unroll, schedule=a.schedule)
 
 
-def set_knobs(tr, flat_params=None, join_disc=True, unroll=None, bias_in_dot=False, split_matmuls=False):
-    """Apply the update-layout knobs to a built Trainer (before compiling); None keeps the trainer's."""
-    if unroll is not None:  # else the trainer's (2 on a GPU, 1 on the CPU)
-        tr.update_unroll = unroll
-    if flat_params is not None:  # else the config's (--flat-params; flat on a GPU)
-        tr.set_flat_params(flat_params)
-    tr.join_disc = join_disc
-    if bias_in_dot:  # each layer's bias inside its matmul
-        tr.set_bias_in_dot(True)
-    if split_matmuls:  # two matmuls where a layer's input or output gradient is concatenated
-        tr.set_split_matmuls(True)
+def trainer(cfg, sac_pass: str = "auto", flat_params=None, unroll=None, schedule=None):
+    """A Trainer for cfg with the layout knobs applied; None (and sac_pass auto) keeps cfg's."""
+    import dataclasses
 
+    from jaxskills.train.trainer import Trainer, Tuning
 
-def layout_knobs(knobs: dict) -> dict:
-    """The entries of `update_knobs`' dict that `set_knobs` takes (the rest are config-level)."""
-    names = [n for n in inspect.signature(set_knobs).parameters if n != "tr"]
-    return {n: knobs[n] for n in names}
+    kw = {k: v for k, v in dict(flat_params=flat_params, schedule=schedule).items() if v is not None}
+    if sac_pass != "auto":
+        kw["sac_pass"] = sac_pass
+    return Trainer(dataclasses.replace(cfg, **kw), Tuning(update_unroll=unroll))
 
 
 def hidden_of(a) -> tuple:

@@ -12,5 +12,5 @@ timeout 300 python3 -m experiments.diayn_halfcheetah $A --num-seeds 2 --run-dir 
 wait
 for r in vic valor seeds; do
   echo "### $r"; f < "$OUT/smoke_$r.txt" | tail -3
-  python3 -c "import json,sys; s=json.load(open(sys.argv[1]))['sessions'][-1]; print({k: s.get(k) for k in ('status','end_step','interleave','compile_seconds','train_seconds')})" /tmp/s_$r/run_info.json 2>&1 | tail -1
+  python3 -c "import json,sys; s=json.load(open(sys.argv[1]))['sessions'][-1]; print({k: s.get(k) for k in ('status','end_step','schedule','compile_seconds','train_seconds')})" /tmp/s_$r/run_info.json 2>&1 | tail -1
 done

@@ -7,12 +7,15 @@ GPU program: the program is lowered (not compiled) with the GPU's choices forced
 vector per network, the update loop unrolled by 2, the env's substeps inside the update loop,
 no readiness check), and its StableHLO text measured: characters, lines, and the count of each
 op (`stablehlo.while`, `stablehlo.case`, `stablehlo.dot_general`, ...). Run it before and after.
+
+The trainer before its fill-up scan (commit adcdb9e) gave, on the CPU, for halfcheetah (the
+cond-less program past min_replay, `_chunk(static_ready=True)`): 1,668,991 characters, 18,154
+lines, 17,671 ops, 17 `stablehlo.while`, 1 `stablehlo.case`, 427 `stablehlo.dot_general`.
 """
 from __future__ import annotations
 
 import argparse
 import collections
-import dataclasses
 import re
 
 import jax
@@ -21,24 +24,16 @@ from benchmarks.common import emit
 
 
 def lowered_text(env: str) -> tuple:
+    import dataclasses
+
     from jaxskills.train.config import make_config
-    from jaxskills.train.trainer import Trainer
+    from jaxskills.train.trainer import Trainer, Tuning
 
-    cfg = dataclasses.replace(make_config("fast", env), flat_params=True)
-    tr = Trainer(cfg)
-    program, what = gpu_program(tr)
-    ts = tr.init()
-    return program.lower(ts).as_text(), what
-
-
-def gpu_program(tr):
-    """The jitted chunk a single-GPU run trains with past min_replay, built on this backend."""
-    from functools import partial
-
-    tr.update_unroll = 2
-    tr.interleave_env = tr.interleave_ok()
-    chunk = jax.jit(partial(tr._chunk, static_ready=True), donate_argnums=0)
-    return chunk, {"interleave": tr.interleave_env, "update_unroll": tr.update_unroll}
+    # the GPU's choices: flat parameters, the update loop unrolled by 2, --schedule interleave
+    cfg = dataclasses.replace(make_config("fast", env), flat_params=True, schedule="interleave")
+    tr = Trainer(cfg, Tuning(update_unroll=2))
+    ts = jax.eval_shape(tr.init)
+    return tr.chunk.lower(ts).as_text(), {"schedule": tr.schedule, "update_unroll": tr.update_unroll}
 
 
 def op_counts(text: str) -> dict:

@@ -27,7 +27,7 @@ import re
 
 import jax
 
-from benchmarks.common import add_config_args, add_update_args, emit, hidden_of, layout_knobs, set_knobs, update_knobs
+from benchmarks.common import add_config_args, add_update_args, emit, hidden_of, trainer, update_knobs
 
 FREE = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while", "conditional",
         "call", "after-all", "opt-barrier", "partition-id", "replica-id"}
@@ -140,7 +140,6 @@ def loop_bodies(comps) -> list:
 
 def main(argv=None):
     from benchmarks.steps_per_sec import bench_config
-    from jaxskills.train.trainer import Trainer
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(p)
@@ -150,37 +149,33 @@ def main(argv=None):
     p.add_argument("--hlo", default=None,
                    help="read the optimised HLO from this file (a --dump, .gz too, e.g. one a GPU call "
                         "brought back) instead of compiling; the other flags must be the dump's (a GPU dump: "
-                        "--unroll 2 unless --interleave, as a GPU trainer unrolls)")
+                        "--unroll 2 unless --schedule interleave, as a GPU trainer unrolls)")
     p.add_argument("--path", action="store_true", help="also list the update loop's critical path, kernel by kernel")
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
     h = hidden_of(a)
     cfg = bench_config(a.env, a.backend, a.algo, a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, iters_per_chunk=10)
-    tr = Trainer(dataclasses.replace(cfg, sac_pass=a.sac_pass, overlap=a.overlap or a.interleave,
-                                     interleave=a.interleave))
-    knobs = update_knobs(a)  # (--sac-pass, --overlap, --interleave: in the config above; --static-ready: below)
-    set_knobs(tr, **layout_knobs(knobs))
-    chunk = tr.train_chunk_fn(ready=True) if a.static_ready else tr.chunk  # --static-ready: the cond-less program
+    tr = trainer(cfg, **update_knobs(a))
+    chunk = tr.chunk
     if a.hlo:
         with (gzip.open if a.hlo.endswith(".gz") else open)(a.hlo, "rt") as f:
             hlo = f.read()
     else:
-        hlo = chunk.lower(tr.init()).compile().as_text()
+        hlo = chunk.lower(tr.fill(tr.init())[0]).compile().as_text()
     if a.dump:
         with open(a.dump, "w") as f:
             f.write(hlo)
     comps = computations(hlo)
     bodies = loop_bodies(comps)
     out = {"device": f"read from {a.hlo}" if a.hlo else str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
-           "flat_params": tr.sac.flat, "interleave": tr.interleave_env, "bias_in_dot": a.bias_in_dot,
-           "split_matmuls": a.split_matmuls, "join_disc": tr.join_disc, "loops": []}
+           "flat_params": tr.sac.flat, "schedule": tr.schedule, "loops": []}
     # the update loop: the scan over an iteration's updates after the first (U − 1 updates, in
     # (U − 1) // u trips of u updates each when unrolled ×u; the remainder runs outside the loop)
     U, u = tr.updates_per_iter, tr.update_unroll
     first, extra = (U - 1) // u, ""
     trips = {first, U // u}
-    if tr.interleave_env:  # --interleave: S trips of k updates and one physics substep each
+    if tr.schedule == "interleave":  # S trips of k updates and one physics substep each
         first = tr.venv.n_substeps
         u, trips, extra = tr.interleave_per_substep(), {first}, " + 1 physics substep"
     # (U − 1 first: a physics loop may also take U trips, e.g. spring's substeps)

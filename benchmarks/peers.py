@@ -174,7 +174,7 @@ def parse_args(argv=None):
     p.add_argument("--peers", default="brax_sac")
     p.add_argument("--peer-steps", type=int, default=600_000, help="env steps of each peer run")
     p.add_argument("--peer-epochs", type=int, default=4)
-    add_update_args(p)  # ours: --sac-pass, --flat-params, --unroll, --overlap, --interleave, --static-ready, --no-join-disc (defaults: the trainer's)
+    add_update_args(p)  # ours: --sac-pass, --flat-params, --unroll, --schedule (defaults: the trainer's)
     p.add_argument("--peer-flags", choices=("ours", "own"), default="ours",
                    help="XLA flags of the peers: ours (those `import jaxskills` sets, for all) or own (the XLA_FLAGS "
                         "this process started with, each peer in its own process: what its users get)")

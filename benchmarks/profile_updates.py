@@ -21,15 +21,15 @@ def main(argv=None):
     p.add_argument("--iters-per-chunk", type=int, default=40)
     add_update_args(p)
     a = p.parse_args(argv)
-    if a.overlap or a.interleave:
-        p.error("--overlap/--interleave run the env step beside the updates: the split into their costs would not hold")
+    if a.schedule not in (None, "serial"):
+        p.error("--schedule overlap/interleave run the env step beside the updates: the split into their costs would not hold")
     h = hidden_of(a)
     n, u = a.num_envs, round(a.utd * a.num_envs)
     ms = {}
     for algo, utd in ((a.algo, a.utd), (a.algo, 1.0 / n), ("sac", a.utd)):
         cfg = bench_config(a.env, a.backend, algo, n, a.num_skills, a.batch_size, utd, h, a.episode_length,
                            a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
-        r = measure(cfg, chunks=3, **update_knobs(a))  # (--overlap/--interleave refused above)
+        r = measure(cfg, chunks=3, **update_knobs(a))  # (a schedule beside the env step refused above)
         ms[algo, utd] = 1000 * n / r["env_steps_per_sec"]
         print(f"{algo} {round(utd * n)} updates/iter: {r['env_steps_per_sec']:,.0f} env steps/s, "
               f"{ms[algo, utd]:.2f} ms/iter", flush=True)

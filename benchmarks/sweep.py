@@ -40,11 +40,9 @@ def point(a, value):
     cfg = bench_config(a.env, a.backend, "diayn", n, kw["num_skills"], kw["batch_size"], kw["utd"], h,
                        a.episode_length, iters, buffer_size=max(100_000, 2 * kw["batch_size"], n),
                        min_replay=max(kw["batch_size"], n))
-    static = False
-    if a.fast:  # as a `--preset fast` GPU run trains: overlap, interleave where it can run, no readiness cond
-        cfg = dataclasses.replace(cfg, overlap=True, interleave=None)
-        static = upd >= 1  # the cond-less program needs >= 1 update per iteration
-    r = measure(cfg, chunks=a.chunks, num_seeds=seeds, static_ready=static)
+    if a.fast:  # as a `--preset fast` run trains: overlap, interleave where it can run
+        cfg = dataclasses.replace(cfg, schedule="auto")
+    r = measure(cfg, chunks=a.chunks, num_seeds=seeds)
     r["swept"] = {a.axis: value}
     return r
 
@@ -83,8 +81,7 @@ def main(argv=None):
     p.add_argument("--chunks", type=int, default=2)
     p.add_argument("--out", default="sweep")
     p.add_argument("--fast", action="store_true",
-                   help="each point as a `--preset fast` GPU run trains it: --overlap, --interleave where it can run "
-                        "(auto), no readiness cond where >= 1 update per iteration (each row records what ran)")
+                   help="each point as a `--preset fast` run trains it: --schedule auto (each row records what ran)")
     a = p.parse_args(argv)
     if (a.values is None) == (a.merge is None):
         p.error("give one of --values (to measure) and --merge (to join earlier sweeps)")

@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import inspect
 import os
-import re
 import shlex
 import sys
 import time
@@ -26,24 +24,10 @@ from jaxskills.train.config import PRESETS, Config, make_config
 RESUME_FLAGS = ("total_steps", "eval_episodes", "quiet", "checkpoint_every", "checkpoint_minutes",
                 "keep_checkpoints", "checkpoint_buffer", "resume")
 
-_HELP = {"algo": "skill-discovery objective", "env": "environment", "seed": "PRNG seed",
-         "num_envs": "parallel environments", "num_skills": "number of skills (options)",
-         "batch_size": "SAC / discriminator minibatch", "buffer_size": "replay buffer rows",
-         "hidden": "policy / Q layer widths, e.g. 256,256", "disc_hidden": "discriminator layer widths",
-         "lr": "SAC learning rate", "gamma": "discount", "tau": "target network update rate",
-         "alpha": "SAC entropy temperature (initial value with --auto-alpha)",
-         "auto_alpha": "tune alpha to a target entropy", "disc_lr": "discriminator learning rate",
-         "preset": "hyper-parameter preset (sets the other defaults)"}
-
-
 def _field_help():
-    """Help per Config field: the table above, else the field's comment in config.py."""
-    out = dict(_HELP)
-    for line in inspect.getsource(Config).splitlines():
-        m = re.match(r"\s+(\w+):[^#]*#\s*(.+)$", line)
-        if m and m.group(1) not in out:
-            out[m.group(1)] = m.group(2).replace("%", "%%")
-    return out
+    """Help per Config field: its metadata's "help" (`jaxskills.train.config._f`)."""
+    return {f.name: f.metadata["help"].replace("%", "%%")
+            for f in dataclasses.fields(Config) if "help" in f.metadata}
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -68,6 +52,20 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"error: {message} (see --help)\n")
+
+
+class _ScheduleAlias(argparse.Action):
+    """--overlap, --no-overlap, --interleave, --no-interleave: the flags from before --schedule."""
+
+    def __init__(self, option_strings, dest, **kw):
+        super().__init__(option_strings, dest, nargs=0, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        cur = getattr(namespace, self.dest)
+        new = {"--overlap": "overlap" if cur == "serial" else cur, "--no-overlap": "serial",
+               "--interleave": "interleave",
+               "--no-interleave": "overlap" if cur in ("interleave", "auto") else cur}[option_string]
+        setattr(namespace, self.dest, new)
 
 
 def build_parser(defaults: Config, description: str, fixed=()) -> argparse.ArgumentParser:
@@ -109,6 +107,10 @@ def build_parser(defaults: Config, description: str, fixed=()) -> argparse.Argum
         else:
             kw.update(type=t if t in (int, float, str) else str)
         p.add_argument(_flag(f.name), **kw)
+    if "schedule" not in fixed:
+        p.add_argument("--overlap", "--no-overlap", "--interleave", "--no-interleave", dest="schedule",
+                       action=_ScheduleAlias, help="--schedule overlap / serial / interleave / "
+                       "overlap (from interleave or auto)")
     return p
 
 

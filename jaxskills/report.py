@@ -64,12 +64,10 @@ DEFAULTS = dict(
 def load_run(run_dir, log=print):
     """(cfg, trainer, step, TrainState, notes) of the newest checkpoint that restores.
 
-    Read-only: unlike `Checkpointer.restore_latest` (made for --resume) nothing is moved aside.
-    The checkpoint is restored against its own saved config (so config fields added to the code
-    after the run was written do not refuse it); config.json fills the rest with defaults.
+    Read-only (nothing in the run is moved aside). The checkpoint is restored against its own
+    saved config (so config fields added to the code after the run was written do not refuse
+    it); config.json fills the rest with defaults.
     """
-    import orbax.checkpoint as ocp
-
     from jaxskills.train.checkpoint import Checkpointer
     from jaxskills.train.loop import config_dict, load_config
     from jaxskills.train.trainer import Trainer
@@ -82,28 +80,22 @@ def load_run(run_dir, log=print):
     ck_dir = os.path.join(run_dir, "checkpoints")
     if not os.path.isdir(ck_dir) or not os.listdir(ck_dir):
         raise FileNotFoundError(f"{run_dir}: no checkpoints/")
-    ck = Checkpointer(ck_dir, keep=10 ** 6, log=lambda m: notes.append(m))
+    ck = Checkpointer(ck_dir, log=notes.append, read_only=True)
     template = tr.state_template()  # shapes only, no buffer memory (stacked for --num-seeds)
-    want = config_dict(cfg)
     try:
-        for step in reversed(ck.steps()):
-            try:
-                meta = ck.mngr.restore(step, args=ocp.args.Composite(
-                    meta=ocp.args.JsonRestore()))["meta"]
-                saved = meta.get("config", {})
-                diff = sorted(k for k in saved if k in want and saved[k] != want[k])
-                if diff:
-                    notes.append(f"checkpoint {step}: config differs from config.json in {diff}")
-                st, meta = ck._restore(step, template, saved)
-            except Exception as e:  # noqa: BLE001 - try the previous checkpoint
-                notes.append(f"checkpoint {step} unusable: {str(e).strip().splitlines()[0][:200]}")
-                continue
-            for n in notes:
-                log(n)
-            return cfg, tr, step, st, notes
+        got = ck.restore_latest(template, None)
     finally:
         ck.close()
-    raise RuntimeError(f"{run_dir}: no usable checkpoint ({'; '.join(notes)})")
+    if got is None:
+        raise RuntimeError(f"{run_dir}: no usable checkpoint ({'; '.join(notes)})")
+    step, st, meta = got
+    want, saved = config_dict(cfg), meta.get("config", {})
+    diff = sorted(k for k in saved if k in want and saved[k] != want[k])
+    if diff:
+        notes.append(f"checkpoint {step}: config differs from config.json in {diff}")
+    for n in notes:
+        log(n)
+    return cfg, tr, step, st, notes
 
 
 def read_metrics(run_dir):

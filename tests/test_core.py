@@ -11,13 +11,13 @@ import optax
 import pytest
 
 from jaxskills.envs import make_env
-from jaxskills.objectives.diayn import DIAYN, DIAYNConfig
+from jaxskills.objectives.options import DIAYN, DIAYNConfig
 from jaxskills.rl import replay
 from jaxskills.rl.networks import tanh_gaussian
 from jaxskills.rl.sac import SAC, Batch, SACConfig
 from jaxskills.train.config import validate
 from jaxskills.train.loop import train
-from jaxskills.train.trainer import Trainer
+from jaxskills.train.trainer import Trainer, Tuning
 from tests.conftest import tiny
 
 
@@ -163,24 +163,6 @@ def test_vecenv_keeps_true_last_obs_and_separates_termination_from_truncation():
     np.testing.assert_array_equal(out.next_obs[:, 0], [4.0, 4.0])
 
 
-def test_vecenv_reset_by_select_equals_the_reset_cond():
-    """`reset_always` (compute the reset every step and select it where done: no cond) steps
-    exactly as the batch-level reset cond, through truncations (every 3rd step)."""
-    runs = []
-    for always in (False, True):
-        venv = make_env("mountain_car", episode_length=3, num_envs=3)
-        venv.reset_always = always
-        vs, step, seen = venv.reset(jax.random.PRNGKey(0)), jax.jit(venv.step), []
-        for i in range(7):
-            a = jax.random.uniform(jax.random.PRNGKey(100 + i), (3, venv.action_size), minval=-1, maxval=1)
-            vs, out = step(vs, a, jax.random.PRNGKey(i))
-            seen.append((vs, out))
-        runs.append(seen)
-    for x, y in zip(jax.tree.leaves(runs[0]), jax.tree.leaves(runs[1])):
-        np.testing.assert_array_equal(x, y)
-    assert bool(runs[1][2][1].truncated.all())  # a reset happened in the window
-
-
 def test_trainer_transitions_resample_z_at_every_reset_and_mask_bootstrap():
     cfg = tiny(env="test_counter", num_envs=256, num_skills=50, episode_length=6)  # term at t=4
     tr = Trainer(cfg)
@@ -283,11 +265,11 @@ def test_a_flag_argparse_rejects_is_one_line(capsys):
 
 
 def test_an_env_that_cannot_interleave_is_a_config_error_before_the_run_dir(tmp_path):
-    """--interleave where the env has no physics substeps: one ConfigError (the CLI's one-line
+    """--schedule interleave where the env has no physics substeps: one ConfigError (the CLI's one-line
     exit 2), raised before the run dir is made."""
     from jaxskills.train.loop import ConfigError
 
-    with pytest.raises(ConfigError, match="--interleave can.t run here: test_point_goal"):
+    with pytest.raises(ConfigError, match="--schedule interleave can.t run here: test_point_goal"):
         train(tiny(env="test_point_goal", overlap=True, interleave=True), str(tmp_path / "r"), quiet=True)
     assert not (tmp_path / "r").exists()
 
@@ -298,10 +280,10 @@ def test_trainer_one_pass_sac_equals_separate_losses_over_a_chunk():
     cfg = tiny(env="test_point_goal", num_seeds=2)
     out = {}
     for one in (True, False):
-        tr = Trainer(cfg)
-        tr.sac.one_pass = one
-        ts = tr.init_state()
-        ts, m = tr.train_chunk_fn()(ts)
+        tr = Trainer(dataclasses.replace(cfg, sac_pass="one" if one else "separate"))
+        assert tr.sac.one_pass == one
+        ts, _ = tr.train_fill(tr.init_state())
+        ts, m = tr.train_chunk(ts)
         assert bool(jnp.all(m["finite"]))
         out[one] = ts.sac
     for a, c in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False])):
@@ -309,45 +291,34 @@ def test_trainer_one_pass_sac_equals_separate_losses_over_a_chunk():
     assert not np.allclose(jax.tree.leaves(out[True].q)[0][0], jax.tree.leaves(out[True].q)[0][1])  # seeds differ
 
 
-def test_updates_sample_one_batch_at_a_time_past_the_presample_budget():
-    """Where an iteration's U batches would exceed `presample_floats`, each update samples its
-    own batch (and SAC draws its own noise): the run still learns its discriminator's batch."""
-    tr = Trainer(tiny(env="test_point_goal", utd=0.375))  # U = 3 updates per iteration
-    tr.presample_floats = 0
-    ts, m = tr.chunk(tr.init())
-    assert bool(m["finite"]) and float(m["updates"]) > 0 and np.isfinite(float(m["q_loss"]))
-    block = f"[{tr.updates_per_iter},{tr.cfg.batch_size},"  # an iteration's presampled batches
-    assert block not in str(jax.make_jaxpr(tr._chunk)(tr.init())).replace(" ", "")
-    tr = Trainer(tr.cfg)  # (a fresh one: jax caches the trace of a bound method)
-    assert block in str(jax.make_jaxpr(tr._chunk)(tr.init())).replace(" ", "")
-
-
 def test_updates_presample_in_blocks_where_all_would_not_fit():
-    """Past `presample_floats`, an iteration's U = 4 updates draw their batches in blocks (the
-    largest divisor of U that fits: 2 here), in a loop over blocks; the run trains."""
-    tr = Trainer(tiny(env="test_point_goal", utd=0.5))  # U = 4 updates per iteration
-    assert tr.updates_per_iter == 4
-    buf = tr.init().buffer
-    tr.presample_floats = 3 * tr._floats_per_update(buf)
-    assert tr._update_block(buf) == 2
+    """Past `Tuning.presample_floats`, an iteration's U = 4 updates draw their batches in blocks
+    (the largest divisor of U that fits: 2 here; 1 where not even two fit), in a loop over
+    blocks; the run trains."""
+    cfg = tiny(env="test_point_goal", utd=0.5)  # U = 4 updates per iteration
+    buf = Trainer(cfg).init().buffer
+    per_update = Trainer(cfg)._floats_per_update(buf)
+    tr = Trainer(cfg, Tuning(presample_floats=3 * per_update))
+    assert tr.updates_per_iter == 4 and tr._update_block(buf) == 2
     B, W = tr.cfg.batch_size, buf.data.shape[-1]  # a presampled block: [updates, B, row width]
     jaxpr = str(jax.make_jaxpr(tr._chunk)(tr.init())).replace(" ", "")
     assert f"[2,{B},{W}]" in jaxpr and f"[4,{B},{W}]" not in jaxpr
-    ts, m = tr.chunk(tr.init())
+    ts, m = tr.chunk(tr.fill(tr.init())[0])
     assert bool(m["finite"]) and float(m["updates"]) > 0 and np.isfinite(float(m["q_loss"]))
-    tr.presample_floats = tr._floats_per_update(buf) - 1
-    assert tr._update_block(buf) == 0
+    one = Trainer(cfg, Tuning(presample_floats=per_update - 1))
+    assert one._update_block(buf) == 1
+    ts, m = one.chunk(one.fill(one.init())[0])
+    assert bool(m["finite"]) and np.isfinite(float(m["q_loss"]))
 
 
 def test_unrolled_update_loop_matches():
-    """`Trainer.update_unroll` (updates per trip of the update scan, a GPU benchmark knob) changes
-    the compiled loop, not the numbers."""
+    """`Tuning.update_unroll` (updates per trip of the update scan) changes the compiled loop,
+    not the numbers."""
     out = []
     for unroll in (1, 2):
-        tr = Trainer(tiny(env="test_point_goal", utd=0.625))  # 5 updates per iteration: 4 scanned
-        tr.update_unroll = unroll
+        tr = Trainer(tiny(env="test_point_goal", utd=0.625), Tuning(update_unroll=unroll))  # 5 updates: 4 scanned
         assert ("unroll=2" in str(jax.make_jaxpr(tr._chunk)(tr.init()))) == (unroll == 2)  # the knob acts
-        ts, _ = tr.chunk(tr.init())
+        ts, _ = tr.chunk(tr.fill(tr.init())[0])
         out.append(ts.sac)
     for a, c in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
         np.testing.assert_allclose(a, c, rtol=1e-4, atol=1e-5)
@@ -371,59 +342,28 @@ def test_update_loop_unrolls_by_default_only_off_the_cpu(monkeypatch):
 
 
 def test_flat_parameters_train_like_the_per_leaf_layout():
-    """`Trainer.set_flat_params` stores the policy, the twin critic (and its target) and the
-    discriminator as one vector each: the state holds vectors, and a chunk (2 vmapped seeds)
-    ends with the same networks as the per-leaf layout, unravelled."""
+    """--flat-params stores the policy, the twin critic (and its target) and the discriminator
+    as one vector each: the state holds vectors, and a chunk (2 vmapped seeds) ends with the
+    same networks as the per-leaf layout, unravelled; also with SAC's one pass."""
     cfg = tiny(env="test_point_goal", num_seeds=2)
     out = {}
-    for flat in (True, False):
-        tr = Trainer(cfg)
-        tr.sac.one_pass = False  # (the one pass with flat parameters: the next test)
-        tr.set_flat_params(flat)
+    for flat, sac_pass in ((True, "separate"), (False, "separate"), (True, "one")):
+        tr = Trainer(dataclasses.replace(cfg, flat_params=flat, sac_pass=sac_pass))
         ts = tr.init_state()
         assert (ts.sac.policy.__class__.__name__ != "dict") == flat
-        ts, m = tr.train_chunk_fn()(ts)
+        ts, _ = tr.train_fill(ts)
+        ts, m = tr.train_chunk(ts)
         assert bool(jnp.all(m["finite"])) and float(m["updates"][0]) > 0
         if flat:
             assert ts.sac.q.ndim == ts.obj.disc.params.ndim == 2  # [seeds, size]
         d = tr.objective.disc
-        out[flat] = (jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
-                     jax.vmap(tr.sac.qp)(ts.sac.q_target), jax.vmap(d.tree)(ts.obj.disc.params))
-    assert jax.tree.structure(out[True]) == jax.tree.structure(out[False])
-    for a, c in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False])):
-        np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
-
-
-def test_discriminator_in_the_critic_ensemble_trains_like_its_own_step():
-    """SAC's one pass with DIAYN's discriminator as a 7th critic-ensemble member (`join_disc`,
-    `--sac-pass one`, with flat parameters as on a GPU) ends a chunk (2 vmapped seeds) with the networks and
-    metrics of the discriminator's own step in the per-leaf layout (the two layouts alone train
-    alike: the test above); the joined program has no separate q(z|s) matmul."""
-    cfg = tiny(env="test_point_goal", num_seeds=2)
-    out = {}
-    for join, flat in ((True, True), (False, False)):
-        tr = Trainer(cfg)
-        tr.sac.one_pass, tr.join_disc = True, join
-        tr.set_flat_params(flat)
-        b = replay.sample(tr.init().buffer, jax.random.PRNGKey(0), cfg.batch_size)
-        assert (tr.objective.critic_head(tr.init().obj, b, cfg.hidden) is not None)
-        ts = tr.init_state()
-        ts, m = tr.train_chunk_fn()(ts)
-        assert bool(jnp.all(m["finite"])) and float(m["updates"][0]) > 0
-        d = tr.objective.disc
-        out[join, flat] = ((jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
-                            jax.vmap(d.tree)(ts.obj.disc.params)), m)
-    ref = out[False, False]
-    for key in ((True, True),):
-        for a, c in zip(jax.tree.leaves(out[key][0]), jax.tree.leaves(ref[0])):
+        out[flat, sac_pass] = (jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
+                               jax.vmap(tr.sac.qp)(ts.sac.q_target), jax.vmap(d.tree)(ts.obj.disc.params))
+    ref = out[False, "separate"]
+    for key in ((True, "separate"), (True, "one")):
+        assert jax.tree.structure(out[key]) == jax.tree.structure(ref)
+        for a, c in zip(jax.tree.leaves(out[key]), jax.tree.leaves(ref)):
             np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
-        for k in ("disc_loss", "disc_acc", "mi_bits", "reward_intrinsic", "q_loss", "pi_loss"):
-            np.testing.assert_allclose(out[key][1][k], ref[1][k], rtol=1e-3, atol=1e-4, err_msg=k)
-    tr = Trainer(tiny(env="test_point_goal"))
-    tr.sac.one_pass = True
-    jaxpr = str(jax.make_jaxpr(tr._update)((tr.init().sac, tr.init().obj, tr.init().buffer),
-                                           (jax.random.PRNGKey(0), None, (None, None), None)))
-    assert "7,32,32" in jaxpr.replace(" ", "")  # the joined 7-member hidden layer
 
 
 def test_xla_gpu_defaults_added_unless_set_or_opted_out():
@@ -494,8 +434,7 @@ def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
     json.dump(d, open(tmp_path / "old" / "config.json", "w"))
     assert load_config(str(tmp_path / "old")).flat_params is False
     tree = Trainer(cfg)
-    flat = Trainer(cfg)
-    flat.set_flat_params(True)
+    flat = Trainer(dataclasses.replace(cfg, flat_params=True))
     st = tree.sac.init(jax.random.PRNGKey(0))
     st_flat = flat.sac.in_layout(st)
     assert st_flat.policy.ndim == 1 and st_flat.q_target.ndim == 1
@@ -506,109 +445,95 @@ def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
 
 @pytest.mark.parametrize("algo", ["vic", "valor"])
 def test_flat_parameters_with_the_gpu_path_for_every_objective(tmp_path, algo):
-    """The GPU's defaults (one pass, flat parameters) for the objectives whose discriminator does
-    not join the critics: a run trains finite, checkpoints and reads back (report's loader) in
-    its flat layout on this CPU."""
+    """SAC's one pass with flat parameters for the end-paid objectives: a run trains finite,
+    checkpoints and reads back (report's loader) in its flat layout on this CPU."""
     from jaxskills.report import load_run
 
     kw = {} if algo == "valor" else dict(option_length=10)
-    cfg = tiny(algo=algo, env="test_point_goal", flat_params=True, total_steps=400, **kw)
+    cfg = tiny(algo=algo, env="test_point_goal", flat_params=True, sac_pass="one", total_steps=400, **kw)
     tr = Trainer(cfg)
-    tr.sac.one_pass = True
-    assert tr.objective.critic_head(tr.init().obj, replay.sample(tr.init().buffer, jax.random.PRNGKey(0), 8),
-                                    cfg.hidden) is None
+    assert tr.sac.one_pass
     _, ts, rows, _ = train(cfg, run_dir=str(tmp_path / "r"), quiet=True, evaluate=False, trainer=tr)
     assert rows[-1]["finite"] and ts.sac.policy.ndim == 1 and ts.obj.disc.params.ndim == 1
     _, tr2, step, ts2, _ = load_run(str(tmp_path / "r"), log=lambda m: None)
     np.testing.assert_array_equal(ts2.sac.policy, ts.sac.policy)
 
 
-def test_training_runs_the_intervals_past_min_replay_without_the_readiness_cond():
-    """With `ready_switch` (the GPU default) the loop runs the logging intervals wholly past
-    min_replay with a second program that has no readiness `lax.cond` (`_chunk`'s
-    static_ready): it trains exactly as the cond does throughout."""
-    cfg = tiny(env="test_point_goal", utd=0.625)  # 2 intervals of 50 iterations; min_replay 64 = 8 iterations
-    out = {}
-    for switch in (False, True):
-        tr = Trainer(cfg)
-        tr.ready_switch = switch
-        assert tr.ready_from_chunk() == (1 if switch else None)
-        _, ts, rows, _ = train(cfg, quiet=True, trainer=tr, evaluate=False)
-        assert hasattr(tr, "_chunk_ready") == switch  # the second program ran interval 1
-        out[switch] = ts, rows
-    (ref, ref_rows), (got, got_rows) = out[False], out[True]
-    for a, b in zip(jax.tree.leaves(ref.sac), jax.tree.leaves(got.sac)):
-        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
-    assert [r["updates"] for r in got_rows] == [r["updates"] for r in ref_rows]
-    conds = lambda f: str(jax.make_jaxpr(f)(got)).count("cond[")
-    assert conds(partial(tr._chunk, static_ready=True)) == conds(tr._chunk) - 1  # the readiness cond
-
-    def ready(**kw):
-        t = Trainer(tiny(env="test_point_goal", **kw))
-        t.ready_switch = True
-        return t.ready_from_chunk()
-
-    assert ready(min_replay=401) == 1 and ready(min_replay=409) == 2  # first ready iteration 51; 52
-    assert ready(utd=0.0625) is None  # an update every 2nd iteration: the cond stays
+def test_the_buffer_fills_in_its_own_program_and_training_has_no_readiness_cond():
+    """`fill` runs the iterations before min_replay (env steps alone) as one scan; the training
+    chunk then has no readiness cond (its only cond is the env's reset, as in `fill`; with fewer
+    than one update per iteration, also the one that picks the iterations that update), and
+    the loop logs the intervals after the fill: the first updates at min_replay rows, as before."""
+    cfg = tiny(env="test_point_goal", utd=0.625)  # 5 updates per iteration; min_replay 64 = 8 iterations
+    tr = Trainer(cfg)
+    assert tr.fill_iters == 7 and tr.num_chunks == 2  # iteration 8 inserts the 64th row, then updates
+    ts, finite = tr.fill(tr.init())
+    assert bool(finite) and int(ts.iteration) == 7 and int(ts.buffer.size) == 56
+    conds = lambda f: str(jax.make_jaxpr(f)(ts)).count("cond[")
+    assert conds(tr._chunk) == conds(tr._fill) == 1
+    sparse = Trainer(tiny(env="test_point_goal", utd=0.0625))  # an update every 2nd iteration
+    assert conds(sparse._chunk) == conds(sparse._fill) + 1
+    _, ts, rows, _ = train(cfg, quiet=True, trainer=tr, evaluate=False)
+    assert [r["env_steps"] for r in rows] == [456, 856] and [r["updates"] for r in rows] == [250, 250]
+    assert int(ts.iteration) == 107
+    assert Trainer(tiny(env="test_point_goal", overlap=True)).fill_iters == 8  # the buffer before the insert
+    assert Trainer(tiny(env="test_point_goal", min_replay=65)).fill_iters == 8
 
 
 def test_resume_without_the_buffer_refills_min_replay_before_updating(tmp_path):
-    """--no-checkpoint-buffer: the resumed run's buffer is empty, so its updates wait for
-    min_replay new rows (not for iteration·num_envs rows, which it no longer has), with the
-    readiness cond and with the loop's program without it (`ready_switch`, the GPU default)."""
-    cfg = tiny(env="test_point_goal", total_steps=320, log_every=64, min_replay=96)  # 8 iterations an interval
-    for switch in (False, True):
-        tr = Trainer(cfg)
-        tr.ready_switch = switch
-        d = str(tmp_path / f"r{switch}")
-        run = lambda **kw: train(cfg, run_dir=d, quiet=True, evaluate=False, trainer=tr,
-                                 checkpoint_buffer=False, **kw)
-        first = [r["updates"] for r in run(stop_after_chunks=3)[2]]
-        assert first == [0, 10, 16]  # 2 updates an iteration from iteration 12 (96 rows) on
-        _, ts, rows, _ = run(resume=True)
-        assert [r["env_steps"] for r in rows] == [256, 320]
-        assert [r["updates"] for r in rows] == first[:2], switch  # from 12 iterations after the resume
-        assert int(ts.buffer.size) == 128
+    """--no-checkpoint-buffer: the resumed run's buffer is empty, so it fills min_replay new rows
+    again (not iteration·num_envs rows, which it no longer has) before its next update."""
+    cfg = tiny(env="test_point_goal", total_steps=512, log_every=64, min_replay=96)  # 8 iterations an interval
+    tr = Trainer(cfg)
+    assert tr.fill_iters == 11 and tr.num_chunks == 7
+    d = str(tmp_path / "r")
+    run = lambda **kw: train(cfg, run_dir=d, quiet=True, evaluate=False, trainer=tr, checkpoint_buffer=False, **kw)
+    first = run(stop_after_chunks=3)[2]
+    assert [r["env_steps"] for r in first] == [152, 216, 280] and [r["updates"] for r in first] == [16] * 3
+    _, ts, rows, _ = run(resume=True)
+    # 35 iterations, 11 to refill, then intervals to 512 env steps (64 iterations): 46 + 3 x 8
+    assert [r["env_steps"] for r in rows] == [432, 496, 560] and [r["updates"] for r in rows] == [16] * 3
+    assert int(ts.buffer.size) == 8 * 35
 
 
 def test_a_non_finite_observation_makes_the_interval_non_finite():
-    """A NaN in the env's state reaches the stored rows: the interval is reported non-finite (so
-    the loop stops before logging or checkpointing it) even when no update has sampled it yet."""
-    tr = Trainer(tiny(env="test_point_goal", min_replay=1000, total_steps=1200))  # no update in intervals 0 and 1
-    ts, m = tr.chunk(tr.init())
-    assert bool(m["finite"]) and float(m["updates"]) == 0
+    """A NaN in the env's state reaches the stored rows: the fill-up and the interval report it
+    (so the loop stops before logging or checkpointing it) even when no update has sampled it."""
+    tr = Trainer(tiny(env="test_point_goal", min_replay=1000, total_steps=1200))  # 124 iterations of fill
+    ts, finite = tr.fill(tr.init())
+    assert bool(finite)
     inner = ts.env.env
     bad = ts.replace(env=ts.env.replace(env=inner.replace(obs=inner.obs.at[0, 0].set(jnp.nan))))
+    _, finite = tr.fill(jax.tree.map(jnp.copy, bad))
+    assert not bool(finite)
     _, m = tr.chunk(bad)
-    assert not bool(m["finite"]) and float(m["updates"]) == 0
+    assert not bool(m["finite"])
 
 
 def test_updates_start_when_a_rounded_down_buffer_is_full():
     """The buffer holds buffer_size rounded down to a multiple of num_envs (100 of 102 rows at 4
     envs): with --min-replay 102 the updates start once it is full, not never."""
     tr = Trainer(tiny(env="test_point_goal", num_envs=4, buffer_size=102, min_replay=102, log_every=100, total_steps=200))
-    assert tr.buffer_capacity == 100
-    it, ts, updated = jax.jit(tr._iteration), tr.init(), []
-    for _ in range(27):
-        ts, (_, stats) = it(ts)
-        updated.append(bool(stats["updated"]))
-    assert updated.index(True) == 24 and all(updated[24:])  # iteration 25: 100 rows
+    assert tr.buffer_capacity == 100 and tr.min_rows == 100
+    assert tr.fill_iters == 24  # iteration 25 inserts the 100th row, then updates
+    ts, _ = tr.fill(tr.init())
+    assert int(ts.buffer.size) == 96
 
 
 @pytest.mark.parametrize("algo", ["diayn", "vic"])
 def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
-    """--overlap: an iteration's updates sample the buffer (and VIC's option-end rows) as they were
-    before its env step, so they do not depend on it (perturbing the env's observation changes
-    the new rows but not the updates); without it the new rows are sampled at once. The rows join
-    one iteration later, so the first update comes one iteration later."""
+    """--schedule overlap: an iteration's updates sample the buffer (and VIC's option-end rows)
+    as they were before its env step, so they do not depend on it (perturbing the env's
+    observation changes the new rows but not the updates); serial samples the new rows at once.
+    The rows join one iteration later, so the fill-up is one iteration longer."""
     out = {}
     for overlap in (False, True):
         tr = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, utd=0.5, option_length=10))
+        assert tr.schedule == ("overlap" if overlap else "serial")
         it = jax.jit(tr._iteration)
-        ts, updated = tr.init(), []
-        for _ in range(9):  # min_replay 64 = 8 iterations of 8 envs: past it, either way; options end next (t = 10)
-            ts, (_, stats) = it(ts)
-            updated.append(bool(stats["updated"]))
+        ts, _ = tr.fill(tr.init())
+        for _ in range(9 - tr.fill_iters):  # 9 iterations: past min_replay 64 either way; options end next (t = 10)
+            ts, _ = it(ts)
         far = ts.replace(env=ts.env.replace(env=ts.env.env.replace(obs=ts.env.env.obs + 50.0)))
         (a, _), (b, _) = it(ts), it(far)
         # what the updates change: SAC and the objective's networks (not the rows it keeps, e.g. VIC's ends)
@@ -617,65 +542,51 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
         same = [np.allclose(x, y) for x, y in zip(nets(a), nets(b))]
         assert all(same) == overlap, (overlap, same)
         assert not np.allclose(a.buffer.data, b.buffer.data)  # the new rows are inserted either way
-        out[overlap] = updated.index(True) + 1  # the first iteration that updates
+        out[overlap] = tr.fill_iters + 1  # the first iteration that updates
     assert out == {False: 8, True: 9}
     from jaxskills.train.config import make_config
 
-    assert make_config("fast", "halfcheetah").overlap  # the accelerator preset; the others keep the original order
-    assert not make_config("paper", "halfcheetah").overlap and not make_config("demo", "halfcheetah").overlap
-    for overlap, first_full_chunk in ((False, 1), (True, 2)):  # min_replay 401: iteration 51 vs 52 of 50 a chunk
-        t = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, min_replay=401, option_length=10))
-        t.ready_switch = True
-        assert t.ready_from_chunk() == first_full_chunk
+    assert make_config("fast", "halfcheetah").schedule == "auto"  # the accelerator preset
+    assert make_config("paper", "halfcheetah").schedule == make_config("demo", "halfcheetah").schedule == "serial"
 
 
 def test_interleaved_env_substeps_train_like_stepping_the_env_first():
-    """--interleave (with --overlap) runs the env's physics substeps inside the update loop,
-    one beside every min((U − 1) // n_substeps, interleave_max) updates: the same training as the
-    env step first, with the readiness cond (its skip branch steps the physics alone) and without,
-    and with fewer updates per substep (the rest after, in the usual loop). To float rounding,
-    which training amplifies (a 1e-7 change of the env state grows to 7e-4 in the parameters over
-    the next interval), so each check is short."""
+    """--schedule interleave runs the env's physics substeps inside the update loop, one beside
+    every min((U − 1) // n_substeps, interleave_max) updates: the same training as overlap's
+    env step first, also with fewer updates per substep (the rest after, in the usual loop). To
+    float rounding, which training amplifies (a 1e-7 change of the env state grows to 7e-4 in the
+    parameters over the next interval), so each check is short."""
     cfg = tiny(env="test_substep_point", overlap=True, utd=1.125)  # U = 9 updates, 4 substeps: 2 per substep
     trs, out, loops = [], [], []
-    for inter in (False, True):
-        tr = Trainer(dataclasses.replace(cfg, interleave=inter))  # --interleave
-        assert tr.interleave_ok() and tr.interleave_env == inter
-        ts, _ = tr.chunk(tr.init())  # interval 0: updates from iteration 9 on, under the readiness cond
+    for schedule in ("overlap", "interleave"):
+        tr = Trainer(dataclasses.replace(cfg, schedule=schedule))
+        assert not tr.interleave_problems() and tr.schedule == schedule
+        ts, _ = tr.fill(tr.init())
+        for _ in range(5):
+            ts, _ = jax.jit(tr._iteration)(ts)
         trs.append(tr)
         out.append(jax.device_get(ts))
-        loops.append(str(jax.make_jaxpr(partial(tr._chunk, static_ready=True))(ts)))
+        loops.append(str(jax.make_jaxpr(tr._chunk)(ts)))
     close = lambda x, y: [np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
                           for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y))]
     close(out[0], out[1])
-    static = []
-    for tr in trs:  # without the cond, from the same state
-        ts, step = jax.tree.map(jnp.asarray, out[0]), jax.jit(partial(tr._iteration, static_ready=True))
-        for _ in range(5):
-            ts, _ = step(ts)
-        static.append(ts)
-    close(static[0], static[1])
     # the U − 1 = 8 updates after the first: one loop of 8, or 4 trips of 2 updates and a substep
     assert "length=8" in loops[0] and "length=8" not in loops[1] and "length=4" in loops[1]
-    capped = Trainer(dataclasses.replace(cfg, interleave=True))
-    capped.interleave_max = 1  # 4 trips of 1 update and a substep, then the other 4 updates
+    capped = Trainer(dataclasses.replace(cfg, schedule="interleave"), Tuning(interleave_max=1))
     assert capped.interleave_per_substep() == 1 and trs[1].interleave_per_substep() == 2
-    ts, step = jax.tree.map(jnp.asarray, out[0]), jax.jit(partial(capped._iteration, static_ready=True))
+    ts, _ = capped.fill(capped.init())  # 4 trips of 1 update and a substep, then the other 4 updates
     for _ in range(5):
-        ts, _ = step(ts)
-    close(static[0], ts)
-    assert str(jax.make_jaxpr(partial(capped._chunk, static_ready=True))(ts)).count("length=4") >= 2
-    with pytest.raises(ValueError, match="--interleave can't run here: test_point_goal .* has 0 physics substeps"):
-        Trainer(tiny(env="test_point_goal", overlap=True, interleave=True))
+        ts, _ = jax.jit(capped._iteration)(ts)
+    close(out[0], ts)
+    assert str(jax.make_jaxpr(capped._chunk)(ts)).count("length=4") >= 2
+    with pytest.raises(ValueError, match="--schedule interleave can't run here: test_point_goal .* has 0 physics substeps"):
+        Trainer(tiny(env="test_point_goal", interleave=True))
     with pytest.raises(ValueError, match=r"4 physics substeps need >= 5 updates per iteration .*, here 2 \(num_envs x utd = 8 x 0.25\)$"):
-        Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25, interleave=True))
-    with pytest.raises(ValueError, match="--interleave needs --overlap"):
-        Trainer(tiny(env="test_substep_point", utd=1.125, interleave=True))
-    assert not Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25)).interleave_ok()  # 2 updates, 4 substeps
-    assert Trainer(tiny(env="test_substep_point", utd=1.125)).interleave_problems() == ["needs --overlap"]
-    t = Trainer(tiny(env="test_substep_point", overlap=True, utd=1.125))  # 9 updates, 4 substeps
+        Trainer(tiny(env="test_substep_point", utd=0.25, interleave=True))
+    assert Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25)).interleave_problems()  # 2 updates, 4 substeps
+    t = Trainer(tiny(env="test_substep_point", utd=1.125))  # 9 updates, 4 substeps
     assert t.interleave_problems() == []
-    t.presample_floats = 1  # batches drawn one by one: the only clause
+    t = Trainer(tiny(env="test_substep_point", utd=1.125), Tuning(presample_floats=1))  # batches one by one
     assert [w.split(",")[0] for w in t.interleave_problems()] == ["the iteration's 9 batches must be drawn at once"]
 
 
@@ -687,65 +598,48 @@ def test_interleave_trains_vic_like_the_env_step_first():
     for inter in (False, True):
         tr = Trainer(tiny(env="test_substep_point", algo="vic", overlap=True, utd=1.125, option_length=10,
                           interleave=inter))
-        assert tr.interleave_env == inter
-        out.append(jax.device_get(tr.chunk(tr.init())[0]))
+        assert tr.schedule == ("interleave" if inter else "overlap")
+        out.append(jax.device_get(tr.chunk(tr.fill(tr.init())[0])[0]))
     for a, b in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
 
 
-def test_auto_interleave_is_on_only_where_it_can_run_on_one_gpu(monkeypatch):
-    """interleave=None (the `fast` preset): the trainer interleaves where `interleave_ok`, on a
-    GPU with one device, and quietly steps the env first elsewhere (no error, unlike --interleave)."""
-    from jaxskills.train.config import make_config
-
-    assert make_config("fast", "halfcheetah").interleave is None and make_config("paper").interleave is False
-    auto = lambda **kw: Trainer(dataclasses.replace(tiny(overlap=True, **kw), interleave=None)).interleave_env
-    assert not auto(env="test_substep_point", utd=1.125)  # the CPU: off
+def test_auto_schedule_interleaves_only_where_it_can_run_on_one_gpu(monkeypatch):
+    """--schedule auto (the `fast` preset): the trainer interleaves where it can run, on a GPU
+    with one device, and quietly overlaps elsewhere (no error, unlike --schedule interleave)."""
+    auto = lambda **kw: Trainer(tiny(schedule="auto", **kw)).schedule
+    assert auto(env="test_substep_point", utd=1.125) == "overlap"  # the CPU
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    assert auto(env="test_substep_point", utd=1.125)  # a GPU, an env with substeps, 9 updates
-    assert not auto(env="test_point_goal")  # no physics substeps: off, no error
-    assert not auto(env="test_substep_point", utd=0.25)  # 2 updates for 4 substeps: off
-    assert auto(env="test_substep_point", utd=1.125, devices=0)  # all local devices = this one: on
+    assert auto(env="test_substep_point", utd=1.125) == "interleave"  # a GPU, an env with substeps, 9 updates
+    assert auto(env="test_point_goal") == "overlap"  # no physics substeps: no error
+    assert auto(env="test_substep_point", utd=0.25) == "overlap"  # 2 updates for 4 substeps
+    assert auto(env="test_substep_point", utd=1.125, devices=0) == "interleave"  # all local devices = this one
     import jaxskills.train.trainer as trainer_mod  # two devices (a mesh): off, as SPMD is untested interleaved
     monkeypatch.setattr(jax, "local_device_count", lambda: 2)
     monkeypatch.setattr(trainer_mod, "data_mesh", lambda d: "a mesh of 2")
-    assert not auto(env="test_substep_point", utd=1.125, devices=2)
+    assert auto(env="test_substep_point", utd=1.125, devices=2) == "overlap"
 
 
-def _sac_pair(knob, one_pass=False):
-    """Two small SACs, the second with `knob(sac)` applied, a perturbed state, a batch, keys."""
-    B, obs, act = 16, 5, 2
-    cfg = SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1)
-    sac, alt = SAC(cfg, obs, act, one_pass=one_pass), SAC(cfg, obs, act, one_pass=one_pass)
-    knob(alt)
-    st = sac.init(jax.random.PRNGKey(0))
-    st = st.replace(q=jax.tree.map(lambda x: x + 0.05, st.q), policy=jax.tree.map(lambda x: x + 0.05, st.policy))
-    k = jax.random.split(jax.random.PRNGKey(1), 4)
-    b = Batch(jax.random.normal(k[0], (B, obs)), jnp.tanh(jax.random.normal(k[1], (B, act))),
-              jax.random.normal(k[2], (B,)), jnp.ones(B), jax.random.normal(k[3], (B, obs)))
-    return sac, alt, st, b, k
+def test_schedule_flags_and_old_configs_map_to_one_schedule():
+    """--overlap / --interleave (and their --no- forms), make_config's overlap= / interleave= and
+    an older run's config.json fields all name a --schedule."""
+    from experiments.common import build_parser
+    from jaxskills.train.config import make_config, schedule_aliases
+
+    for preset, argv, want in (("demo", [], "serial"), ("demo", ["--overlap"], "overlap"),
+                               ("demo", ["--interleave"], "interleave"), ("demo", ["--no-interleave"], "serial"),
+                               ("fast", [], "auto"), ("fast", ["--no-interleave"], "overlap"),
+                               ("fast", ["--no-overlap"], "serial"), ("fast", ["--schedule", "overlap"], "overlap")):
+        assert build_parser(make_config(preset), "").parse_args(argv).schedule == want, (preset, argv)
+    assert make_config(overlap=True).schedule == "overlap" and make_config(interleave=True).schedule == "interleave"
+    for old, want in (({"overlap": False, "interleave": False}, "serial"), ({"overlap": True, "interleave": False}, "overlap"),
+                      ({"overlap": True, "interleave": None}, "auto"), ({"overlap": True, "interleave": True}, "interleave")):
+        assert schedule_aliases(old) == {"schedule": want}
 
 
-def _same_init(alt, ts):
-    """alt's initial state is ts, tree and values: the same parameters, initialised alike."""
-    got = alt.init()
-    assert jax.tree.structure(got) == jax.tree.structure(ts)
-    for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(ts)):
-        np.testing.assert_array_equal(x, y)
-
-
-def _same_update(sac, alt, st, b, key):
-    """The two SACs' updates give the same state and metrics to float rounding, and they step."""
-    (want, m), (got, m_alt) = jax.jit(sac.update)(st, b, key), jax.jit(alt.update)(st, b, key)
-    for x, y in zip(jax.tree.leaves((want, m)), jax.tree.leaves((got, m_alt))):
-        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
-    assert not np.allclose(jax.tree.leaves(want.q)[0], jax.tree.leaves(st.q)[0])
-
-
-def test_ensemble_mlp_is_each_member_as_a_relu_mlp_and_its_split_input_the_concatenation():
+def test_ensemble_mlp_is_each_member_as_a_relu_mlp():
     """EnsembleMLP (the twin critic's and the one pass's batched members): member m's output is
-    the plain ReLU MLP of its own layers (no ReLU after the last), and apply_split on parts equals
-    apply on their concatenation, each also with bias_in_dot; a one-layer net (apply_split alone)."""
+    the plain ReLU MLP of its own layers (no ReLU after the last); also a one-layer net."""
     from jaxskills.rl.networks import EnsembleMLP
 
     def plain(layers, x):
@@ -753,79 +647,14 @@ def test_ensemble_mlp_is_each_member_as_a_relu_mlp_and_its_split_input_the_conca
             x = (np.maximum(x, 0) if i else x) @ np.asarray(l["w"]) + np.asarray(l["b"])
         return x
 
-    s, a = jax.random.normal(jax.random.PRNGKey(1), (6, 5)), jax.random.normal(jax.random.PRNGKey(2), (6, 2))
-    x = jnp.concatenate([s, a], -1)
+    x = jax.random.normal(jax.random.PRNGKey(1), (6, 7))
     for hidden in ((8, 4), ()):
         net = EnsembleMLP(hidden, 3, 2)
         params = jax.tree.map(lambda v: v + 0.1, net.init(jax.random.PRNGKey(0), 7))  # nonzero biases
-        for bias_in_dot in (False, True):
-            net.bias_in_dot = bias_in_dot
-            out = net.apply(params, jnp.broadcast_to(x, (2,) + x.shape))
-            for m in range(2):
-                np.testing.assert_allclose(out[m], plain([{k: v[m] for k, v in l.items()} for l in params], x),
-                                           rtol=1e-5, atol=1e-5)
-            np.testing.assert_allclose(net.apply_split(params, [s, a]), out, rtol=1e-5, atol=1e-5)
-
-
-def test_split_matmuls_drop_the_concatenations_and_keep_the_numbers(monkeypatch):
-    """Trainer.set_split_matmuls: the twin critic's first layer as s W_s + a W_a + b in the
-    trainer's chunk (SAC's losses one by one) and the policy's output layer as two matmuls (mean,
-    log-std): SAC's update traces three fewer [s, a] concatenations (one per critic call site),
-    keeps its parameter trees and gives the same numbers to float rounding."""
-    from jaxskills.rl.networks import EnsembleMLP
-
-    ref, alt = Trainer(tiny(sac_pass="separate")), Trainer(tiny(sac_pass="separate"))
-    alt.set_split_matmuls(True)
-    ts = ref.init()
-    _same_init(alt, ts)
-    calls, real = [], EnsembleMLP.apply_split
-    monkeypatch.setattr(EnsembleMLP, "apply_split", lambda self, p, parts: calls.append(len(parts)) or real(self, p, parts))
-    jax.eval_shape(ref.chunk, ts)
-    assert not calls
-    jax.eval_shape(alt.chunk, ts)
-    assert calls and set(calls) == {2}  # [obs, act]: the critic loss (s, a), its target (s', a'), the actor (s, π(s))
-
-    sac, sac_s, st, b, k = _sac_pair(lambda s: s.set_split_matmuls(True))
-    n_cat = lambda s: str(jax.make_jaxpr(s.update)(st, b, k[0])).count("concatenate")
-    assert n_cat(sac_s) <= n_cat(sac) - 3  # the three [s, a] call sites
-    n_dot = lambda s: str(jax.make_jaxpr(s.policy_net.apply)(st.policy, b.obs)).count("dot_general")
-    assert (n_dot(sac), n_dot(sac_s)) == (3, 4)  # the output layer as two matmuls
-    for x, y in zip(sac.policy_net.apply(st.policy, b.obs), sac_s.policy_net.apply(st.policy, b.obs)):
-        np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-6)
-    _same_update(sac, sac_s, st, b, k[0])
-
-
-@pytest.mark.parametrize("sac_pass", ["separate", "one"])
-def test_bias_in_dot_keeps_the_parameters_and_the_numbers(monkeypatch, sac_pass):
-    """Trainer.set_bias_in_dot: every layer of the policy, the twin critic and DIAYN's discriminator
-    computes x W + b as [1, x] [b; W] in the trainer's chunk (traced; the one pass joins the
-    discriminator to the critic ensemble); same parameter trees, and SAC's update and the
-    discriminator's loss give the same numbers to float rounding."""
-    import jaxskills.rl.networks as nets
-
-    calls = []
-    real = nets.dot_with_bias
-    monkeypatch.setattr(nets, "dot_with_bias", lambda x, w, b: calls.append(w.shape) or real(x, w, b))
-    ref, alt = Trainer(tiny(sac_pass=sac_pass, num_skills=5)), Trainer(tiny(sac_pass=sac_pass, num_skills=5))
-    alt.set_bias_in_dot(True)
-    ts = ref.init()
-    jax.eval_shape(ref.chunk, ts)
-    assert not calls
-    _same_init(alt, ts)
-    calls.clear()  # (alt's init ran its layers too)
-    jax.eval_shape(alt.chunk, ts)
-    h, K = tiny().hidden[0], 5
-    assert (h, 2 * alt.act_size) in calls  # the policy's output layer
-    assert any(len(s) == 3 for s in calls), sorted(set(calls))  # the twin critic (or the one pass ensemble), batched
-    assert (h, K) in calls or any(len(s) == 3 and s[-1] == K for s in calls)  # the discriminator (own or joined)
-
-    sac, sac_b, st, b, k = _sac_pair(lambda s: s.set_bias_in_dot(True), one_pass=sac_pass == "one")
-    _same_update(sac, sac_b, st, b, k[0])
-    B = b.obs.shape[0]
-    d, d_b = ref.objective.disc, alt.objective.disc
-    p = jax.tree.map(lambda x: x + 0.05, d.init(jax.random.PRNGKey(2)).params)
-    x, z = jax.random.normal(k[1], (B,) + d.in_shape), jnp.arange(B) % K
-    np.testing.assert_allclose(d_b.loss(p, x, z)[0], d.loss(p, x, z)[0], rtol=1e-5)
+        out = net.apply(params, jnp.broadcast_to(x, (2,) + x.shape))
+        for m in range(2):
+            np.testing.assert_allclose(out[m], plain([{k: v[m] for k, v in l.items()} for l in params], x),
+                                       rtol=1e-5, atol=1e-5)
 
 
 def test_brax_env_in_substeps_equals_its_step():

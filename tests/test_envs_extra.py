@@ -338,10 +338,12 @@ def test_diayn_on_the_bottleneck_maze_learns_distinct_skills():
     cfg = tiny(env="maze_square_bottleneck", num_envs=16, num_skills=4, total_steps=6000, utd=0.25,
                batch_size=128, log_every=3000, hidden=(32, 32), disc_hidden=(32, 32), alpha=0.02)
     tr = Trainer(cfg)
-    ts = tr.init()
+    ts, _ = tr.fill(tr.init())
     for _ in range(tr.num_chunks):
         ts, m = tr.chunk(ts)
     assert float(m["disc_acc"]) > 0.25 + 0.15, m
-    ev = tr.evaluate(ts)
+    from jaxskills.analysis.coverage import position_metrics
+
+    ev = tr.evaluate(ts, metrics=position_metrics)
     assert float(np.mean(np.asarray(ev["disc_acc"]))) > 0.25 + 0.15, ev["disc_acc"]
     assert int(ev["coverage_cells"]) >= 4 and 0.0 <= float(ev["frac_outside_start_room"]) <= 1.0

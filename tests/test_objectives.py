@@ -285,7 +285,7 @@ def test_short_run_discriminator_beats_chance(algo):
                batch_size=128, log_every=3000, episode_length=20, hidden=(32, 32), alpha=0.02,
                disc_hidden=(32, 32), lstm_hidden=16, **RUNS[algo])
     tr = Trainer(cfg)
-    ts = tr.init()
+    ts, _ = tr.fill(tr.init())
     for _ in range(tr.num_chunks):
         ts, m = tr.chunk(ts)
     m = jax.device_get(m)

@@ -1,8 +1,8 @@
 """Runs a researcher can trust (issue 5): exact resume after SIGKILL/SIGTERM, corrupt checkpoints,
 NaN guard, run-dir refusal, TensorBoard = metrics.jsonl, validation and --help.
 
-The CLI tests run `python -m experiments.common` on point_maze with tiny nets (5 logging
-intervals of 480 env steps), sharing one persistent JAX compilation cache so that only the
+The CLI tests run `python -m experiments.common` on point_maze with tiny nets (a fill-up of
+56 env steps, then 5 logging intervals of 480), sharing one persistent JAX compilation cache so that only the
 first run and the NaN run compile.
 """
 import hashlib
@@ -29,6 +29,8 @@ TINY = ["--env", "point_maze", "--total-steps", "2400", "--num-envs", "8", "--lo
         "--min-replay", "64", "--buffer-size", "1000", "--num-skills", "4", "--utd", "0.125",
         "--eval-episodes", "1"]
 N_CHUNKS = 5
+FILL = 56  # env steps before the first interval: the buffer's fill-up to --min-replay 64 (7 iterations)
+STEPS = [FILL + 480 * (i + 1) for i in range(N_CHUNKS)]  # the logged intervals' ends
 
 
 @pytest.fixture(scope="module")
@@ -79,17 +81,17 @@ def reference(env, tmp_path_factory):
 
 def test_reference_run_layout(reference):
     rows, ev = results(reference)
-    assert [r["env_steps"] for r in rows] == [480 * (i + 1) for i in range(N_CHUNKS)]
+    assert [r["env_steps"] for r in rows] == STEPS
     assert all(r["finite"] for r in rows)
     info = json.load(open(os.path.join(reference, "run_info.json")))
     s = info["sessions"][-1]
-    assert info["config"]["env"] == "point_maze" and s["status"] == "finished" and s["end_step"] == 2400
+    assert info["config"]["env"] == "point_maze" and s["status"] == "finished" and s["end_step"] == 2456
     assert s["versions"]["jax"] == jax.__version__ and "git_commit" in s
     from jaxskills import XLA_GPU_DEFAULTS  # the run's XLA flags, with the GPU defaults import jaxskills added
     assert all(f in s["xla_flags"].split() for f in XLA_GPU_DEFAULTS)
-    assert s["interleave"] is False  # what --interleave resolved to (point_maze has no physics substeps)
+    assert s["schedule"] == "serial"  # what --schedule resolved to
     assert s["end_buffer_rows"] == 0  # what --end-buffer-size 0 (auto) resolved to: DIAYN keeps none
-    assert sorted(int(n) for n in os.listdir(os.path.join(reference, "checkpoints"))) == [1440, 1920, 2400]
+    assert sorted(int(n) for n in os.listdir(os.path.join(reference, "checkpoints"))) == STEPS[-3:]
     assert "return" in ev and "compile_seconds" not in ev
     # the session's clock: training calls and checkpoint saves apart from compiling
     assert 0 < s["train_seconds"] < (time.time() - os.path.getmtime(os.path.join(reference, "config.json"))) + 1
@@ -113,7 +115,7 @@ def test_sigkill_at_random_moment_then_resume_is_exact(env, reference, tmp_path)
     statuses = [s["status"] for s in json.load(open(os.path.join(d, "run_info.json")))["sessions"]]
     assert statuses == ["running", "finished"]  # the killed session never got to say more
     tb = read_tensorboard(os.path.join(d, "tb"))  # rebuilt on resume: one value per interval
-    assert [s for s, _ in tb["disc_loss"]] == [480 * (i + 1) for i in range(N_CHUNKS)]
+    assert [s for s, _ in tb["disc_loss"]] == STEPS
 
 
 def test_sigterm_writes_checkpoint_and_resume_continues(env, reference, tmp_path):
@@ -125,7 +127,7 @@ def test_sigterm_writes_checkpoint_and_resume_continues(env, reference, tmp_path
     _, err = p.communicate(timeout=120)
     assert p.returncode == 128 + signal.SIGTERM, err
     last = read_metrics(d)[-1]["env_steps"]
-    assert os.listdir(os.path.join(d, "checkpoints")) == [str(last)] and last < 2400
+    assert os.listdir(os.path.join(d, "checkpoints")) == [str(last)] and last < 2456
     assert f"stopped by SIGTERM at env step {last:,} (checkpoint written); resume with: python -m experiments.common --resume {d}" in err
     assert json.load(open(os.path.join(d, "run_info.json")))["sessions"][-1]["status"] == "interrupted"
     r = cli(env, "--resume", d, "--quiet")
@@ -137,48 +139,35 @@ def test_truncated_newest_checkpoint_falls_back_to_previous(env, reference, tmp_
     d = str(tmp_path / "run")
     shutil.copytree(reference, d)
     os.remove(os.path.join(d, "eval.json"))
-    step_dir = os.path.join(d, "checkpoints", "2400")
+    step_dir = os.path.join(d, "checkpoints", "2456")
     files = [os.path.join(r, f) for r, _, fs in os.walk(step_dir) for f in fs if f != "jaxskills_files.json"]
     big = max(files, key=os.path.getsize)
     with open(big, "r+b") as f:
         f.truncate(os.path.getsize(big) // 2)
     partial = os.path.join(d, "checkpoints", "2880.orbax-checkpoint-tmp-1234")  # a save cut short
-    shutil.copytree(os.path.join(d, "checkpoints", "1920"), partial)
+    shutil.copytree(os.path.join(d, "checkpoints", "1976"), partial)
     r = cli(env, "--resume", d, "--quiet")
     assert r.returncode == 0, r.stderr
     lines = r.stderr.splitlines()
-    assert any("checkpoint" in l and "2400 is unusable" in l and "truncated" in l for l in lines), r.stderr
-    assert any("previous good checkpoint, step 1,920" in l for l in lines), r.stderr
+    assert any("checkpoint" in l and "2456 is unusable" in l and "truncated" in l for l in lines), r.stderr
+    assert any("previous good checkpoint, step 1,976" in l for l in lines), r.stderr
     assert any("removed 2880.orbax-checkpoint-tmp-1234" in l for l in lines), r.stderr
     assert not os.path.exists(partial)
-    assert os.path.getsize(os.path.join(d, "checkpoints_unusable", "2400", os.path.relpath(big, step_dir))) \
+    assert os.path.getsize(os.path.join(d, "checkpoints_unusable", "2456", os.path.relpath(big, step_dir))) \
         == os.path.getsize(big.replace(d, reference)) // 2  # kept as it was, not overwritten
     assert results(d) == results(reference)  # the last interval was redone, identically
 
 
-def test_nan_stops_with_message_and_keeps_last_good_checkpoint(env, tmp_path):
+def test_nan_stops_with_message_before_logging_or_checkpointing(env, tmp_path):
     d = str(tmp_path / "run")
     args = [a if a != "2400" else "1440" for a in TINY]
-    i = args.index("--min-replay")
-    args[i + 1] = "488"  # the first interval has no updates, so it is finite and checkpointed
-    r = cli(env, *args, "--lr", "1e30", "--run-dir", d, "--quiet")
+    r = cli(env, *args, "--lr", "1e30", "--run-dir", d, "--quiet")  # the first update diverges
     assert r.returncode == 3, r.stderr
     err = [l for l in r.stderr.splitlines() if l.strip()]
     assert len(err) == 1 and err[0].startswith("error: non-finite ") and "loss" in err[0], r.stderr
-    assert "env steps 481-960" in err[0] and "newest checkpoint: env step 480" in err[0], err
-    assert [row["env_steps"] for row in read_metrics(d)] == [480]
-    assert os.listdir(os.path.join(d, "checkpoints")) == ["480"]
-    # the last good checkpoint loads and is finite
-    jax.config.update("jax_compilation_cache_dir", env["JAX_COMPILATION_CACHE_DIR"])
-    from jaxskills.train.loop import config_dict, load_config
-    from jaxskills.train.trainer import Trainer, all_finite
-
-    cfg = load_config(d)
-    tr = Trainer(cfg)
-    ck = Checkpointer(os.path.join(d, "checkpoints"))
-    step, ts, _ = ck.restore_latest(tr.init(), config_dict(cfg))
-    ck.close()
-    assert step == 480 and int(ts.iteration) == 60 and bool(all_finite((ts.sac, ts.obj)))
+    assert "env steps 57-536" in err[0] and "no checkpoint was written yet" in err[0], err
+    ck = os.path.join(d, "checkpoints")
+    assert not read_metrics(d) and (not os.path.exists(ck) or os.listdir(ck) == [])
     assert json.load(open(os.path.join(d, "run_info.json")))["sessions"][-1]["status"] == "non-finite"
 
 

@@ -56,7 +56,7 @@ def test_seed_means_skip_seeds_without_an_episode_or_option_end():
 
 
 def test_interleave_with_vmapped_seeds_trains_like_the_env_step_first():
-    """--interleave (physics substeps inside the update loop) under --num-seeds 2: each seed's
+    """--schedule interleave (physics substeps inside the update loop) under --num-seeds 2: each seed's
     interval metrics are those of the same seeds with the env stepped first (to float rounding)."""
     from jaxskills.train.trainer import Trainer
 
@@ -64,7 +64,7 @@ def test_interleave_with_vmapped_seeds_trains_like_the_env_step_first():
     for inter in (False, True):  # U = 9 updates, 4 substeps: 2 updates beside each
         cfg = tiny(env="test_substep_point", overlap=True, utd=1.125, num_seeds=2, total_steps=400, interleave=inter)
         tr = Trainer(cfg)
-        assert tr.interleave_env == inter
+        assert tr.schedule == ("interleave" if inter else "overlap")
         _, _, rows[inter], _ = train(cfg, quiet=True, evaluate=False, trainer=tr)
     assert rows[True][-1]["updates"] > 0
     for key in ("disc_loss", "q_loss", "pi_loss", "ep_return"):
@@ -92,10 +92,9 @@ SPMD = textwrap.dedent('''
     out = {"devices": jax.local_device_count()}
     for name, d, one in (("1", 1, False), ("2", 2, False), ("2j", 2, True)):
         tr = Trainer(tiny(devices=d, num_envs=8, num_skills=4, total_steps=1200, log_every=400,
-                          batch_size=32, utd=0.25))
-        tr.sac.one_pass = one  # the GPU's path: one pass, the discriminator in the critic ensemble
-        ts = tr.init_state()
-        f = tr.train_chunk_fn()
+                          batch_size=32, utd=0.25, sac_pass="one" if one else "separate"))
+        ts, _ = tr.train_fill(tr.init_state())
+        f = tr.train_chunk
         hlo = f.lower(ts).compile().as_text()
         rows = []
         for _ in range(tr.num_chunks):
@@ -110,7 +109,7 @@ SPMD = textwrap.dedent('''
 
 def test_spmd_two_devices_matches_one():
     """--devices 2 on 2 host CPU devices: envs split, gradients all-reduced, same learning
-    (loss by loss, and the GPU's one pass with the discriminator in the critic ensemble)."""
+    (loss by loss, and SAC's one pass)."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
     r = subprocess.run([sys.executable, "-c", SPMD], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
@@ -131,7 +130,7 @@ def test_spmd_two_devices_matches_one():
 def test_benchmark_sweep_writes_json_and_plot(tmp_path):
     """benchmarks.sweep (GPU scaling sweeps) runs end to end on a cheap env; an impossible point
     is recorded with its error instead of ending the sweep. --fast: each point as a `fast` run
-    trains it (overlap; no readiness cond where >= 1 update per iteration: 4 envs at UTD 0.25, not 2)."""
+    trains it (--schedule auto: overlap on the CPU)."""
     from benchmarks.sweep import main
 
     out = str(tmp_path / "sw")
@@ -139,8 +138,7 @@ def test_benchmark_sweep_writes_json_and_plot(tmp_path):
                  "--num-skills", "4", "--hidden", "16", "--batch-size", "32", "--steps-per-chunk", "400",
                  "--chunks", "1", "--fast", "--out", out])
     assert rows[1]["env_steps_per_sec"] > 0 and rows[1]["updates_per_sec"] > 0 and "error" in rows[2]
-    assert [r["static_ready"] for r in rows[:2]] == [False, True] and rows[0]["overlap"] and rows[1]["overlap"]
-    assert not rows[1]["interleave"]  # auto: off on the CPU
+    assert rows[0]["schedule"] == rows[1]["schedule"] == "overlap"  # auto: no interleaving on the CPU
     assert json.load(open(out + ".json"))[1]["swept"] == {"num_envs": 4}
     with open(str(tmp_path / "big.json"), "w") as f:  # --merge joins sweeps, sorted, measuring nothing
         json.dump([{**rows[1], "swept": {"num_envs": 64}}], f)
@@ -224,28 +222,24 @@ ENTRY %main (x: f32[4], k: pred[]) -> f32[4] {
 
 def test_update_knobs_carry_every_update_flag_to_measure_and_the_trainer():
     """benchmarks.common.update_knobs maps every flag of add_update_args to a keyword of
-    steps_per_sec.measure (a new flag the scripts would silently drop fails here); set_knobs
-    applies the layout knobs to a Trainer."""
+    steps_per_sec.measure (a new flag the scripts would silently drop fails here); `trainer`
+    builds a Trainer with them."""
     import argparse
     import inspect
 
-    from benchmarks.common import add_update_args, set_knobs, update_knobs
+    from benchmarks.common import add_update_args, trainer, update_knobs
     from benchmarks.steps_per_sec import measure
-    from jaxskills.train.trainer import Trainer
 
     p = argparse.ArgumentParser()
     add_update_args(p)
-    a = p.parse_args(["--sac-pass", "one", "--flat-params", "--unroll", "3", "--overlap", "--interleave",
-                      "--static-ready", "--bias-in-dot", "--split-matmuls", "--no-join-disc"])
+    a = p.parse_args(["--sac-pass", "one", "--flat-params", "--unroll", "3", "--interleave"])
     k = update_knobs(a)
-    assert set(k) == {"join_disc" if d == "no_join_disc" else d for d in vars(a)}
-    assert k == dict(sac_pass="one", flat_params=True, join_disc=False, unroll=3, overlap=True, interleave=True,
-                     static_ready=True, bias_in_dot=True, split_matmuls=True)
+    assert set(k) == set(vars(a))
+    assert k == dict(sac_pass="one", flat_params=True, unroll=3, schedule="interleave")
     inspect.signature(measure).bind(None, **k)
-    tr = Trainer(tiny(sac_pass="separate"))
-    set_knobs(tr, flat_params=True, join_disc=False, unroll=3, split_matmuls=True)
-    assert tr.sac.flat and not tr.join_disc and tr.update_unroll == 3 and tr.sac.q_net.split_input
-    assert tr.sac.policy_net.split_head
+    tr = trainer(tiny(env="test_substep_point", utd=1.125), **k)
+    assert tr.sac.flat and tr.sac.one_pass and tr.update_unroll == 3 and tr.schedule == "interleave"
+    assert p.parse_args(["--overlap"]).schedule == "overlap" and p.parse_args([]).schedule is None
 
 
 def test_adam_layouts_benchmark_counts_both_layouts():
@@ -339,15 +333,15 @@ def test_peers_own_flags_run_each_peer_under_the_users_xla_flags(monkeypatch, ca
     assert r == line and line["hidden"] == [16, 8] and "xla_flags" in line
 
 
-def test_benchmark_fusion_ratio_reports_both_unfused_loops():
-    """steps_per_sec --unfused times the fused chunk, a Python loop over the jitted iteration that
-    queues calls, and one that reads a number back each iteration; ratios follow from the rates."""
+def test_benchmark_steps_per_sec_times_the_program_past_the_fill_and_its_variants():
+    """steps_per_sec times the training chunk after the buffer's fill-up; --variants A/Bs the
+    layouts in one process, each row saying what ran."""
     from benchmarks.steps_per_sec import main
 
-    r = main(["--env", "maze_open", "--backend", "generalized", "--num-envs", "4", "--batch-size", "32",
-              "--hidden", "16", "--num-skills", "4", "--iters-per-chunk", "20", "--chunks", "1", "--utd", "0.25",
-              "--unfused"])
-    for k in ("unfused_env_steps_per_sec", "unfused_sync_env_steps_per_sec"):
-        assert r[k] > 0
-    assert r["fusion_ratio"] == r["env_steps_per_sec"] / r["unfused_env_steps_per_sec"]
-    assert r["fusion_ratio_sync"] == r["env_steps_per_sec"] / r["unfused_sync_env_steps_per_sec"]
+    args = ["--env", "maze_open", "--backend", "generalized", "--num-envs", "4", "--batch-size", "32",
+            "--hidden", "16", "--num-skills", "4", "--iters-per-chunk", "20", "--chunks", "1", "--utd", "0.25"]
+    r = main(args + ["--overlap"])
+    assert r["env_steps_per_sec"] > 0 and r["updates_per_sec"] > 0 and r["schedule"] == "overlap" and r["finite"]
+    rows = main(args + ["--variants", "sep,one_flat"])["variants"]
+    assert rows["sep"]["schedule"] == "serial" and not rows["sep"]["sac_one_pass"]
+    assert rows["one_flat"]["sac_one_pass"] and rows["one_flat"]["flat_params"]

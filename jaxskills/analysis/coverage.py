@@ -98,3 +98,17 @@ def plot_traces(traces, layout=None, path=None, ax=None, title=None):
     if path is not None:
         fig.savefig(path, dpi=120, bbox_inches="tight")
     return fig
+
+
+def position_metrics(env, rollout) -> dict:
+    """Evaluation metrics of an env with a position (`Trainer.evaluate`'s `metrics`): LSD/METRA's
+    coverage, the unique 1x1 x-y cells visited by all skills, and where the env has a start room,
+    EDL's fraction of skills that end outside it. rollout: `Trainer.rollout_options`' dict."""
+    if not env.has_position:
+        return {}
+    pos = rollout["pos"]
+    out = {"coverage_cells": unique_cells(pos, valid=rollout["valid"])}
+    room = getattr(env, "in_start_room", lambda xy: None)(pos[:, -1])
+    if room is not None:
+        out["frac_outside_start_room"] = jnp.mean(~room)
+    return out

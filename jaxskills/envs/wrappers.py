@@ -46,10 +46,6 @@ class VecEnv:
         self.observation_size = env.observation_size
         self.action_size = env.action_size
         self.name = env.name
-        # reset the done envs under a batch-level `lax.cond` (the reset runs only on steps where
-        # some env is done; cheap on the CPU) or always compute the reset and select (no cond: on a
-        # GPU a cond makes the host read its predicate every step). Same numbers either way.
-        self.reset_always = False
 
     def reset(self, key: jax.Array) -> VecState:
         keys = jax.random.split(key, self.num_envs)
@@ -94,9 +90,7 @@ class VecEnv:
 
             return jax.tree.map(pick, fresh, s)
 
-        if self.reset_always:
-            s = reset_done(s)
-        else:  # a batch-level cond: the (costly) reset runs only on steps where some env is done
-            s = jax.lax.cond(jnp.any(done), reset_done, lambda s: s, s)
+        # a batch-level cond: the (costly) reset runs only on steps where some env is done
+        s = jax.lax.cond(jnp.any(done), reset_done, lambda s: s, s)
         new = VecState(s, jnp.where(done, 0, t), jnp.where(done, 0.0, ep_ret))
         return new, out

@@ -112,17 +112,6 @@ class Objective:
         new, m = self.update(state, batch, key)
         return r, new, m
 
-    def critic_head(self, state, batch: Transition, hidden):
-        """The discriminator as a `jaxskills.rl.sac.CriticHead` (a member of SAC's critic
-        ensemble in its one pass), where it is an MLP with the critics' `hidden` sizes that
-        trains on the SAC batch itself; else None (the default)."""
-        return None
-
-    def apply_critic_head(self, state, batch: Transition, grad, aux):
-        """After SAC's one pass with `critic_head`'s head: (r_I, new state, metrics), as
-        `reward_and_update` gives them, from the head's gradient and (metrics, reward)."""
-        raise NotImplementedError
-
     # --- evaluation ---------------------------------------------------------------------
     def eval_accuracy(self, state, obs: jax.Array, z: jax.Array, valid: jax.Array) -> jax.Array:
         """Per-option accuracy of the discriminator on the states of evaluation rollouts.

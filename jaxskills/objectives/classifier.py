@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxskills.rl.networks import MLP, FlatLayout
+from jaxskills.rl.networks import FlatLayout
 
 
 @struct.dataclass
@@ -27,11 +27,6 @@ class Classifier:
         self.net, self.in_shape, self.opt = net, tuple(in_shape), optax.adam(lr)
         self.flat = False  # `init` stores the parameters as one vector (one Adam kernel)
         self._layout = None
-
-    def set_bias_in_dot(self, on: bool):
-        """An MLP net's biases inside its matmuls (`dot_with_bias`; other nets unchanged)."""
-        if isinstance(self.net, MLP):
-            self.net = self.net.clone(bias_in_dot=on)
 
     def features(self, s0, s_f, memory):
         raise NotImplementedError

@@ -28,7 +28,10 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxskills.envs import make_env
 from jaxskills.objectives.base import Objective, Transition
+from jaxskills.objectives.extrinsic import skill_inputs
+from jaxskills.objectives.presets import end_buffer_rows
 from jaxskills.rl import replay
 from jaxskills.rl.networks import MLP
 
@@ -125,9 +128,6 @@ class Controller(Objective):
 
 
 def from_config(cfg, obs_size):
-    from jaxskills.objectives.extrinsic import skill_inputs
-    from jaxskills.train.config import end_buffer_rows
-
     return Controller(cfg.num_skills, obs_size, cfg.num_envs, cfg.switch_every, skill_inputs(cfg, obs_size),
                       tuple(cfg.disc_hidden), cfg.prior_lr, cfg.gamma, cfg.tau, cfg.meta_epsilon,
                       cfg.batch_size, end_buffer_rows(cfg))
@@ -137,8 +137,6 @@ def rollout(trainer, ts, key, episodes: int, mode: str = "greedy"):
     """Deterministic skills, one episode each of `episodes` envs; the skill re-chosen every k steps
     by the greedy meta-policy (`greedy`) or uniformly at random (`uniform`, the baseline).
     Returns return [E], z [E, T] (the skill followed at each step), valid [E, T]."""
-    from jaxskills.envs import make_env
-
     cfg, obj = trainer.cfg, trainer.objective
     venv = make_env(cfg.env, cfg.backend, cfg.episode_length, episodes)
     k_reset, key = jax.random.split(key)

@@ -2,7 +2,8 @@
 q(z|s) on every state, reward r = log q(z|s_{t+1}) − log p(z) (seed paper eq. 3).
 
 DIAYN is the preset (prior=uniform, duration=episode, disc_input=state) of the one configurable
-objective `jaxskills.objectives.options.OptionObjective`; this module holds its discriminator.
+objective `jaxskills.objectives.options.OptionObjective` (`options.DIAYN`); this module holds its
+discriminator.
 
 Differences from the original code (haarnoja/sac `diayn.py`, REFERENCES §1), on purpose:
 - the reward uses the true next state s_{t+1} (the original used s_t);
@@ -11,19 +12,8 @@ Differences from the original code (haarnoja/sac `diayn.py`, REFERENCES §1), on
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Sequence
-
 from jaxskills.objectives.classifier import Classifier, ClassifierState  # noqa: F401 (re-export)
 from jaxskills.rl.networks import MLP
-
-
-@dataclass(frozen=True)
-class DIAYNConfig:
-    num_skills: int = 50
-    hidden: Sequence[int] = (300, 300)
-    lr: float = 3e-4
-    add_log_p: bool = True  # False: r = log q(z|s) only (the original MountainCar setting)
 
 
 class StateDiscriminator(Classifier):
@@ -35,15 +25,3 @@ class StateDiscriminator(Classifier):
 
     def features(self, s0, s_f, memory):
         return s_f
-
-
-def DIAYN(cfg: DIAYNConfig, obs_size: int):
-    """The DIAYN preset of `OptionObjective` (kept as a constructor for direct use and tests)."""
-    from jaxskills.objectives.options import OptionObjective, OptionSpec
-
-    if cfg.num_skills < 2:
-        raise ValueError(f"--num-skills must be >= 2, got {cfg.num_skills}")
-    spec = OptionSpec(num_options=cfg.num_skills, prior="uniform", duration="episode",
-                      disc_input="state", hidden=tuple(cfg.hidden), disc_lr=cfg.lr,
-                      add_log_p=cfg.add_log_p)
-    return OptionObjective(spec, obs_size)

@@ -11,13 +11,12 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from jaxskills.objectives.base import Objective
+from jaxskills.objectives.options import from_config
 
 
 def skill_inputs(cfg, obs_size):
     """The option objective of `cfg`'s switches (diayn's where all are "auto"), used only for its
     policy input and extra action dims: what skills trained with those switches see and output."""
-    from jaxskills.objectives.options import from_config
-
     return from_config(cfg, obs_size)
 
 

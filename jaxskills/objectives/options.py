@@ -1,7 +1,7 @@
 """One configurable option-discovery objective: prior × duration × discriminator input.
 
 The seed paper (§II–III, §V) sets DIAYN, VALOR and VIC apart on three axes; each is a switch here,
-and the algorithms are presets of the switches (`jaxskills.train.config.ALGO_AXES`):
+and the algorithms are presets of the switches (`jaxskills.objectives.presets.ALGO_AXES`):
 
 | algo     | prior               | duration             | discriminator input         |
 |----------|---------------------|----------------------|-----------------------------|
@@ -32,7 +32,7 @@ or option end, so the intra-option critic never bootstraps across an option end)
 Option-end rows: an end-paid discriminator and the learned prior learn from option ends only,
 about one row in k of the replay buffer (one in T for VALOR), so `observe` keeps the most recent
 `end_buffer_size` of them (s0, s_f, Ω, memory; by default max(64, 2·num_envs), about each env's
-last two option ends, `config.end_buffer_rows`: VIC's Algorithm 1 and VALOR's VPG are
+last two option ends, `presets.end_buffer_rows`: VIC's Algorithm 1 and VALOR's VPG are
 on-policy) in the objective state and `update` samples its batch there (`batch_size` rows). The
 prior is reinforced (REINFORCE with a batch-mean baseline, `vic.reinforce_loss`) on these rows
 with r_I recomputed by the current networks; the rows come from the last few priors (off-policy,
@@ -67,10 +67,10 @@ from flax import struct
 from jaxskills.objectives.base import Objective, Transition
 from jaxskills.objectives.classifier import ClassifierState
 from jaxskills.objectives.diayn import StateDiscriminator
+from jaxskills.objectives.presets import end_buffer_rows, resolve_axes
 from jaxskills.objectives.valor import TrajectoryDecoder, next_k
 from jaxskills.objectives.vic import FinalStateDiscriminator, LearnedPrior
 from jaxskills.rl import replay
-from jaxskills.rl.sac import CriticHead
 
 
 @dataclass(frozen=True)
@@ -273,31 +273,9 @@ class OptionObjective(Objective):
     def update(self, state, b, key):
         return self._update(state, b, key)[:2]
 
-    def critic_head(self, state, b, hidden):
-        """DIAYN's q(Ω|s') (uniform prior, per-state input, the critics' hidden sizes) as a
-        member of SAC's critic ensemble; the loss and r_I are those of `reward_and_update`."""
-        s = self.spec
-        if self.at_end or self.prior_net or tuple(s.hidden) != tuple(hidden):
-            return None
-        log_p = self.log_prior(state, None, b.z) if s.add_log_p else 0.0
-
-        def loss(logits):
-            loss, (dm, log_q) = self.disc.loss_from_logits(logits, b.z)
-            log_q = jax.lax.stop_gradient(log_q)
-            return loss, ((dm, log_q), log_q - log_p)
-
-        return CriticHead(state.disc.params, b.next_obs, self.disc.tree, loss)
-
-    def apply_critic_head(self, state, b, grad, aux):
-        (dm, log_q), r = aux
-        stepped = lambda *_: (self.disc.apply_grad(state.disc, grad), dm, log_q)  # the step already taken
-        new, m, _ = self._update(state, b, None, disc_step=stepped)
-        return r, new, m
-
-    def _update(self, state, b, key, disc_step=None):
+    def _update(self, state, b, key):
         """(new state, metrics, log q(Ω|s') of the SAC batch `b` before the step, or None where
-        the discriminator trains on option-end rows instead). `disc_step(disc state, x, z, w)`
-        → (new disc state, metrics, log q) replaces the discriminator's own step."""
+        the discriminator trains on option-end rows instead)."""
         s, m = self.spec, {}
         if self.uses_ends:
             e = replay.sample(state.ends, key, s.batch_size)
@@ -309,10 +287,11 @@ class OptionObjective(Objective):
             x, z, wd, s0 = b.next_obs, b.z, jnp.ones(b.z.shape), b.s0
         go, new_ends = self._end_step_gate(state)
         gated = go is not None  # --disc-passes: what trains on end rows steps only where `go`
-        if gated and self.at_end and disc_step is None:
+        disc_step = self.disc.step_with_log_q
+        if gated and self.at_end:
             disc_step = self._gated(go, self.disc.step_with_log_q, self.disc.held_with_log_q)
         # log q before the step, from the step's own forward pass
-        disc, dm, log_q = (disc_step or self.disc.step_with_log_q)(state.disc, x, z, None if not self.at_end else wd)
+        disc, dm, log_q = disc_step(state.disc, x, z, None if not self.at_end else wd)
         log_p = self.log_prior(state, s0, z)
         n = jnp.maximum(jnp.sum(wd), 1.0)
         m["mi_bits"] = jnp.sum(wd * (log_q - log_p)) / n / np.log(2.0)
@@ -425,8 +404,6 @@ class OptionObjective(Objective):
 
 def from_config(cfg, obs_size: int) -> OptionObjective:
     """Build the objective from a `Config` (switches resolved from --algo where 'auto')."""
-    from jaxskills.train.config import end_buffer_rows, resolve_axes
-
     ax = resolve_axes(cfg)
     spec = OptionSpec(
         num_options=cfg.num_skills, prior=ax["prior"], duration=ax["duration"],
@@ -437,4 +414,22 @@ def from_config(cfg, obs_size: int) -> OptionObjective:
         lstm_hidden=cfg.lstm_hidden, k_init=cfg.curriculum_k_init,
         k_threshold=cfg.curriculum_threshold, end_buffer_size=end_buffer_rows(cfg),
         batch_size=cfg.batch_size, disc_passes=cfg.disc_passes)
+    return OptionObjective(spec, obs_size)
+
+
+@dataclass(frozen=True)
+class DIAYNConfig:
+    num_skills: int = 50
+    hidden: Sequence[int] = (300, 300)
+    lr: float = 3e-4
+    add_log_p: bool = True  # False: r = log q(z|s) only (the original MountainCar setting)
+
+
+def DIAYN(cfg: DIAYNConfig, obs_size: int):
+    """The DIAYN preset of `OptionObjective` (kept as a constructor for direct use and tests)."""
+    if cfg.num_skills < 2:
+        raise ValueError(f"--num-skills must be >= 2, got {cfg.num_skills}")
+    spec = OptionSpec(num_options=cfg.num_skills, prior="uniform", duration="episode",
+                      disc_input="state", hidden=tuple(cfg.hidden), disc_lr=cfg.lr,
+                      add_log_p=cfg.add_log_p)
     return OptionObjective(spec, obs_size)

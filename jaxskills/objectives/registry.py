@@ -1,29 +1,21 @@
-"""Name -> objective factory. `make_objective(cfg, obs_size)`; the trainer never looks at names."""
+"""The one list of algorithms: name -> objective factory. `make_objective(cfg, obs_size)`; the
+trainer never looks at names. diayn, vic, valor and proposal are presets of the one configurable
+objective (`presets.ALGO_AXES`, options.py); sac trains on the env's reward (finetuning);
+controller is a meta-policy over frozen skills."""
 from __future__ import annotations
 
-
-def _options(cfg, obs_size):
-    """diayn, vic, valor, proposal: presets of the one configurable objective (options.py)."""
-    from jaxskills.objectives.options import from_config
-
-    return from_config(cfg, obs_size)
+from jaxskills.objectives import controller, extrinsic, options
+from jaxskills.objectives.presets import ALGO_AXES
 
 
 def _sac(cfg, obs_size):
     """Policy input and action size as the skills of `cfg`'s switches (obs ⊕ one-hot if all auto)."""
-    from jaxskills.objectives.extrinsic import Extrinsic, skill_inputs
-
-    return Extrinsic(cfg.num_skills, obs_size, cfg.fixed_skill, cfg.reward_scale, skill_inputs(cfg, obs_size))
-
-
-def _controller(cfg, obs_size):
-    from jaxskills.objectives.controller import from_config
-
-    return from_config(cfg, obs_size)
+    return extrinsic.Extrinsic(cfg.num_skills, obs_size, cfg.fixed_skill, cfg.reward_scale,
+                               extrinsic.skill_inputs(cfg, obs_size))
 
 
-_FACTORIES = {"diayn": _options, "vic": _options, "valor": _options, "proposal": _options, "sac": _sac,
-              "controller": _controller}
+_FACTORIES = {**{name: options.from_config for name in ALGO_AXES}, "sac": _sac,
+              "controller": controller.from_config}
 
 
 def register(name, factory):

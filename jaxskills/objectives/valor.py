@@ -14,9 +14,9 @@ disc_input=trajectory) of `jaxskills.objectives.options.OptionObjective`:
   reward it earned), not over the off-policy end buffer, whose rows the decoder has fit
   (`OptionObjective.step_stats`, `interval_metrics`: the metric `fresh_log_q`);
 - the decoder trains on the newest episodes only: an end buffer of max(64, 2·num_envs) rows by
-  default (`config.end_buffer_rows`), the off-policy stand-in for VALOR's epoch of on-policy
+  default (`presets.end_buffer_rows`), the off-policy stand-in for VALOR's epoch of on-policy
   trajectories; one holding all of a short run's episodes is memorised (disc_acc 0.99 on it,
-  fresh_acc at chance) and K never grows (docs/PERFORMANCE.md, session 21).
+  fresh_acc at chance) and K never grows (docs/PERFORMANCE.md).
 
 The N+1 points s_0, s_k, …, s_Nk of the current episode are the option memory (`init_memory`,
 `update_memory`); every Transition stores the memory after its step, so the episode-end row

@@ -13,7 +13,7 @@ VIC is the preset (prior=learned, duration=fixed | learned, disc_input=s0_sf) of
 6. s0 ← s_f: options chain within the episode (the trainer does that where `option_ends`).
 
 Steps 3 and 5 use the options just finished in Algorithm 1; here they sample the newest
-max(64, 2·num_envs) option ends by default (`config.end_buffer_rows`, the off-policy stand-in).
+max(64, 2·num_envs) option ends by default (`presets.end_buffer_rows`, the off-policy stand-in).
 """
 from __future__ import annotations
 

@@ -11,73 +11,17 @@ import numpy as np
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # as in haarnoja/sac
 
 
-def dot_with_bias(x, w, b):
-    """x w + b as one matmul, [1, x] [b; w] (x [..., in], w [..., in, out], b [..., out]; leading
-    axes of w and b are ensemble members, matched by x's first axis). Meant for a GPU, where XLA
-    emits the bias add as a kernel of its own after each gemm, on the update's critical path: if XLA
-    fuses these concatenations into the gemm's operands, the bias comes out of the gemm itself (not
-    measured yet: docs/PERFORMANCE.md §5). Same numbers up to rounding (on a GPU the bias then joins
-    the matmul's TF32 inputs)."""
-    ones = jnp.ones(x.shape[:-1] + (1,), x.dtype)
-    xw = jnp.concatenate([ones, x], -1)
-    wb = jnp.concatenate([b[..., None, :], w], -2)
-    if w.ndim == 2:
-        return xw @ wb
-    return jnp.einsum("mbi,mio->mbo", xw, wb)
-
-
-def dense_params(module: nn.Module, n_in: int, features: int):
-    """A compact module's kernel [n_in, features] and bias as flax's `nn.Dense` makes them (same
-    names and initialisers: LeCun-normal kernel, zero bias)."""
-    return (module.param("kernel", nn.initializers.lecun_normal(), (n_in, features)),
-            module.param("bias", nn.initializers.zeros_init(), (features,)))
-
-
-class BiasDense(nn.Module):
-    """flax's `nn.Dense` (same parameters, names and initialisers: LeCun-normal kernel, zero bias)
-    computed by `dot_with_bias`."""
-
-    features: int
-
-    @nn.compact
-    def __call__(self, x):
-        return dot_with_bias(x, *dense_params(self, x.shape[-1], self.features))
-
-
-class HalvesDense(nn.Module):
-    """flax's `nn.Dense` (same parameters, names and initialisers) returning its output's two
-    halves as two matmuls on the kernel's column halves: the gradient into x is then the sum of two
-    gemms, not a gemm of the halves' gradients concatenated (on a GPU, a kernel of its own on the
-    actor's critical path; docs/PERFORMANCE.md §5)."""
-
-    features: int
-
-    @nn.compact
-    def __call__(self, x):
-        k, b = dense_params(self, x.shape[-1], self.features)
-        n = self.features // 2
-        return x @ k[:, :n] + b[:n], x @ k[:, n:] + b[n:]
-
-
 class MLP(nn.Module):
-    """ReLU MLP. bias_in_dot: each layer's bias inside its matmul (`dot_with_bias`), same
-    parameters (the trainer's A/B knob for the GPU, `Trainer.set_bias_in_dot`). halves: the output
-    layer returns its two halves (`HalvesDense`, which adds its bias; the policy's mean and log-std),
-    same parameters."""
+    """ReLU MLP (flax `nn.Dense` layers named Dense_0, Dense_1, ...)."""
 
     hidden: Sequence[int]
     out: int
-    bias_in_dot: bool = False
-    halves: bool = False
 
     @nn.compact
     def __call__(self, x):
-        dense = BiasDense if self.bias_in_dot else nn.Dense
         for i, h in enumerate(self.hidden):
-            x = nn.relu(dense(h, name=f"Dense_{i}")(x))
-        if self.halves:
-            return HalvesDense(self.out, name=f"Dense_{len(self.hidden)}")(x)
-        return dense(self.out, name=f"Dense_{len(self.hidden)}")(x)
+            x = nn.relu(nn.Dense(h, name=f"Dense_{i}")(x))
+        return nn.Dense(self.out, name=f"Dense_{len(self.hidden)}")(x)
 
 
 class Policy(nn.Module):
@@ -85,15 +29,10 @@ class Policy(nn.Module):
 
     hidden: Sequence[int]
     action_size: int
-    bias_in_dot: bool = False
-    split_head: bool = False  # mean and log-std as two matmuls (`HalvesDense`), same parameters
 
     @nn.compact
     def __call__(self, x):
-        if self.split_head:
-            mean, log_std = MLP(self.hidden, 2 * self.action_size, self.bias_in_dot, halves=True)(x)
-        else:
-            mean, log_std = jnp.split(MLP(self.hidden, 2 * self.action_size, self.bias_in_dot)(x), 2, axis=-1)
+        mean, log_std = jnp.split(MLP(self.hidden, 2 * self.action_size)(x), 2, axis=-1)
         return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
 
 
@@ -104,7 +43,6 @@ class EnsembleMLP:
 
     def __init__(self, hidden: Sequence[int], out: int, members: int):
         self.sizes, self.members = tuple(hidden) + (out,), members
-        self.bias_in_dot = False  # each layer's bias inside its batched matmul (`dot_with_bias`)
 
     def init(self, key, in_size: int):
         layers, n_in = [], in_size
@@ -116,30 +54,13 @@ class EnsembleMLP:
             n_in = n_out
         return layers
 
-    def apply(self, params, x, first: int = 0):
-        """x [M, B, in] (member m on its own rows) → [M, B, out]. first > 0: x is layer first − 1's
-        output before its ReLU (a ReLU comes before every layer but the first)."""
-        for i, layer in enumerate(params[first:], first):
+    def apply(self, params, x):
+        """x [M, B, in] (member m on its own rows) → [M, B, out]."""
+        for i, layer in enumerate(params):
             if i > 0:
                 x = nn.relu(x)
-            if self.bias_in_dot:
-                x = dot_with_bias(x, layer["w"], layer["b"])
-            else:
-                x = jnp.einsum("mbi,mio->mbo", x, layer["w"]) + layer["b"][:, None]
+            x = jnp.einsum("mbi,mio->mbo", x, layer["w"]) + layer["b"][:, None]
         return x
-
-    def apply_split(self, params, parts):
-        """`apply` to every member of the one input concatenate(parts, -1) (parts [B, in_k]) without
-        concatenating: the first layer as Σ_k part_k W[rows of part k] + b. Meant for a GPU, where
-        the concatenation is a kernel of its own on the update's critical path (docs/PERFORMANCE.md
-        §5: the critic's [s, a] in batch 14's program); a part that does not depend on the path
-        (s: the batch) has its product computed beside it. Same numbers up to rounding; the first
-        layer adds its bias (`bias_in_dot` applies from the second layer on)."""
-        w, b, off, h = params[0]["w"], params[0]["b"], 0, 0.0
-        for x in parts:
-            h = h + jnp.einsum("bi,mio->mbo", x, w[:, off:off + x.shape[-1]])
-            off += x.shape[-1]
-        return self.apply(params, h + b[:, None], first=1)
 
 
 class TwinQ:
@@ -147,17 +68,13 @@ class TwinQ:
 
     def __init__(self, hidden: Sequence[int]):
         self.net = EnsembleMLP(hidden, 1, 2)
-        self.split_input = False  # the first layer as s W_s + a W_a + b (`EnsembleMLP.apply_split`)
 
     def init(self, key, obs, act):
         return self.net.init(key, obs.shape[-1] + act.shape[-1])
 
     def apply(self, params, obs, act):
-        if self.split_input:
-            q = self.net.apply_split(params, [obs, act])[..., 0]
-        else:
-            x = jnp.concatenate([obs, act], -1)
-            q = self.net.apply(params, jnp.broadcast_to(x, (2,) + x.shape))[..., 0]
+        x = jnp.concatenate([obs, act], -1)
+        q = self.net.apply(params, jnp.broadcast_to(x, (2,) + x.shape))[..., 0]
         return q[0], q[1]
 
 

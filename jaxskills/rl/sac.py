@@ -7,7 +7,7 @@ the (intrinsic) reward and the bootstrap mask (0 at termination / option end, 1 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -40,37 +40,6 @@ class SACState:
     alpha_opt: optax.OptState
 
 
-@dataclass(frozen=True)
-class CriticHead:
-    """An objective's MLP with the critics' hidden sizes, joined to SAC's one pass as a 7th
-    member of the critic ensemble: its forward and backward ride in the critics' batched matmuls
-    (on a GPU, no kernels of its own but its loss). Its parameters are disjoint from SAC's, so
-    every gradient is that of its own loss; its forward pass also gives SAC's reward."""
-
-    params: Any  # the MLP's parameters (PyTree or flat vector; `tree` maps them to flax's PyTree)
-    x: jax.Array  # [B, in] its input, in ≤ the critic's input (zero-padded to it)
-    tree: Callable  # params → {"params": {"Dense_i": {"kernel", "bias"}}}
-    loss: Callable  # logits [B, K] → (loss, (metrics, reward [B]))
-
-
-def _join_head(members, xs, head_tree, x):
-    """Append the head as member 7: first-layer rows zero-padded to the critics' input, last
-    layer (critics' and head's) zero-padded to one output width. Zero inputs and zero weights
-    add nothing, so every member computes what it computes alone."""
-    layers = [head_tree["params"][f"Dense_{i}"] for i in range(len(members))]
-    n_in, O, K = members[0]["w"].shape[1], members[-1]["w"].shape[-1], layers[-1]["kernel"].shape[-1]
-    width, out = max(O, K), []
-    for i, (m, l) in enumerate(zip(members, layers)):
-        mw, mb, w, b = m["w"], m["b"], l["kernel"], l["bias"]
-        if i == 0:
-            w = jnp.pad(w, ((0, n_in - w.shape[0]), (0, 0)))
-        if i == len(members) - 1:
-            mw, mb = jnp.pad(mw, ((0, 0), (0, 0), (0, width - O))), jnp.pad(mb, ((0, 0), (0, width - O)))
-            w, b = jnp.pad(w, ((0, 0), (0, width - K))), jnp.pad(b, (0, width - K))
-        out.append({"w": jnp.concatenate([mw, w[None]]), "b": jnp.concatenate([mb, b[None]])})
-    return out, xs + [jnp.pad(x, ((0, 0), (0, n_in - x.shape[-1])))], K
-
-
 @struct.dataclass
 class Batch:
     obs: jax.Array  # [B, in] obs ⊕ option encoding
@@ -93,8 +62,8 @@ class SAC:
         # pass's batched backward also runs the frozen and target members' zero cotangents. GPU:
         # under CONCURRENT command buffers the separate gradients are independent chains of
         # kernels that run side by side: +9 % at 5 skills, +28 % at 50 against the one pass
-        # (H100, docs/PERFORMANCE.md batch 14). one_pass=True: one forward/backward pass for all
-        # losses (fewer kernels; faster under XLA's default serial scheduling, batch 8).
+        # (H100, docs/PERFORMANCE.md). one_pass=True: one forward/backward pass for all losses
+        # (fewer kernels; faster under XLA's default serial scheduling).
         # Same numbers either way (tests/test_core.py).
         self.one_pass = False if one_pass is None else one_pass
         self.obs_size, self.action_size = obs_size, action_size
@@ -109,20 +78,6 @@ class SAC:
         k0 = jax.random.PRNGKey(0)
         self._pi_layout = FlatLayout(jax.eval_shape(self.policy_net.init, k0, o))
         self._q_layout = FlatLayout(jax.eval_shape(self.q_net.init, k0, o, a))
-
-    def set_bias_in_dot(self, on: bool):
-        """The policy's and the twin critic's biases inside their matmuls (`dot_with_bias`); same
-        parameters. Call before compiling."""
-        self.policy_net = self.policy_net.clone(bias_in_dot=on)
-        self.q_net.net.bias_in_dot = on
-
-    def set_split_matmuls(self, on: bool):
-        """No concatenation on the actor's chain: the twin critic's first layer as s W_s + a W_a + b
-        (`EnsembleMLP.apply_split`) and the policy's output layer as two matmuls, mean and log-std
-        (`HalvesDense`); same parameters. The critic's split acts on SAC's losses one by one (the
-        one pass stacks its six critic inputs anyway), the policy's on both. Call before compiling."""
-        self.q_net.split_input = on
-        self.policy_net = self.policy_net.clone(split_head=on)
 
     def pi(self, p):
         """The policy's parameter PyTree (unravelled if stored flat)."""
@@ -185,12 +140,11 @@ class SAC:
     def alpha_loss(self, log_alpha, mean_logp):
         return -log_alpha * jax.lax.stop_gradient(mean_logp + self.target_entropy)
 
-    def _joint_loss(self, params, st: SACState, b: Batch, noise, head: CriticHead | None = None):
+    def _joint_loss(self, params, st: SACState, b: Batch, noise):
         """critic_loss + actor_loss at the pre-step parameters, in one forward pass:
         the policy runs once on [s; s'] (a ~ π(·|s) for the actor, a' ~ π(·|s') for the target),
         and the twin critic (critic loss), its gradient-stopped copy (actor loss: moves only π)
-        and the target twin run as one 6-member ensemble, one batched matmul per layer.
-        With a `head` (params[2]): + its loss, as a 7th member; its reward replaces b.reward."""
+        and the target twin run as one 6-member ensemble, one batched matmul per layer."""
         pol, q = self.pi(params[0]), self.qp(params[1])
         B = b.obs.shape[0]
         alpha = jnp.exp(st.log_alpha)
@@ -201,22 +155,14 @@ class SAC:
         x_sa = jnp.concatenate([b.obs, b.action], -1)
         x_pi = jnp.concatenate([b.obs, a_pi], -1)
         x_t = jnp.concatenate([b.next_obs, a2], -1)
-        xs, reward, head_loss, head_aux = [x_sa, x_sa, x_pi, x_pi, x_t, x_t], b.reward, 0.0, None
-        if head is not None:
-            members, xs, K = _join_head(members, xs, head.tree(params[2]), head.x)
-        out = self.q_net.net.apply(members, jnp.stack(xs))
-        if head is not None:
-            head_loss, (head_aux, reward) = head.loss(out[6, :, :K])
-        out = out[:6, :, 0]
+        out = self.q_net.net.apply(members, jnp.stack([x_sa, x_sa, x_pi, x_pi, x_t, x_t]))[..., 0]
         v2 = jnp.minimum(out[4], out[5]) - alpha * logp2
-        target = sg(reward + self.cfg.gamma * b.mask * v2)
+        target = sg(b.reward + self.cfg.gamma * b.mask * v2)
         q_loss = 0.5 * (jnp.mean((out[0] - target) ** 2) + jnp.mean((out[1] - target) ** 2))
         pi_loss = jnp.mean(alpha * logp_pi - jnp.minimum(out[2], out[3]))
         aux = {"q_loss": q_loss, "q_mean": jnp.mean(out[0]), "pi_loss": pi_loss,
                "entropy": -jnp.mean(logp_pi), "logp": jnp.mean(logp_pi)}
-        if head is not None:
-            aux["_head"] = (head_aux, sg(reward))
-        return q_loss + pi_loss + head_loss, aux
+        return q_loss + pi_loss, aux
 
     def _separate_grads(self, st: SACState, b: Batch, noise):
         B = b.obs.shape[0]
@@ -225,21 +171,16 @@ class SAC:
         return (lq + lp, {**qm, **pm}), (g_pi, g_q)
 
     # --- one gradient step on every SAC part ------------------------------------------
-    def update(self, st: SACState, b: Batch, key, noise=None, head: CriticHead | None = None):
+    def update(self, st: SACState, b: Batch, key, noise=None):
         """One step of the critic, the actor and (auto_alpha) the temperature, every gradient
         taken at the pre-step parameters as in haarnoja/sac (its TF graph runs the three train ops
-        together) and brax's SAC; then the Polyak target update.
-
-        With a `head` (one pass only): also returns (the head's gradient, (its metrics, the
-        reward it gave)); b.reward is not read."""
+        together) and brax's SAC; then the Polyak target update."""
         B = b.obs.shape[0]
         if noise is None:  # [for a ~ π(s); for a' ~ π(s')] (the trainer draws a whole iteration's)
             noise = jax.random.normal(key, (2 * B, self.action_size))
-        if head is not None or self.one_pass:
-            params = (st.policy, st.q) + (() if head is None else (head.params,))
-            (_, m), (g_pi, g_q, *g_h) = jax.value_and_grad(self._joint_loss, has_aux=True)(
-                params, st, b, noise, head)
-            head_out = None if head is None else (g_h[0], m.pop("_head"))
+        if self.one_pass:
+            (_, m), (g_pi, g_q) = jax.value_and_grad(self._joint_loss, has_aux=True)(
+                (st.policy, st.q), st, b, noise)
         else:
             (_, m), (g_pi, g_q) = self._separate_grads(st, b, noise)
         upd, q_opt = self.opt.update(g_q, st.q_opt, st.q)
@@ -254,4 +195,4 @@ class SAC:
         st = st.replace(q_target=jax.tree.map(lambda t, s: (1 - tau) * t + tau * s, st.q_target, st.q))
         metrics = {**m, "alpha": jnp.exp(st.log_alpha)}
         metrics.pop("logp")
-        return (st, metrics) if head is None else (st, metrics, head_out)
+        return st, metrics

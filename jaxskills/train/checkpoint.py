@@ -22,6 +22,8 @@ import zlib
 import jax
 import orbax.checkpoint as ocp
 
+from jaxskills.train.config import schedule_aliases
+
 
 MANIFEST = "jaxskills_files.json"
 TMP_MARK = ".orbax-checkpoint-tmp"
@@ -87,13 +89,19 @@ def _err_line(e: Exception) -> str:
 
 
 class Checkpointer:
-    def __init__(self, directory: str, keep: int = 3, save_buffer: bool = True, log=None):
+    """A run's checkpoints/: save, and restore the newest usable one. read_only: for reading
+    another run (the report, finetuning from skills): nothing there is removed, moved or made."""
+
+    def __init__(self, directory: str, keep: int = 3, save_buffer: bool = True, log=None,
+                 read_only: bool = False):
         self.directory = os.path.abspath(directory)
-        self.save_buffer = save_buffer
+        self.save_buffer, self.read_only = save_buffer, read_only
         self.log = log or (lambda m: print(m, file=sys.stderr, flush=True))
-        self._remove_partial()
-        self.opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
-                                                 enable_async_checkpointing=False)
+        if not read_only:
+            self._remove_partial()
+        self.opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=not read_only,
+                                                 enable_async_checkpointing=False,
+                                                 read_only=read_only)
         self.mngr = self._manager()
 
     def _manager(self):
@@ -116,6 +124,7 @@ class Checkpointer:
         return os.path.join(self.directory, str(int(step)))
 
     def save(self, step: int, ts, cfg_dict: dict, extra: dict | None = None) -> None:
+        assert not self.read_only, "a read-only Checkpointer saves nothing"
         meta = {"step": int(step), "config": _meta_keys(cfg_dict), "has_buffer": self.save_buffer,
                 **(extra or {})}
         self.mngr.save(int(step), args=ocp.args.Composite(
@@ -129,7 +138,9 @@ class Checkpointer:
     def _restore(self, step, template, want):
         verify_manifest(self.step_dir(step))
         meta = self.mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-        got = meta.get("config", {})
+        got = schedule_aliases(meta.get("config", {}))  # a run from before --schedule: the same
+        if want is None:  # each checkpoint against its own config
+            want = got
         if got != want:
             diff = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
             raise ValueError(f"written with another config (differs in: {', '.join(diff)})")
@@ -143,10 +154,12 @@ class Checkpointer:
             st = st.replace(buffer=template.buffer)
         return st, meta
 
-    def restore_latest(self, template, cfg_dict: dict):
-        """Newest checkpoint that verifies, restores and matches the config: (step, state, meta),
-        or None (then nothing was moved). Newer unusable ones are moved aside."""
-        want = json.loads(json.dumps(_meta_keys(cfg_dict)))
+    def restore_latest(self, template, cfg_dict: dict | None):
+        """Newest checkpoint that verifies, restores and matches the config (cfg_dict None: the
+        config it was saved with, e.g. a run read by code that has added config fields since):
+        (step, state, meta), or None (then nothing was moved). Newer unusable ones are moved
+        aside, unless read_only."""
+        want = None if cfg_dict is None else json.loads(json.dumps(_meta_keys(cfg_dict)))
         bad = []
         for step in reversed(self.steps()):
             try:
@@ -156,7 +169,8 @@ class Checkpointer:
                 bad.append(step)
                 continue
             if bad:
-                self._move_aside(bad)
+                if not self.read_only:
+                    self._move_aside(bad)
                 self.log(f"using the previous good checkpoint, step {step:,}")
             return step, st, meta
         return None

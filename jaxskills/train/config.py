@@ -5,93 +5,105 @@ Every field is a command-line flag of every experiment (`--num-envs`, `--total-s
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
-ALGOS = ("diayn", "vic", "valor", "proposal")  # more register in jaxskills.objectives.registry
+from jaxskills.objectives.presets import (  # noqa: F401 (the config's names for them)
+    ALGO_AXES, ALGO_DEFAULTS, AXES, end_buffer_rows, resolve_axes)
 
-# The seed paper's design axes (§III, §V) and the algorithms as presets of them
-# (jaxskills.objectives.options explains each switch). A switch left at "auto" takes the --algo's value.
 SAC_PASSES = ("auto", "one", "separate")
-AXES = {"prior": ("uniform", "learned"), "duration": ("episode", "fixed", "learned"),
-        "disc_input": ("state", "s0_sf", "trajectory"), "curriculum": ("none", "valor")}
-ALGO_AXES = {
-    "diayn": dict(prior="uniform", duration="episode", disc_input="state", curriculum="none"),
-    "valor": dict(prior="uniform", duration="episode", disc_input="trajectory", curriculum="valor"),
-    "vic": dict(prior="learned", duration="fixed", disc_input="s0_sf", curriculum="none"),
-    "proposal": dict(prior="learned", duration="fixed", disc_input="state", curriculum="none"),
-}
-
-# Per-algorithm defaults beyond the switches (a flag given on the command line wins).
-# VALOR's reward is log P_D(c|τ) alone (Achiam et al. 2018; REFERENCES §1), without the −log p(c)
-# of the MI form that the other presets pay.
-ALGO_DEFAULTS = {"valor": dict(add_log_p=False)}
+SCHEDULES = ("serial", "overlap", "interleave", "auto")
 
 
-def resolve_axes(cfg) -> dict:
-    """The four switches of `cfg`, "auto" replaced by the --algo's preset (diayn's if none)."""
-    pre = ALGO_AXES.get(cfg.algo, ALGO_AXES["diayn"])
-    return {a: (pre[a] if getattr(cfg, a) == "auto" else getattr(cfg, a)) for a in AXES}
+def _f(default, help: str):
+    """A Config field with its --help text (`experiments.common` builds the flags from these)."""
+    return field(default=default, metadata={"help": help})
 
 
 @dataclass
 class Config:
     # what to run
-    algo: str = "diayn"
-    env: str = "halfcheetah"
-    backend: str = "generalized"  # brax pipeline: mjx | generalized | positional | spring
-    episode_length: int = 1000  # max path length (DIAYN: 1000)
-    seed: int = 0
-    num_seeds: int = 1  # train seeds seed .. seed+S-1 at once, vmapped inside one compiled step
-    devices: int = 1  # split envs and batches over this many local devices (SPMD; 0: all of them)
-    flat_params: Optional[bool] = None  # each network's parameters as one vector, one Adam kernel per network (default: on a GPU; off on the CPU, where it costs up to half the speed: the flat program loses the second core, PERFORMANCE "Session 6")
-    overlap: bool = False  # updates sample the buffer before this iteration's env step is inserted, so the two run side by side on a GPU (the freshest num_envs rows are sampled one iteration later; off: the original order)
-    interleave: Optional[bool] = False  # with --overlap: the env's physics substeps run inside the update loop, beside the updates (same numbers to float rounding; +11 % on an H200 under the default XLA flags, PERFORMANCE session 9; brax envs that pass the action straight to the physics). None (the `fast` preset): on where it can run, on a GPU with one device
-    sac_pass: str = "auto"  # auto | one | separate: SAC's losses one by one (auto: on every backend; docs/PERFORMANCE.md batch 14) or in one forward/backward pass; same numbers
+    algo: str = _f("diayn", "skill-discovery objective")
+    env: str = _f("halfcheetah", "environment")
+    backend: str = _f("generalized", "brax pipeline: mjx | generalized | positional | spring")
+    episode_length: int = _f(1000, "max path length (DIAYN: 1000)")
+    seed: int = _f(0, "PRNG seed")
+    num_seeds: int = _f(1, "train seeds seed .. seed+S-1 at once, vmapped inside one compiled step")
+    devices: int = _f(1,
+        "split envs and batches over this many local devices (SPMD; 0: all of them)")
+    flat_params: Optional[bool] = _f(None,
+        "each network's parameters as one vector, one Adam kernel per network (default: on a "
+        "GPU; off on the CPU, where it costs up to half the speed: the flat program loses the "
+        "second core, docs/PERFORMANCE.md)")
+    schedule: str = _f("serial",
+        "serial | overlap | interleave | auto: an iteration's order. serial: env step, insert, "
+        "updates (the original order). overlap (--overlap): the updates sample the buffer "
+        "before this step's rows, so a GPU runs them beside the env step (the freshest rows are"
+        " sampled one iteration later; +5-6 % on an H100). interleave (--interleave): overlap, "
+        "and the env's physics substeps inside the update loop (same numbers as overlap to "
+        "float rounding; +11 % on an H200; brax envs that pass the action straight to the "
+        "physics). auto (the `fast` preset): interleave where it can run on one GPU, else "
+        "overlap")
+    sac_pass: str = _f("auto",
+        "auto | one | separate: SAC's losses one by one (auto: on every backend, the faster on "
+        "a GPU and a CPU; docs/PERFORMANCE.md) or in one forward/backward pass; same numbers")
     # sizes
-    num_envs: int = 1
-    num_skills: int = 50
-    total_steps: int = 10_000_000  # env steps (all envs together)
-    batch_size: int = 128
-    utd: float = 1.0  # gradient updates per env step (all envs together)
-    buffer_size: int = 1_000_000
-    min_replay: int = 1000  # env steps collected before the first update
-    random_steps: int = 0  # env steps with uniform random actions at the start
+    num_envs: int = _f(1, "parallel environments")
+    num_skills: int = _f(50, "number of skills (options)")
+    total_steps: int = _f(10_000_000, "env steps (all envs together)")
+    batch_size: int = _f(128, "SAC / discriminator minibatch")
+    utd: float = _f(1.0, "gradient updates per env step (all envs together)")
+    buffer_size: int = _f(1_000_000, "replay buffer rows")
+    min_replay: int = _f(1000,
+        "env steps collected before the first update (a compiled fill-up before the first "
+        "logging interval)")
+    random_steps: int = _f(0, "env steps with uniform random actions at the start")
     # SAC (haarnoja/sac defaults as used by DIAYN)
-    hidden: Tuple[int, ...] = (300, 300)
-    lr: float = 3e-4
-    gamma: float = 0.99
-    tau: float = 0.01
-    alpha: float = 0.1
-    auto_alpha: bool = False
+    hidden: Tuple[int, ...] = _f((300, 300), "policy / Q layer widths, e.g. 256,256")
+    lr: float = _f(3e-4, "SAC learning rate")
+    gamma: float = _f(0.99, "discount")
+    tau: float = _f(0.01, "target network update rate")
+    alpha: float = _f(0.1, "SAC entropy temperature (initial value with --auto-alpha)")
+    auto_alpha: bool = _f(False, "tune alpha to a target entropy")
     # objective
-    disc_hidden: Tuple[int, ...] = (300, 300)
-    disc_lr: float = 3e-4
-    add_log_p: bool = True  # reward includes −log p(z) (off by default for valor, whose reward is log P_D(c|τ), and for mountain_car)
+    disc_hidden: Tuple[int, ...] = _f((300, 300), "discriminator layer widths")
+    disc_lr: float = _f(3e-4, "discriminator learning rate")
+    add_log_p: bool = _f(True,
+        "reward includes −log p(z) (off by default for valor, whose reward is log P_D(c|τ), and"
+        " for mountain_car)")
     # option-discovery switches ("auto": the --algo's preset, see ALGO_AXES)
-    prior: str = "auto"  # uniform | learned (p^C(Ω|s0), REINFORCE on r_I)
-    duration: str = "auto"  # episode | fixed (--option-length) | learned (stop action, --max-option-length)
-    disc_input: str = "auto"  # state: q(Ω|s) | s0_sf: q(Ω|s0,s_f) | trajectory: VALOR's decoder
-    curriculum: str = "auto"  # none | valor (grow the active options K)
-    option_length: int = 50  # duration=fixed: steps per option
-    max_option_length: int = 100  # duration=learned: cap on an option's length
-    prior_lr: float = 3e-4
-    prior_entropy_coef: float = 0.0  # learned prior: extra entropy bonus β H(p^C(·|s0))
-    traj_points: int = 10  # trajectory: N equally spaced state differences
-    lstm_hidden: int = 64  # trajectory: decoder LSTM width (each direction)
-    curriculum_k_init: int = 2  # valor curriculum: initial K
-    curriculum_threshold: float = 0.86  # valor curriculum: grow K when E[log P_D] >= log(this)
-    disc_passes: float = 0.0  # end-paid discriminator and learned prior: step only once --batch-size / this many new option ends have arrived since the last step, so each end row is trained on about this many times (VIC's Algorithm 1: once); 0: a step on every SAC update
-    end_buffer_size: int = 0  # option-end rows kept for the end-paid discriminator and the prior; 0: auto (the newest max(64, 2 x num_envs); controller 10000)
-    fixed_skill: int = 0  # algo=sac: the skill whose one-hot the policy sees (finetuning)
-    reward_scale: float = 1.0  # algo=sac: multiplies the env's reward
-    switch_every: int = 100  # algo=controller: the meta-policy picks a frozen skill every k steps
-    meta_epsilon: float = 0.1  # algo=controller: ε of the ε-greedy meta-policy while training
-    skills_from: str = ""  # finetune / controller: the skill run whose SAC networks the run starts from
+    prior: str = _f("auto", "uniform | learned (p^C(Ω|s0), REINFORCE on r_I)")
+    duration: str = _f("auto",
+        "episode | fixed (--option-length) | learned (stop action, --max-option-length)")
+    disc_input: str = _f("auto",
+        "state: q(Ω|s) | s0_sf: q(Ω|s0,s_f) | trajectory: VALOR's decoder")
+    curriculum: str = _f("auto", "none | valor (grow the active options K)")
+    option_length: int = _f(50, "duration=fixed: steps per option")
+    max_option_length: int = _f(100, "duration=learned: cap on an option's length")
+    prior_lr: float = _f(3e-4, "learned prior: learning rate")
+    prior_entropy_coef: float = _f(0.0, "learned prior: extra entropy bonus β H(p^C(·|s0))")
+    traj_points: int = _f(10, "trajectory: N equally spaced state differences")
+    lstm_hidden: int = _f(64, "trajectory: decoder LSTM width (each direction)")
+    curriculum_k_init: int = _f(2, "valor curriculum: initial K")
+    curriculum_threshold: float = _f(0.86, "valor curriculum: grow K when E[log P_D] >= log(this)")
+    disc_passes: float = _f(0.0,
+        "end-paid discriminator and learned prior: step only once --batch-size / this many new "
+        "option ends have arrived since the last step, so each end row is trained on about this"
+        " many times (VIC's Algorithm 1: once); 0: a step on every SAC update")
+    end_buffer_size: int = _f(0,
+        "option-end rows kept for the end-paid discriminator and the prior; 0: auto (the newest"
+        " max(64, 2 x num_envs); controller 10000)")
+    fixed_skill: int = _f(0, "algo=sac: the skill whose one-hot the policy sees (finetuning)")
+    reward_scale: float = _f(1.0, "algo=sac: multiplies the env's reward")
+    switch_every: int = _f(100,
+        "algo=controller: the meta-policy picks a frozen skill every k steps")
+    meta_epsilon: float = _f(0.1, "algo=controller: ε of the ε-greedy meta-policy while training")
+    skills_from: str = _f("",
+        "finetune / controller: the skill run whose SAC networks the run starts from")
     # logging / evaluation
-    log_every: int = 10_000  # env steps per compiled chunk (one host round-trip each)
-    eval_episodes: int = 1  # deterministic rollouts per skill at evaluation
-    preset: str = "demo"
+    log_every: int = _f(10_000, "env steps per compiled chunk (one host round-trip each)")
+    eval_episodes: int = _f(1, "deterministic rollouts per skill at evaluation")
+    preset: str = _f("demo", "hyper-parameter preset (sets the other defaults)")
 
     @property
     def updates_per_iter(self) -> float:
@@ -114,8 +126,7 @@ def _fast(env):
     p = _paper(env)
     p.update(num_envs=512, batch_size=512, utd=0.125, buffer_size=1_000_000,
              min_replay=10_000, log_every=512 * 200,
-             overlap=True,  # updates beside the env step: +5–6 % on an H100 (PERFORMANCE session 7)
-             interleave=None)  # physics substeps inside the update loop where it can run, on a GPU: +11 % (session 9)
+             schedule="auto")  # the updates beside the env step (and its substeps, on a GPU)
     return p
 
 
@@ -152,24 +163,26 @@ def _with_env(preset_fn):
 PRESETS = {"paper": _with_env(_paper), "fast": _with_env(_fast), "demo": _with_env(_demo)}
 
 
-def end_buffer_rows(cfg) -> int:
-    """Option-end rows the objective keeps: --end-buffer-size, or where it is 0 (auto) the newest
-    max(64, 2·num_envs), about each env's last two option ends: VIC's Algorithm 1 and VALOR's VPG
-    are on-policy (q, the decoder and the prior's REINFORCE learn from the options just
-    finished), and these rows are the off-policy stand-in. Over 10000 rows (every option of a
-    short run) VALOR's decoder memorises them and its curriculum stalls, and VIC's prior is
-    reinforced on options its old priors drew (docs/PERFORMANCE.md, session 21). The
-    controller's meta-Q learns off-policy: max(10000, num_envs) segments."""
-    if cfg.end_buffer_size:
-        return cfg.end_buffer_size
-    if cfg.algo == "controller":
-        return max(10_000, cfg.num_envs)
-    return max(64, 2 * cfg.num_envs)
+def schedule_aliases(vals: dict) -> dict:
+    """vals with the flags that came before --schedule (overlap, interleave: a config.json of an
+    older run, or keyword arguments) replaced by the schedule they mean."""
+    vals = dict(vals)
+    overlap, interleave = vals.pop("overlap", None), vals.pop("interleave", False)
+    if interleave:
+        vals["schedule"] = "interleave"
+    elif overlap:
+        vals["schedule"] = "auto" if interleave is None else "overlap"
+    elif overlap is False and "schedule" not in vals:
+        vals["schedule"] = "serial"
+    return vals
 
 
 def make_config(preset: str = "demo", env: str = "halfcheetah", **overrides) -> Config:
+    """The preset's values for env, the --algo's defaults, then `overrides` (None: the preset's)."""
+    overrides = schedule_aliases({k: v for k, v in overrides.items() if v is not None})
     if preset not in PRESETS:
-        raise ValueError(f"--preset: unknown preset '{preset}'; choose one of: {', '.join(PRESETS)}")
+        raise ValueError(f"--preset: unknown preset '{preset}'; "
+                         f"choose one of: {', '.join(PRESETS)}")
     vals = PRESETS[preset](env)
     vals.update(ALGO_DEFAULTS.get(overrides.get("algo") or "diayn", {}))
     vals.update({k: v for k, v in overrides.items() if v is not None})
@@ -185,7 +198,7 @@ def make_config(preset: str = "demo", env: str = "halfcheetah", **overrides) -> 
 
 def validate(cfg: Config) -> None:
     """Raise ValueError with one line per problem, naming the flag and the allowed range."""
-    from jaxskills.envs import check_env_name
+    from jaxskills.envs import check_env_name  # (both import jax, which the config does not need)
     from jaxskills.objectives.registry import algo_names
 
     errs = []
@@ -197,7 +210,8 @@ def validate(cfg: Config) -> None:
     _validate_types(cfg, need)
     if errs:  # the range checks below assume the right types
         raise ValueError("\n".join(errs))
-    need(cfg.preset in PRESETS, f"--preset: unknown preset '{cfg.preset}'; choose one of: {', '.join(PRESETS)}")
+    need(cfg.preset in PRESETS,
+         f"--preset: unknown preset '{cfg.preset}'; choose one of: {', '.join(PRESETS)}")
     need(0 <= cfg.seed < 2**32, f"--seed must be in [0, 2^32), got {cfg.seed}")
     need(1 <= cfg.num_seeds <= 1024, f"--num-seeds must be in [1, 1024], got {cfg.num_seeds}")
     need(cfg.devices >= 0, f"--devices must be >= 0 (0: all local devices), got {cfg.devices}")
@@ -205,47 +219,64 @@ def validate(cfg: Config) -> None:
         import jax
 
         nd = jax.local_device_count() if cfg.devices == 0 else cfg.devices
-        need(nd <= jax.local_device_count(), f"--devices {cfg.devices}: only {jax.local_device_count()} local device(s)")
+        need(nd <= jax.local_device_count(),
+             f"--devices {cfg.devices}: only {jax.local_device_count()} local device(s)")
         need(cfg.num_envs % nd == 0 and cfg.batch_size % nd == 0,
-             f"--devices {nd}: --num-envs ({cfg.num_envs}) and --batch-size ({cfg.batch_size}) must be multiples of it")
-        need(cfg.num_seeds == 1, f"--devices {cfg.devices} with --num-seeds {cfg.num_seeds}: use one of them")
-    need(cfg.overlap or not cfg.interleave, "--interleave needs --overlap (the updates must not wait for the env step)")
-    need(cfg.sac_pass in SAC_PASSES, f"--sac-pass: unknown '{cfg.sac_pass}'; choose one of: {', '.join(SAC_PASSES)}")
+             f"--devices {nd}: --num-envs ({cfg.num_envs}) and --batch-size "
+             f"({cfg.batch_size}) must be multiples of it")
+        need(cfg.num_seeds == 1,
+             f"--devices {cfg.devices} with --num-seeds {cfg.num_seeds}: use one of them")
+    need(cfg.schedule in SCHEDULES,
+         f"--schedule: unknown '{cfg.schedule}'; choose one of: {', '.join(SCHEDULES)}")
+    need(cfg.sac_pass in SAC_PASSES,
+         f"--sac-pass: unknown '{cfg.sac_pass}'; choose one of: {', '.join(SAC_PASSES)}")
     need(cfg.num_seeds == 1 or not cfg.skills_from,
-         f"--num-seeds {cfg.num_seeds}: finetune / controller runs start from one skill run's networks; use --num-seeds 1")
+         f"--num-seeds {cfg.num_seeds}: finetune / controller runs start from one skill "
+         "run's networks; use --num-seeds 1")
     need(0 <= cfg.fixed_skill < max(cfg.num_skills, 1),
          f"--fixed-skill must be in [0, --num-skills ({cfg.num_skills})), got {cfg.fixed_skill}")
     try:
         check_env_name(cfg.env, cfg.backend)
     except ValueError as e:
         errs.append(f"--env/--backend: {e}")
-    need(cfg.algo in algo_names(), f"--algo: unknown algorithm '{cfg.algo}'; choose one of: {', '.join(algo_names())}")
+    need(cfg.algo in algo_names(),
+         f"--algo: unknown algorithm '{cfg.algo}'; choose one of: {', '.join(algo_names())}")
     need(cfg.num_envs >= 1, f"--num-envs must be >= 1, got {cfg.num_envs}")
     need(cfg.num_skills >= 2, f"--num-skills must be >= 2, got {cfg.num_skills}")
     need(cfg.episode_length >= 1, f"--episode-length must be >= 1, got {cfg.episode_length}")
     need(cfg.total_steps >= 1, f"--total-steps must be >= 1, got {cfg.total_steps}")
     need(cfg.batch_size >= 1, f"--batch-size must be >= 1, got {cfg.batch_size}")
-    need(cfg.buffer_size >= cfg.num_envs, f"--buffer-size must be >= --num-envs ({cfg.num_envs}), got {cfg.buffer_size}")
-    need(cfg.batch_size <= cfg.buffer_size, f"--batch-size ({cfg.batch_size}) must be <= --buffer-size ({cfg.buffer_size})")
-    need(cfg.min_replay >= cfg.batch_size, f"--min-replay ({cfg.min_replay}) must be >= --batch-size ({cfg.batch_size})")
-    need(cfg.min_replay <= cfg.buffer_size, f"--min-replay ({cfg.min_replay}) must be <= --buffer-size ({cfg.buffer_size})")
+    need(cfg.buffer_size >= cfg.num_envs,
+         f"--buffer-size must be >= --num-envs ({cfg.num_envs}), got {cfg.buffer_size}")
+    need(cfg.batch_size <= cfg.buffer_size,
+         f"--batch-size ({cfg.batch_size}) must be <= --buffer-size ({cfg.buffer_size})")
+    need(cfg.min_replay >= cfg.batch_size,
+         f"--min-replay ({cfg.min_replay}) must be >= --batch-size ({cfg.batch_size})")
+    need(cfg.min_replay <= cfg.buffer_size,
+         f"--min-replay ({cfg.min_replay}) must be <= --buffer-size ({cfg.buffer_size})")
     need(cfg.min_replay <= cfg.total_steps,
-         f"--min-replay ({cfg.min_replay}) must be <= --total-steps ({cfg.total_steps}): no update would run")
+         f"--min-replay ({cfg.min_replay}) must be <= --total-steps ({cfg.total_steps}): no "
+         "update would run")
     need(cfg.utd > 0, f"--utd must be > 0, got {cfg.utd}")
     if cfg.utd > 0 and cfg.num_envs >= 1:
         u = cfg.updates_per_iter
         ok = (u >= 1 and abs(u - round(u)) < 1e-6) or (u < 1 and abs(1 / u - round(1 / u)) < 1e-6)
-        need(ok, f"--utd x --num-envs = {u:g} updates per iteration: must be a whole number, or 1/whole")
+        need(ok,
+             f"--utd x --num-envs = {u:g} updates per iteration: must be a whole number, or "
+             "1/whole")
     need(0 < cfg.gamma <= 1, f"--gamma must be in (0, 1], got {cfg.gamma}")
     need(0 < cfg.tau <= 1, f"--tau must be in (0, 1], got {cfg.tau}")
     need(cfg.alpha > 0, f"--alpha must be > 0, got {cfg.alpha}")
     for name in ("lr", "disc_lr"):
-        need(getattr(cfg, name) > 0, f"--{name.replace('_', '-')} must be > 0, got {getattr(cfg, name)}")
+        need(getattr(cfg, name) > 0,
+             f"--{name.replace('_', '-')} must be > 0, got {getattr(cfg, name)}")
     for name in ("hidden", "disc_hidden"):
         h = getattr(cfg, name)
-        need(len(h) >= 1 and all(int(x) >= 1 for x in h), f"--{name.replace('_', '-')} must be positive layer widths, got {h}")
+        need(len(h) >= 1 and all(int(x) >= 1 for x in h),
+             f"--{name.replace('_', '-')} must be positive layer widths, got {h}")
     need(cfg.random_steps >= 0, f"--random-steps must be >= 0, got {cfg.random_steps}")
-    need(cfg.log_every >= cfg.num_envs, f"--log-every ({cfg.log_every}) must be >= --num-envs ({cfg.num_envs})")
+    need(cfg.log_every >= cfg.num_envs,
+         f"--log-every ({cfg.log_every}) must be >= --num-envs ({cfg.num_envs})")
     need(cfg.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {cfg.eval_episodes}")
     need(cfg.switch_every >= 1, f"--switch-every must be >= 1 env steps, got {cfg.switch_every}")
     need(0 <= cfg.meta_epsilon <= 1, f"--meta-epsilon must be in [0, 1], got {cfg.meta_epsilon}")
@@ -258,7 +289,8 @@ def _validate_axes(cfg, need) -> None:
     """The option-discovery switches: allowed values and the combinations that make no sense."""
     for a, allowed in AXES.items():
         v = getattr(cfg, a)
-        need(v == "auto" or v in allowed, f"--{a.replace('_', '-')}: unknown value '{v}'; choose one of: auto, {', '.join(allowed)}")
+        need(v == "auto" or v in allowed, f"--{a.replace('_', '-')}: unknown value '{v}'; "
+             f"choose one of: auto, {', '.join(allowed)}")
     if cfg.algo not in ALGO_AXES and all(getattr(cfg, a) == "auto" for a in AXES):
         return  # an objective outside the presets (e.g. algo=sac) ignores the switches
     ax = resolve_axes(cfg)
@@ -266,53 +298,71 @@ def _validate_axes(cfg, need) -> None:
         return
     T, d = cfg.episode_length, ax["duration"]
     need(not (ax["disc_input"] == "trajectory" and d != "episode"),
-         f"--disc-input trajectory needs --duration episode (the decoder reads one episode-long trajectory), got chained options --duration {d}")
+         "--disc-input trajectory needs --duration episode (the decoder reads one "
+         f"episode-long trajectory), got chained options --duration {d}")
     need(not (d == "fixed" and not 1 <= cfg.option_length <= T),
-         f"--duration fixed needs --option-length in [1, --episode-length ({T})], got {cfg.option_length}")
+         f"--duration fixed needs --option-length in [1, --episode-length ({T})], got "
+         f"{cfg.option_length}")
     need(not (d == "learned" and not 1 <= cfg.max_option_length <= T),
-         f"--duration learned needs --max-option-length in [1, --episode-length ({T})], got {cfg.max_option_length}")
+         f"--duration learned needs --max-option-length in [1, --episode-length ({T})], got "
+         f"{cfg.max_option_length}")
     need(not (ax["curriculum"] == "valor" and ax["prior"] != "uniform"),
-         f"--curriculum valor needs --prior uniform (it grows the number of uniform options), got --prior {ax['prior']}")
+         "--curriculum valor needs --prior uniform (it grows the number of uniform "
+         f"options), got --prior {ax['prior']}")
     need(not (ax["curriculum"] == "valor" and not 1 <= cfg.curriculum_k_init <= cfg.num_skills),
-         f"--curriculum-k-init must be in [1, --num-skills ({cfg.num_skills})], got {cfg.curriculum_k_init}")
-    need(0 < cfg.curriculum_threshold < 1, f"--curriculum-threshold must be in (0, 1), got {cfg.curriculum_threshold}")
+         f"--curriculum-k-init must be in [1, --num-skills ({cfg.num_skills})], got "
+         f"{cfg.curriculum_k_init}")
+    need(0 < cfg.curriculum_threshold < 1,
+         f"--curriculum-threshold must be in (0, 1), got {cfg.curriculum_threshold}")
     need(not (ax["disc_input"] == "trajectory" and not 1 <= cfg.traj_points <= T),
-         f"--disc-input trajectory needs --traj-points in [1, --episode-length ({T})], got {cfg.traj_points}")
+         f"--disc-input trajectory needs --traj-points in [1, --episode-length ({T})], got "
+         f"{cfg.traj_points}")
     need(cfg.lstm_hidden >= 1, f"--lstm-hidden must be >= 1, got {cfg.lstm_hidden}")
     need(cfg.prior_lr > 0, f"--prior-lr must be > 0, got {cfg.prior_lr}")
-    need(cfg.prior_entropy_coef >= 0, f"--prior-entropy-coef must be >= 0, got {cfg.prior_entropy_coef}")
+    need(cfg.prior_entropy_coef >= 0,
+         f"--prior-entropy-coef must be >= 0, got {cfg.prior_entropy_coef}")
     need(not (cfg.prior_entropy_coef > 0 and ax["prior"] != "learned"),
-         f"--prior-entropy-coef ({cfg.prior_entropy_coef}) needs --prior learned, got --prior {ax['prior']}")
-    need(cfg.end_buffer_size >= 0, f"--end-buffer-size must be >= 0 (0: auto), got {cfg.end_buffer_size}")
-    need(cfg.disc_passes >= 0, f"--disc-passes must be >= 0 (0: a step on every update), got {cfg.disc_passes}")
+         f"--prior-entropy-coef ({cfg.prior_entropy_coef}) needs --prior learned, got "
+         f"--prior {ax['prior']}")
+    need(cfg.end_buffer_size >= 0,
+         f"--end-buffer-size must be >= 0 (0: auto), got {cfg.end_buffer_size}")
+    need(cfg.disc_passes >= 0,
+         f"--disc-passes must be >= 0 (0: a step on every update), got {cfg.disc_passes}")
     need(not (cfg.disc_passes > 0 and ax["disc_input"] == "state" and ax["prior"] != "learned"),
-         f"--disc-passes ({cfg.disc_passes:g}) gates what trains on option-end rows (--disc-input s0_sf / trajectory, "
+         f"--disc-passes ({cfg.disc_passes:g}) gates what trains on option-end rows "
+         "(--disc-input s0_sf / trajectory, "
          f"--prior learned); got --disc-input state --prior {ax['prior']}")
     if ax["disc_input"] != "state" or ax["prior"] == "learned":
         need(end_buffer_rows(cfg) >= cfg.num_envs,
-             f"--end-buffer-size ({cfg.end_buffer_size}) must be 0 (auto) or >= --num-envs ({cfg.num_envs})")
+             f"--end-buffer-size ({cfg.end_buffer_size}) must be 0 (auto) or >= --num-envs "
+             f"({cfg.num_envs})")
 
 
 def _validate_types(cfg, need) -> None:
-    """Every field has its declared type (int, float, bool, str, layer widths) and floats are finite."""
+    """Every field has its declared type (int, float, bool, str, layer widths); floats finite."""
     import math
     import typing
 
     for f in dataclasses.fields(cfg):
-        v, t, flag = getattr(cfg, f.name), typing.get_type_hints(Config)[f.name], "--" + f.name.replace("_", "-")
+        v, t = getattr(cfg, f.name), typing.get_type_hints(Config)[f.name]
+        flag = "--" + f.name.replace("_", "-")
         if t is bool:
             need(isinstance(v, bool), f"{flag} must be true or false, got {v!r}")
         elif t == typing.Optional[bool]:
-            need(v is None or isinstance(v, bool), f"{flag} must be true, false or unset, got {v!r}")
+            need(v is None or isinstance(v, bool),
+                 f"{flag} must be true, false or unset, got {v!r}")
         elif t is int:
-            need(isinstance(v, int) and not isinstance(v, bool), f"{flag} must be an integer, got {v!r}")
+            need(isinstance(v, int) and not isinstance(v, bool),
+                 f"{flag} must be an integer, got {v!r}")
         elif t is float:
             ok = isinstance(v, (int, float)) and not isinstance(v, bool)
             need(ok and math.isfinite(v), f"{flag} must be a finite number, got {v!r}")
         elif t is str:
             need(isinstance(v, str), f"{flag} must be a string, got {v!r}")
         else:  # layer widths
-            need(isinstance(v, (tuple, list)) and all(isinstance(x, int) and not isinstance(x, bool) for x in v),
+            widths = all(isinstance(x, int) and not isinstance(x, bool) for x in v) \
+                if isinstance(v, (tuple, list)) else False
+            need(widths,
                  f"{flag} must be layer widths like 256,256, got {v!r}")
 
 

@@ -26,8 +26,9 @@ import time
 import jax
 import numpy as np
 
+from jaxskills.analysis.coverage import position_metrics
 from jaxskills.train.checkpoint import Checkpointer
-from jaxskills.train.config import Config, resolve_auto, validate
+from jaxskills.train.config import Config, resolve_auto, schedule_aliases, validate
 from jaxskills.train.logging import MetricsLogger, Progress
 
 # NaN by design in an interval where no episode ended (and the objective's `nan_metrics`, e.g.
@@ -71,6 +72,7 @@ def load_config(run_dir: str) -> Config:
     with open(os.path.join(run_dir, "config.json")) as f:
         d = json.load(f)
     names = {f.name for f in dataclasses.fields(Config)}
+    d = schedule_aliases(d)  # a run from before --schedule: its --overlap / --interleave
     d = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in names}
     d.setdefault("flat_params", False)  # runs from before the field: per-leaf parameters
     return Config(**d)
@@ -190,7 +192,8 @@ def evaluate_seeds(tr, ts) -> dict:
     """eval.json: `Trainer.evaluate`; with --num-seeds S > 1, seed 0's numbers at the top level
     (what `jaxskills.report` shows by default) and every seed's under "per_seed"."""
     def one(t, seed=None):
-        ev = tr.evaluate(t, key=None if seed is None else jax.random.PRNGKey(seed + 1))  # as a lone run
+        key = None if seed is None else jax.random.PRNGKey(seed + 1)  # as a lone run
+        ev = tr.evaluate(t, key=key, metrics=position_metrics)
         ev.pop("pos", None)
         return _to_py(ev)
 
@@ -231,7 +234,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             with open(info_path) as f:
                 info["sessions"] = json.load(f).get("sessions", [])
         _write_json(os.path.join(run_dir, "config.json"), cdict)  # on resume: new total_steps
-        info["sessions"].append({**session_info(), "interleave": tr.interleave_env,  # what --interleave and
+        info["sessions"].append({**session_info(), "schedule": tr.schedule,  # what --schedule auto and
                                  "end_buffer_rows": tr.objective.end_rows})  # 0 (auto) resolved to
         _write_json(info_path, info)
     sess = info["sessions"][-1] if info else {}
@@ -244,10 +247,10 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             sess.update(status=status, ended=time.strftime("%Y-%m-%dT%H:%M:%S%z"), **kw)
             _write_json(os.path.join(run_dir, "run_info.json"), info)
 
-    spc = tr.steps_per_chunk
-    prog = Progress(tr.num_chunks * spc, quiet)
+    spc, n_envs = tr.steps_per_chunk, cfg.num_envs
+    prog = Progress((tr.fill_iters + tr.num_chunks * tr.iters_per_chunk) * n_envs, quiet)
     ts = tr.init_state(cfg.seed)  # --num-seeds > 1: the seeds stacked on a leading axis
-    start_chunk = filled_from = 0
+    start_it, empty_buffer = 0, True  # iterations done; whether the buffer needs filling first
     if run_dir:
         ckpt = Checkpointer(os.path.join(run_dir, "checkpoints"), keep_checkpoints, checkpoint_buffer)
         if resume:
@@ -258,20 +261,18 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                                f"(see above); nothing was changed in checkpoints/")
             if got is not None:
                 step, ts, meta = got
-                if step % spc:
-                    raise RunError(f"--resume: checkpoint step {step} is not a multiple of the "
-                                   f"logging interval ({spc} env steps)")
-                start_chunk = step // spc
+                if step % n_envs:
+                    raise RunError(f"--resume: checkpoint step {step} is not a multiple of --num-envs ({n_envs})")
+                start_it, empty_buffer = step // n_envs, not meta.get("has_buffer", True)
                 prog.message(f"resumed {run_dir} at env step {step:,}")
-                if not meta.get("has_buffer", True):
-                    filled_from = start_chunk
+                if empty_buffer and start_it < tr.total_iters:
                     prog.message(f"the checkpoint has no replay buffer (--no-checkpoint-buffer): "
                                  f"updates resume once {cfg.min_replay:,} new rows are in it")
             else:
                 prog.message(f"--resume {run_dir}: no checkpoint yet, starting from the beginning")
-            if start_chunk < tr.num_chunks and os.path.exists(os.path.join(run_dir, "eval.json")):
+            if start_it < tr.total_iters and os.path.exists(os.path.join(run_dir, "eval.json")):
                 os.remove(os.path.join(run_dir, "eval.json"))  # it described an earlier end
-        logger = MetricsLogger(run_dir, resume_step=start_chunk * spc if resume else None)
+        logger = MetricsLogger(run_dir, resume_step=start_it * n_envs if resume else None)
     if checkpoint_every is None:  # auto: every interval while checkpoints are small, else by time
         nbytes = _state_bytes(ts, checkpoint_buffer)
         if nbytes <= AUTO_EVERY_INTERVAL_BYTES:
@@ -284,26 +285,22 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                 + ", at the end and on SIGINT/SIGTERM")
     every = max(1, -(-checkpoint_every // spc)) if checkpoint_every else None
     last_save = [time.time()]
-    sess.update(start_step=start_chunk * spc)
+    sess.update(start_step=start_it * n_envs)
 
-    # past min_replay (on a GPU) a second program without the per-iteration readiness cond
-    ready_from = tr.ready_from_chunk(filled_from)
-    is_ready = lambda c: ready_from is not None and c >= ready_from
-    progs = {}
+    def compiled(fn, ts, what):
+        t = time.time()
+        prog_ = fn.lower(ts).compile()
+        t = time.time() - t
+        sess["compile_seconds"] = round(sess.get("compile_seconds", 0.0) + t, 2)
+        prog.exclude(t)  # not training time
+        prog.message(f"compiled {what} in {t:.1f}s")
+        return prog_
 
-    def compiled(ready: bool, ts):
-        if ready not in progs:
-            what = "the step past min_replay" if progs else "the training step"
-            t = time.time()
-            progs[ready] = tr.train_chunk_fn(ready).lower(ts).compile()
-            t = time.time() - t
-            sess["compile_seconds"] = round(sess.get("compile_seconds", 0.0) + t, 2)
-            prog.exclude(t)  # not training time
-            prog.message(f"compiled {what} in {t:.1f}s ({tr.iters_per_chunk} iterations x {cfg.num_envs} "
-                         f"envs per call{', no readiness check' if ready else ''})")
-        return progs[ready]
-
-    compiled(is_ready(start_chunk), ts)
+    fill = empty_buffer and tr.fill_iters and start_it < tr.total_iters
+    if fill:
+        fill = compiled(tr.train_fill, ts, f"the buffer's fill-up ({tr.fill_iters} iterations x {n_envs} envs)")
+    chunk = compiled(tr.train_chunk, ts, f"the training step ({tr.iters_per_chunk} iterations x {n_envs} "
+                                         f"envs per call)")
 
     stop = {"sig": None}
 
@@ -316,28 +313,43 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} \
         if run_dir and threading.current_thread() is threading.main_thread() else {}
     rows = []
-    done = saved = start_chunk
     pace = float(os.environ.get("JAXSKILLS_PACE_S", "0") or 0)
     nan_ok = NOT_LOSSES + tuple(tr.objective.nan_metrics)
+
+    def non_finite(what, first, last):
+        good = f"newest checkpoint: env step {max(ckpt.steps()):,}" if ckpt and ckpt.steps() \
+            else "no checkpoint was written yet"
+        msg = (f"non-finite {what} in env steps {first * n_envs + 1:,}-{last * n_envs:,} "
+               f"(interval ending at env step {last * n_envs:,}); stopped, {good}")
+        end_session("non-finite", end_step=first * n_envs, error=msg)
+        raise NonFiniteError(msg)
+
     try:
-        prog.update(start_chunk * spc, {})
-        for c in range(start_chunk, tr.num_chunks):
-            if stop["sig"] is not None or (stop_after_chunks is not None and c - start_chunk >= stop_after_chunks):
+        prog.update(start_it * n_envs, {})
+        if fill:  # env steps alone, until the buffer holds min_replay rows
+            t0 = time.time()
+            ts, ok = fill(ts)
+            clock["train_seconds"] += time.time() - t0
+            if not bool(jax.device_get(ok).all()):
+                non_finite("observations or rewards", start_it, start_it + tr.fill_iters)
+            start_it += tr.fill_iters
+            prog.message(f"filled the buffer: {tr.fill_iters * n_envs:,} env steps in {time.time() - t0:.1f}s")
+        # the intervals that reach total_steps (a fresh run: at least one past the fill)
+        num_chunks = max(-(-(tr.total_iters - start_it) // tr.iters_per_chunk), int(not resume))
+        end_it = start_it + num_chunks * tr.iters_per_chunk
+        done = saved = 0  # intervals of this session
+        for c in range(num_chunks):
+            if stop["sig"] is not None or (stop_after_chunks is not None and c >= stop_after_chunks):
                 break
-            chunk = compiled(is_ready(c), ts)
             t0 = time.time()
             ts, m = chunk(ts)
             m, per_seed = _interval_metrics(jax.device_get(m), cfg.num_seeds, nan_ok)
             dt = time.time() - t0
             clock["train_seconds"] += dt
-            steps = (c + 1) * spc
+            first = start_it + c * tr.iters_per_chunk
+            steps = (first + tr.iters_per_chunk) * n_envs
             if not m["finite"]:
-                good = f"newest checkpoint: env step {max(ckpt.steps()):,}" if ckpt and ckpt.steps() \
-                    else "no checkpoint was written yet"
-                msg = (f"non-finite {', '.join(_non_finite(m, nan_ok))} in env steps {c * spc + 1:,}-{steps:,} "
-                       f"(interval ending at env step {steps:,}); stopped, {good}")
-                end_session("non-finite", end_step=c * spc, error=msg)
-                raise NonFiniteError(msg)
+                non_finite(", ".join(_non_finite(m, nan_ok)), first, first + tr.iters_per_chunk)
             row = {"env_steps": steps, **{k: (bool(v) if k == "finite" else float(v)) for k, v in m.items()},
                    "steps_per_sec": spc / dt, "updates_per_sec": m["updates"] / dt, "time": time.time()}
             row.update(per_seed)
@@ -348,22 +360,23 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
             done = c + 1
             due = (every and done % every == 0) or \
                 (checkpoint_minutes and time.time() - last_save[0] >= 60 * checkpoint_minutes)
-            if ckpt and (done == tr.num_chunks or due):
+            if ckpt and (done == num_chunks or due):
                 last_save[0] = time.time()
                 ckpt.save(steps, ts, cdict)
                 clock["checkpoint_seconds"] += time.time() - last_save[0]
                 saved = done
             if pace:  # JAXSKILLS_PACE_S: a pause per interval, so tests can signal mid-run
                 time.sleep(pace)
-        if done < tr.num_chunks:
+        end_step = (start_it + done * tr.iters_per_chunk) * n_envs
+        if done < num_chunks:
             if ckpt and saved < done:
-                ckpt.save(done * spc, ts, cdict)
+                ckpt.save(end_step, ts, cdict)
                 saved = done
             if stop["sig"] is not None:
-                end_session("interrupted", end_step=done * spc, signal=signal.Signals(stop["sig"]).name)
-                raise Interrupted(stop["sig"], done * spc, run_dir)
-            end_session("stopped", end_step=done * spc)
-            prog.message(f"stopped at env step {done * spc:,}; continue with --resume {run_dir}")
+                end_session("interrupted", end_step=end_step, signal=signal.Signals(stop["sig"]).name)
+                raise Interrupted(stop["sig"], end_step, run_dir)
+            end_session("stopped", end_step=end_step)
+            prog.message(f"stopped at env step {end_step:,}; continue with --resume {run_dir}")
             return tr, ts, rows, None
     finally:
         for s, h in old.items():
@@ -373,11 +386,11 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         if ckpt:
             ckpt.close()
     if not evaluate:
-        end_session("finished", end_step=done * spc, evaluated=False)
+        end_session("finished", end_step=end_it * n_envs, evaluated=False)
         return tr, ts, rows, None
     ev = evaluate_seeds(tr, ts)
     if run_dir:
         _write_json(os.path.join(run_dir, "eval.json"), ev)
-        end_session("finished", end_step=done * spc)
+        end_session("finished", end_step=end_it * n_envs)
         prog.message(f"done: results in {run_dir} (config.json, metrics.jsonl, eval.json, tb/, checkpoints/)")
     return tr, ts, rows, ev

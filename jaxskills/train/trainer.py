@@ -1,20 +1,23 @@
 """The one fused trainer shared by every objective.
 
-One training iteration (all inside `lax.scan`, one compiled call per logging interval):
+First the buffer fills to min_replay (`fill`: env steps alone, one compiled scan), then each
+logging interval is one compiled scan of training iterations (`chunk`):
 
-    policy(obs ⊕ Ω) → vmapped env.step → option bookkeeping (end? new Ω from the prior)
-    → Transition (true s_{t+1}) → ring-buffer insert
-    → U × [sample → r_I = objective.reward → SAC update → objective.update]
+    act: policy(obs ⊕ Ω) → env step (vmapped) → option bookkeeping (end? new Ω from the prior)
+    → insert the Transition (true s_{t+1}) → U × [sample → r_I = objective.reward → SAC update
+    → objective.update]
 
-With `--overlap` the U updates sample the buffer as it was before this step's insert (the freshest
-num_envs rows join one iteration later), so they do not wait for the env step and the two may run
-side by side on a GPU; the acting policy is the same (the parameters before this iteration's updates).
-`--interleave` then runs the env's physics substeps inside the update loop (`_updates`' trips).
+`--schedule` orders an iteration's parts (the same numbers to float rounding, except `serial` vs
+the others): `serial` as above; `overlap`: the U updates sample the buffer as it was before this
+step's insert (the freshest num_envs rows join one iteration later), so they do not wait for the
+env step and a GPU may run the two side by side; `interleave`: also the env's physics substeps
+inside the update loop; `auto`: interleave where it can run on one GPU, else overlap.
 """
 from __future__ import annotations
 
-from functools import partial
-from typing import Any
+from dataclasses import dataclass
+from functools import cached_property, partial
+from typing import Any, Optional
 
 import jax
 import jax.numpy as jnp
@@ -40,6 +43,22 @@ class TrainState:
     iteration: jax.Array  # [] int32 training iterations done (env steps = iteration * num_envs)
 
 
+@dataclass(frozen=True)
+class Tuning:
+    """How the compiled program is laid out; the numbers are the same (to float rounding)."""
+
+    # updates per trip of the update loop; None: 2 on a GPU (adjacent updates' independent kernels
+    # overlap in one CUDA graph: +5 % at the peer config on an H100; 4 gave no more), 1 on the CPU
+    update_unroll: Optional[int] = None
+    # --schedule interleave: at most this many updates beside each physics substep (the k updates
+    # of a trip are unrolled: uncapped, 2048 envs with spring's 16 substeps put 31 in a trip and
+    # compiled in 121 s on an H100)
+    interleave_max: int = 4
+    # an iteration's batches (and SAC's inputs and noise) are drawn at once up to this many floats
+    # (256 MB), else in blocks of updates
+    presample_floats: int = 2**26
+
+
 def data_mesh(devices: int):
     """A 1-D mesh ("data") over the first `devices` local devices (0: all), or None for one."""
     n = jax.local_device_count() if devices == 0 else devices
@@ -56,9 +75,10 @@ def data_mesh(devices: int):
 class Trainer:
     """Static description of a run (env, learner, objective); state lives in `TrainState`."""
 
-    def __init__(self, cfg: Config):
+    def __init__(self, cfg: Config, tuning: Tuning = Tuning()):
         validate(cfg)
-        self.cfg = cfg
+        cfg = resolve_auto(cfg)
+        self.cfg, self.tuning = cfg, tuning
         self.venv = make_env(cfg.env, cfg.backend, cfg.episode_length, cfg.num_envs)
         self.obs_size = self.venv.observation_size
         self.act_size = self.venv.action_size
@@ -66,77 +86,42 @@ class Trainer:
         sc = SACConfig(tuple(cfg.hidden), cfg.lr, cfg.gamma, cfg.tau, cfg.alpha, cfg.auto_alpha)
         # the policy may output more than the env's actions (a learned stop decision)
         self.sac = SAC(sc, self.objective.policy_input_size, self.act_size + self.objective.extra_action_size,
-                       one_pass=None if cfg.sac_pass == "auto" else cfg.sac_pass == "one")
+                       one_pass=cfg.sac_pass == "one", flat=cfg.flat_params)
+        disc = getattr(self.objective, "disc", None)
+        if disc is not None:  # one parameter vector per network (one Adam kernel each)
+            disc.flat = cfg.flat_params
         u = cfg.updates_per_iter
         self.updates_per_iter = int(round(u)) if u >= 1 else 1
         self.update_every = 1 if u >= 1 else int(round(1 / u))
-        self.iters_per_chunk = max(1, cfg.log_every // cfg.num_envs)
-        total_iters = -(-cfg.total_steps // cfg.num_envs)
-        self.num_chunks = -(-total_iters // self.iters_per_chunk)
-        self.chunk = jax.jit(self._chunk, donate_argnums=0)
-        self.iterate = jax.jit(self._iteration, donate_argnums=0)  # unfused (benchmarks)
-        self._eval_envs = {cfg.num_envs: self.venv}
+        cpu = jax.default_backend() == "cpu"
+        self.update_unroll = tuning.update_unroll or (1 if cpu else 2)
+        n = cfg.num_envs
+        self.iters_per_chunk = max(1, cfg.log_every // n)
+        self.total_iters = -(-cfg.total_steps // n)
         # a multiple of num_envs, so every insert is one contiguous in-place slice
-        self.buffer_capacity = max(cfg.num_envs, cfg.buffer_size // cfg.num_envs * cfg.num_envs)
+        self.buffer_capacity = max(n, cfg.buffer_size // n * n)
         # rows before the first update: min_replay, or all the buffer holds if rounding made it smaller
         self.min_rows = min(cfg.min_replay, self.buffer_capacity)
         self.mesh = data_mesh(cfg.devices)
-        # updates per trip of the update loop: 2 on a GPU (+5 % at the peer config on an H100, batch
-        # 11: adjacent updates' independent kernels overlap in one CUDA graph; 4 gave no more); 1 on the CPU
-        self.update_unroll = 1 if jax.default_backend() == "cpu" else 2
-        # the training loop runs the logging intervals wholly past min_replay with a second compiled
-        # chunk that has no readiness `lax.cond` (which makes the host read a predicate each
-        # iteration on a GPU; `ready_from_chunk`, `train_chunk_fn(ready=True)`): on a GPU (+10.7 % at the 1-env
-        # MountainCar setting, docs/PERFORMANCE.md batch 15); not on the CPU (−6 % at halfcheetah, +20 % at
-        # mountain_car, and a second compile: PERFORMANCE §5)
-        self.ready_switch = jax.default_backend() != "cpu"
-        # --interleave (with --overlap): run the env's physics substeps inside the update loop, a
-        # substep beside every k = min((U − 1) // n_substeps, interleave_max) updates (one CUDA graph
-        # per trip, where CONCURRENT may run them side by side; the other updates run after, in the
-        # usual loop); same numbers as stepping the env first. The k updates of a trip are unrolled:
-        # uncapped, 2048 envs (512 updates, spring's 16 substeps) put 31 in a trip and compiled in 121 s
-        # (H100, docs/PERFORMANCE.md session 10); 256 envs have 3
-        self.interleave_env = False
-        self.interleave_max = 4
-        self.presample_floats = 2**26  # an iteration's batches (+ SAC inputs, noise) drawn at once up to 256 MB
-        # with SAC's one pass (--sac-pass one): a DIAYN-style discriminator joins its critic ensemble
-        self.join_disc = True
-        self.set_flat_params(resolve_auto(cfg).flat_params)
-        if cfg.interleave is None:  # auto (the `fast` preset): where it can run, on one GPU (no mesh:
-            # --devices 1, or 0 where there is one local device)
-            self.interleave_env = (jax.default_backend() != "cpu" and self.mesh is None
-                                   and self.interleave_ok())
-        elif cfg.interleave:
+        self.schedule = self._resolve_schedule(cfg.schedule, cpu)
+        # iterations `fill` runs from an empty buffer: the first training iteration samples
+        # min_rows rows (serial: its own rows included; overlap: the buffer before its insert)
+        ahead = 0 if self.schedule != "serial" else n
+        self.fill_iters = max(0, -(-(self.min_rows - ahead) // n))
+        # training intervals of a fresh run: past the fill, to total_steps (at least one)
+        self.num_chunks = max(1, -(-(self.total_iters - self.fill_iters) // self.iters_per_chunk))
+        self.chunk = jax.jit(self._chunk, donate_argnums=0)
+        self.fill = jax.jit(self._fill, donate_argnums=0)
+        self._eval_envs = {n: self.venv}
+
+    def _resolve_schedule(self, schedule: str, cpu: bool) -> str:
+        if schedule == "auto":  # the `fast` preset: interleave where it can, on one GPU (no mesh)
+            return "interleave" if not cpu and self.mesh is None and not self.interleave_problems() else "overlap"
+        if schedule == "interleave":
             why = self.interleave_problems()
             if why:
-                raise ValueError("--interleave can't run here: " + "; ".join(why))
-            self.interleave_env = True
-
-    def set_flat_params(self, on: bool):
-        """Store SAC's networks and the discriminator each as one parameter vector (`FlatLayout`:
-        one Adam kernel per network); call before `init`. Same numbers as the per-leaf layout."""
-        self.sac.flat = on
-        disc = getattr(self.objective, "disc", None)
-        if disc is not None:
-            disc.flat = on
-
-    def set_bias_in_dot(self, on: bool):
-        """Each layer's bias inside its matmul (`networks.dot_with_bias`) in SAC's policy and twin
-        critic and an MLP discriminator: on a GPU, meant to make a layer one kernel instead of a gemm and
-        a bias add. Same parameters, same numbers up to rounding; call before compiling. An A/B knob
-        (`benchmarks ... --bias-in-dot`), off by default until measured on a GPU."""
-        self.sac.set_bias_in_dot(on)
-        disc = getattr(self.objective, "disc", None)
-        if disc is not None:
-            disc.set_bias_in_dot(on)
-
-    def set_split_matmuls(self, on: bool):
-        """The twin critic's first layer and the policy's output layer as two matmuls each
-        (`SAC.set_split_matmuls`): on a GPU, meant to take two concatenations (the critic's [s, a],
-        the policy's [∂mean, ∂log-std]) off the actor's critical path. Same parameters and numbers
-        up to rounding; call before compiling. An A/B knob (`benchmarks ... --split-matmuls`), off
-        by default until measured on a GPU."""
-        self.sac.set_split_matmuls(on)
+                raise ValueError("--schedule interleave can't run here: " + "; ".join(why))
+        return schedule
 
     @property
     def steps_per_chunk(self) -> int:
@@ -174,7 +159,7 @@ class Trainer:
         return ts.replace(iteration=ts.iteration[0], buffer=buf)
 
     def _seed_axes(self, ts):
-        # everything per seed but the counter: `ready`/`update_every` conds stay real conds
+        # everything per seed but the counter: the `update_every` cond stays a real cond
         axes = jax.tree.map(lambda _: 0, ts)
         # ...and the ring index: all seeds insert alike, so the insert stays an in-place slice
         buf = axes.buffer.replace(pos=None, size=None)
@@ -182,17 +167,23 @@ class Trainer:
 
     def chunk_seeds(self, ts: TrainState):
         """`chunk` for all seeds at once; metrics get a leading seed axis."""
-        return self.seeds_chunk_fn()(ts)
+        return self._seeds_chunk(ts)
 
-    def seeds_chunk_fn(self):
-        """The jitted (donating) `chunk` vmapped over a leading seed axis."""
-        if not hasattr(self, "_chunk_seeds"):
-            self._chunk_seeds = self._jit_seeds(self._chunk)
-        return self._chunk_seeds
+    def fill_seeds(self, ts: TrainState):
+        """`fill` for all seeds at once."""
+        return self._seeds_fill(ts)
 
-    def _jit_seeds(self, chunk):
+    @cached_property
+    def _seeds_chunk(self):
+        return self._jit_seeds(self._chunk)
+
+    @cached_property
+    def _seeds_fill(self):
+        return self._jit_seeds(self._fill)
+
+    def _jit_seeds(self, fn):
         axes = self._seed_axes(jax.eval_shape(self._init, jax.random.PRNGKey(0)))
-        return jax.jit(jax.vmap(chunk, in_axes=(axes,), out_axes=(axes, 0)), donate_argnums=0)
+        return jax.jit(jax.vmap(fn, in_axes=(axes,), out_axes=(axes, 0)), donate_argnums=0)
 
     # --- what the host loop, the report and finetuning use: --num-seeds aware -------------
     @property
@@ -242,42 +233,26 @@ class Trainer:
             return jax.eval_shape(self._init, jax.random.PRNGKey(0))
         return jax.eval_shape(self.init_seeds, self.seeds)
 
-    def train_chunk_fn(self, ready: bool = False):
-        """The jitted chunk for `init_state()`'s layout (stacked seeds, or sharded over devices).
-        ready: the variant without the per-iteration readiness cond, valid for the chunks from
-        `ready_from_chunk()` on (its own function: jit's trace cache keys on the function)."""
-        if ready:
-            if not hasattr(self, "_chunk_ready"):
-                self._chunk_ready = self._jit_layout(partial(self._chunk, static_ready=True))
-            return self._chunk_ready
+    @cached_property
+    def train_chunk(self):
+        """The jitted (donating) `chunk` for `init_state()`'s layout (stacked seeds, or sharded
+        over devices): state → (state, the interval's metrics)."""
         if self.cfg.num_seeds > 1:
-            return self.seeds_chunk_fn()
-        if self.mesh is None:
-            return self.chunk
-        if not hasattr(self, "_chunk_sharded"):
-            self._chunk_sharded = self._jit_layout(self._chunk)
-        return self._chunk_sharded
+            return self._seeds_chunk
+        return self.chunk if self.mesh is None else self._jit_sharded(self._chunk)
 
-    def _jit_layout(self, chunk):
+    @cached_property
+    def train_fill(self):
+        """The jitted (donating) `fill` for `init_state()`'s layout: state → (state, finite)."""
         if self.cfg.num_seeds > 1:
-            return self._jit_seeds(chunk)
-        if self.mesh is None:
-            return jax.jit(chunk, donate_argnums=0)
+            return self._seeds_fill
+        return self.fill if self.mesh is None else self._jit_sharded(self._fill)
+
+    def _jit_sharded(self, fn):
         from jax.sharding import NamedSharding, PartitionSpec as P
 
         sh = self.shardings(self.state_template())
-        return jax.jit(chunk, donate_argnums=0, in_shardings=(sh,), out_shardings=(sh, NamedSharding(self.mesh, P())))
-
-    def ready_from_chunk(self, filled_from: int = 0) -> int | None:
-        """The first chunk whose every iteration is past min_replay (and updates: update_every
-        1), from which the loop may run `train_chunk_fn(ready=True)`; None if `ready_switch` is
-        off or some iterations skip their updates anyway. filled_from: the chunk at which the
-        buffer was empty (a resume from a checkpoint without it, `--no-checkpoint-buffer`)."""
-        if not self.ready_switch or self.update_every != 1:
-            return None
-        # chunk c's first iteration is c·I + 1 (ts.iteration counts from 0)
-        first_ready_iter = -(-self.min_rows // self.cfg.num_envs) + int(self.cfg.overlap)
-        return filled_from + max(0, -(-(first_ready_iter - 1) // self.iters_per_chunk))
+        return jax.jit(fn, donate_argnums=0, in_shardings=(sh,), out_shardings=(sh, NamedSharding(self.mesh, P())))
 
     def seed_state(self, ts: TrainState, i: int = 0) -> TrainState:
         """Seed i's own TrainState out of a stacked one (identity for a single-seed run)."""
@@ -290,25 +265,26 @@ class Trainer:
         axes = self._seed_axes(ts)
         return jax.tree.map(lambda a, x: x if a is None else x[i], axes, ts, is_leaf=lambda v: v is None)
 
-    # --- acting in the env ---------------------------------------------------------------
-    def _env_step(self, ts: TrainState, key, explore=True):
-        """One vmapped env step with option bookkeeping; returns (new env, new opt, Transition)."""
-        a, k_env, k_z = self._act(ts, key, explore)
-        env, out = self.venv.step(ts.env, a[..., :self.act_size], k_env)
-        return self._after_env_step(ts, a, env, out, k_z)
-
-    def _act(self, ts: TrainState, key, explore=True):
-        """The policy's action on the current obs ⊕ Ω (uniform for the first random_steps)."""
+    # --- the loop's steps, in the order an iteration runs them ----------------------------
+    def _act(self, ts: TrainState, key):
+        """The policy's sampled action on the current obs ⊕ Ω (uniform for the first
+        random_steps); also the keys of the env step and of new options."""
         o = ts.opt
         k_act, k_env, k_z, k_rand = jax.random.split(key, 4)
         x = self.objective.policy_input(ts.env.env.obs, o.z, o.t)
-        a = self.sac.act(ts.sac.policy, x, k_act, deterministic=not explore)
-        if explore and self.cfg.random_steps > 0:
+        a = self.sac.act(ts.sac.policy, x, k_act)
+        if self.cfg.random_steps > 0:
             rand = jax.random.uniform(k_rand, a.shape, minval=-1.0, maxval=1.0)
             a = jnp.where(ts.iteration * self.cfg.num_envs < self.cfg.random_steps, rand, a)
         return a, k_env, k_z
 
-    def _after_env_step(self, ts: TrainState, a, env, out, k_z):
+    def _env_step(self, ts: TrainState, key):
+        """Act, one vmapped env step, option bookkeeping: (new env, new opt, Transition, StepOut)."""
+        a, k_env, k_z = self._act(ts, key)
+        env, out = self.venv.step(ts.env, a[..., :self.act_size], k_env)
+        return self._options_after(ts, a, env, out, k_z)
+
+    def _options_after(self, ts: TrainState, a, env, out, k_z):
         """Option bookkeeping after the env step: the Transition (true s_{t+1}), a new Ω where
         an episode or the option ended."""
         obj, o = self.objective, ts.opt
@@ -328,7 +304,10 @@ class Trainer:
             jax.tree.map(partial(sel, new), jax.vmap(obj.init_memory)(s0), mem))
         return env, opt, tr, out
 
-    # --- learning ---------------------------------------------------------------------------
+    def _insert(self, buf, obj_state, tr: Transition):
+        """The step's rows into the replay buffer, and to the objective (e.g. its option-end rows)."""
+        return replay.insert(buf, tr), self.objective.observe(obj_state, tr)
+
     def _inputs(self, b):
         """What SAC sees of sampled rows [..., B]: x [..., 2, B, in] (obs ⊕ Ω (⊕ time left) at s,
         then at s') and the bootstrap mask [..., B]."""
@@ -339,27 +318,18 @@ class Trainer:
     def _update(self, carry, xs):
         """One gradient step of SAC and of the objective on one sampled batch.
 
-        xs = (key, batch, SAC inputs, noise); batch None: sample it here (and its inputs)."""
+        xs = (key, batch, SAC inputs, noise)."""
         sac, obj, buf = carry
         key, b, (x, mask), noise = xs
-        k_s, k_sac, k_obj = jax.random.split(key, 3)
-        if b is None:
-            b = replay.sample(buf, k_s, self.cfg.batch_size)
-            x, mask = self._inputs(b)
+        k_sac, k_obj = jax.random.split(key, 3)[1:]
         b, mask = self._split_rows((b, mask))
         x = self._split_rows(x, axis=1)
         o = self.objective
-        head = None
-        if self.join_disc and self.sac.one_pass and o.trains_policy:
-            head = o.critic_head(obj, b, self.cfg.hidden)
-        if head is not None:  # the discriminator rides in SAC's one pass (same numbers, fewer kernels)
-            sac, m_sac, (g, aux) = self.sac.update(sac, Batch(x[0], b.action, None, mask, x[1]), k_sac, noise, head)
-            r, obj, m_obj = o.apply_critic_head(obj, b, g, aux)
-        else:  # r_I with the objective's networks before this step's update (recomputed at sample time)
-            r, obj, m_obj = o.reward_and_update(obj, b, k_obj)
-            r = jax.lax.stop_gradient(r)
-            sb = Batch(x[0], b.action, r, mask, x[1])
-            sac, m_sac = self.sac.update(sac, sb, k_sac, noise) if o.trains_policy else (sac, {})
+        # r_I with the objective's networks before this step's update (recomputed at sample time)
+        r, obj, m_obj = o.reward_and_update(obj, b, k_obj)
+        r = jax.lax.stop_gradient(r)
+        sb = Batch(x[0], b.action, r, mask, x[1])
+        sac, m_sac = self.sac.update(sac, sb, k_sac, noise) if o.trains_policy else (sac, {})
         return (sac, obj, buf), {**m_sac, **m_obj, "reward_intrinsic": jnp.mean(r)}
 
     def _floats_per_update(self, buf) -> int:
@@ -369,20 +339,17 @@ class Trainer:
         return self.cfg.batch_size * per_row
 
     def _update_block(self, buf) -> int:
-        """Updates whose batches are drawn at once: U if all fit in `presample_floats`, else the
-        largest divisor of U that fits; 0 if not even one does (each update samples its own)."""
+        """Updates whose batches are drawn at once: U if all fit in `Tuning.presample_floats`,
+        else the largest divisor of U that fits (at least 1)."""
         U, f = self.updates_per_iter, self._floats_per_update(buf)
-        return max([d for d in range(1, U + 1) if U % d == 0 and d * f <= self.presample_floats] or [0])
-
-    def interleave_ok(self) -> bool:
-        """Whether `interleave_env` can run: --overlap, an env that steps in substeps, at least one
-        update per substep besides the first, and the iteration's batches drawn at once."""
-        return not self.interleave_problems()
+        return max([d for d in range(1, U + 1) if U % d == 0 and d * f <= self.tuning.presample_floats] or [1])
 
     def interleave_problems(self) -> list:
-        """Why `interleave_env` can't run here (empty: it can), each with the numbers involved."""
+        """Why `--schedule interleave` can't run here (empty: it can), each with the numbers
+        involved: an env that steps in substeps, at least one update per substep besides the
+        first, and the iteration's batches drawn at once."""
         S, U = self.venv.n_substeps, self.updates_per_iter
-        out = [] if self.cfg.overlap else ["needs --overlap"]
+        out = []
         if S < 1:
             out.append(f"{self.cfg.env} ({self.cfg.backend}) has 0 physics substeps (it must step in substeps: "
                        "brax envs that pass the action straight to the physics)")
@@ -392,24 +359,22 @@ class Trainer:
         buf = jax.eval_shape(self._init, jax.random.PRNGKey(0)).buffer
         if self._update_block(buf) != U:
             out.append(f"the iteration's {U} batches must be drawn at once, and they take more than the "
-                       f"{self.presample_floats:,}-float limit (a smaller --batch-size or fewer updates per iteration)")
+                       f"{self.tuning.presample_floats:,}-float limit (a smaller --batch-size or fewer updates "
+                       "per iteration)")
         return out
 
     def interleave_per_substep(self) -> int:
-        """k: updates beside each physics substep under `interleave_env` (the rest run after)."""
-        return min((self.updates_per_iter - 1) // max(self.venv.n_substeps, 1), self.interleave_max)
-
-    def _substeps(self, phys):
-        act, p = phys
-        return act, jax.lax.fori_loop(0, self.venv.n_substeps, lambda i, q: self.venv.substep(q, act), p)
+        """k: updates beside each physics substep under `--schedule interleave` (the rest run after)."""
+        return min((self.updates_per_iter - 1) // max(self.venv.n_substeps, 1), self.tuning.interleave_max)
 
     def _updates(self, carry, key, phys=None):
         """The iteration's U updates. The batches, SAC's inputs and its noise are drawn for all U
         at once (the buffer does not change during the updates; one gather, one RNG call), or, past
-        `presample_floats` (256 MB), for blocks of updates (the largest divisor of U that fits; per
-        update if none does). The metrics are those of the first update (peeled off the scan): the
-        other U − 1 compute none (XLA drops their metric-only kernels), which matters on a GPU,
-        where a small step is bound by its number of kernels."""
+        `Tuning.presample_floats`, for blocks of updates (the largest divisor of U that fits). The
+        metrics are those of the first update (peeled off the loop): the other U − 1 compute none
+        (XLA drops their metric-only kernels), which matters on a GPU, where a small step is bound
+        by its number of kernels. phys = (action, physics state): `--schedule interleave` steps
+        the physics substeps beside the updates and returns the last one's state too."""
         U, B = self.updates_per_iter, self.cfg.batch_size
         k_b, k_n, k_u = jax.random.split(key, 3)
         keys = jax.random.split(k_u, U)
@@ -421,101 +386,103 @@ class Trainer:
             return (ks, b, self._inputs(b), jax.random.normal(kn, (n, 2 * B, self.sac.action_size)))
 
         step = lambda c, x: (self._update(c, x)[0], None)
-        scan = lambda c, xs: jax.lax.scan(step, c, xs, unroll=self.update_unroll)[0]
-        if blk == 0:
-            xs = (keys, None, (None, None), None)
-        elif blk == U:
+        loop = lambda c, xs: jax.lax.scan(step, c, xs, unroll=self.update_unroll)[0]
+        if blk == U:
             xs = drawn(k_b, k_n, keys, U)
         else:  # blocks: the first drawn here, the others inside the loop over blocks
             nb = U // blk
             kbs, kns = jax.random.split(k_b, nb), jax.random.split(k_n, nb)
             kus = keys.reshape((nb, blk) + keys.shape[1:])
             xs = drawn(kbs[0], kns[0], kus[0], blk)
-        first = jax.tree.map(lambda v: v[0], xs)
-        carry, m = self._update(carry, first)
-        if phys is not None:  # the env's physics substeps inside the update loop (`interleave_env`)
-            assert blk == U, "interleave_env needs the iteration's batches drawn at once"
-            (act, p), S = phys, self.venv.n_substeps
-            k = self.interleave_per_substep()  # updates per substep; the rest run after, as usual
-            part = jax.tree.map(lambda v: v[1:1 + S * k].reshape((S, k) + v.shape[1:]), xs)
-
-            def trip(c, x):  # k updates and one physics substep: independent chains of kernels
-                c_upd, q = c
-                for j in range(k):
-                    c_upd = self._update(c_upd, jax.tree.map(lambda v: v[j], x))[0]
-                return (c_upd, self.venv.substep(q, act)), None
-
-            (carry, p), _ = jax.lax.scan(trip, (carry, p), part)
-            if 1 + S * k < U:
-                carry = scan(carry, jax.tree.map(lambda v: v[1 + S * k:], xs))
-            return carry, m, (act, p)
-        if U > 1 and blk != 1:
-            carry = scan(carry, jax.tree.map(lambda v: v[1:], xs))
-        if 1 <= blk < U:
+        carry, m = self._update(carry, jax.tree.map(lambda v: v[0], xs))
+        if phys is not None:
+            carry, phys = self._updates_beside_substeps(carry, xs, phys, loop)
+            return carry, m, phys
+        if blk > 1:
+            carry = loop(carry, jax.tree.map(lambda v: v[1:], xs))
+        if blk < U:
             rest = (kbs[1:], kns[1:], kus[1:])
-            carry = jax.lax.scan(lambda c, k: (scan(c, drawn(*k, blk)), None), carry, rest)[0]
+            carry = jax.lax.scan(lambda c, k: (loop(c, drawn(*k, blk)), None), carry, rest)[0]
         return carry, m
 
-    def _iteration(self, ts: TrainState, static_ready: bool = False):
+    def _updates_beside_substeps(self, carry, xs, phys, loop):
+        """Updates 2..U of `xs` with the env's S physics substeps: S trips of k updates and one
+        substep (independent chains of kernels, which a GPU may run side by side), then the
+        updates left over, in the usual loop."""
+        (act, p), S, U = phys, self.venv.n_substeps, self.updates_per_iter
+        k = self.interleave_per_substep()
+        part = jax.tree.map(lambda v: v[1:1 + S * k].reshape((S, k) + v.shape[1:]), xs)
+
+        def trip(c, x):
+            c_upd, q = c
+            for j in range(k):
+                c_upd = self._update(c_upd, jax.tree.map(lambda v: v[j], x))[0]
+            return (c_upd, self.venv.substep(q, act)), None
+
+        (carry, p), _ = jax.lax.scan(trip, (carry, p), part)
+        if 1 + S * k < U:
+            carry = loop(carry, jax.tree.map(lambda v: v[1 + S * k:], xs))
+        return carry, p
+
+    def _scheduled_updates(self, carry, key, it):
+        """`_updates`, or, with fewer than one update per iteration, on every update_every-th
+        iteration only (zero metrics on the others); also whether they ran."""
+        if self.update_every == 1:
+            return (*self._updates(carry, key), jnp.asarray(True))
+        run = it % self.update_every == 0
+        m_shape = jax.eval_shape(self._updates, carry, key)[1]
+        skip = lambda c, k: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
+        return (*jax.lax.cond(run, self._updates, skip, carry, key), run)
+
+    # --- one iteration: filling the buffer, then training ---------------------------------
+    def _fill_iteration(self, ts: TrainState):
+        """An iteration before min_replay: act, env step, option bookkeeping, insert."""
+        key, k_env, _ = jax.random.split(ts.key, 3)  # as a training iteration splits it
+        env, opt, tr, _ = self._env_step(ts, k_env)
+        buf, obj = self._insert(ts.buffer, ts.obj, tr)
+        return TrainState(ts.sac, obj, env, opt, buf, key, ts.iteration + 1), all_finite(tr)
+
+    def _iteration(self, ts: TrainState):
+        """A training iteration, its parts ordered by the schedule; (state, (update metrics,
+        per-iteration sums))."""
         key, k_env, k_upd = jax.random.split(ts.key, 3)
-        if self.interleave_env:  # the env's substeps run inside the update loop (below)
+        it = ts.iteration + 1
+        if self.schedule == "serial":
+            env, opt, tr, out = self._env_step(ts, k_env)
+            buf, obj = self._insert(ts.buffer, ts.obj, tr)
+            (sac, obj, buf), m, updated = self._scheduled_updates((ts.sac, obj, buf), k_upd, it)
+        elif self.schedule == "overlap":  # the updates sample the buffer before this step's rows
+            (sac, obj, buf), m, updated = self._scheduled_updates((ts.sac, ts.obj, ts.buffer), k_upd, it)
+            env, opt, tr, out = self._env_step(ts, k_env)
+            buf, obj = self._insert(buf, obj, tr)
+        else:  # interleave: overlap's order, the env's physics substeps inside the update loop
             a, k_step, k_z = self._act(ts, k_env)
             act = a[..., :self.act_size]
-            phys = (act, self.venv.step_begin(ts.env, act))
-        else:
-            env, opt, tr, out = self._env_step(ts, k_env)
-        it = ts.iteration + 1
-        overlap = self.cfg.overlap
-        if overlap:  # the updates see the buffer before this step's rows: independent of the env step
-            buf, obj = ts.buffer, ts.obj
-        else:
-            buf = replay.insert(ts.buffer, tr)
-            obj = self.objective.observe(ts.obj, tr)  # e.g. keep option-end rows
-        # the rows the updates sample from, not iteration·num_envs: a run resumed from a checkpoint
-        # without its buffer (--no-checkpoint-buffer) refills min_replay rows before updating again
-        ready = (buf.size >= self.min_rows) & (it % self.update_every == 0)
-
-        do_updates = lambda c: self._updates(c, k_upd)
-        skip_carry = lambda c: c
-        carry = (ts.sac, obj, buf)
-        if self.interleave_env:
-            assert overlap, "interleave_env needs --overlap (the updates must not wait for the env step)"
-
-            def do_updates(c):
-                c, m, ph = self._updates(c[:3], k_upd, c[3])
-                return (*c, ph), m
-
-            skip_carry = lambda c: (*c[:3], self._substeps(c[3]))
-            carry = (*carry, phys)
-        if static_ready:  # every iteration updates: valid only past min_replay
-            assert self.update_every == 1, "static_ready needs at least one update per iteration"
-            carry, m = do_updates(carry)
-            ready = jnp.asarray(True)
-        else:
-            m_shape = jax.eval_shape(do_updates, carry)[1]
-            skip = lambda c: (skip_carry(c), jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
-            carry, m = jax.lax.cond(ready, do_updates, skip, carry)
-        sac, obj, buf = carry[:3]
-        if self.interleave_env:
-            env, out = self.venv.step_end(ts.env, act, carry[3][1], k_step)
-            env, opt, tr, out = self._after_env_step(ts, a, env, out, k_z)
-        if overlap:
-            buf = replay.insert(buf, tr)
-            obj = self.objective.observe(obj, tr)
+            carry = (ts.sac, ts.obj, ts.buffer)
+            (sac, obj, buf), m, phys = self._updates(carry, k_upd, (act, self.venv.step_begin(ts.env, act)))
+            updated = jnp.asarray(True)  # it needs >= 1 update per substep, so one every iteration
+            env, out = self.venv.step_end(ts.env, act, phys, k_step)
+            env, opt, tr, out = self._options_after(ts, a, env, out, k_z)
+            buf, obj = self._insert(buf, obj, tr)
         done = out.done.astype(jnp.float32)
-        stats = {"updated": ready.astype(jnp.float32), "episodes": jnp.sum(done),
+        stats = {"updated": updated.astype(jnp.float32), "episodes": jnp.sum(done),
                  "ep_return_sum": jnp.sum(done * out.ep_return),
                  "ep_length_sum": jnp.sum(done * out.ep_length),
                  "option_ends": jnp.sum(tr.option_end | out.done),
                  "rows_finite": all_finite(tr),  # a NaN state must not pass into the buffer unseen
                  **self.objective.step_stats(ts.obj, tr)}
-        ts = TrainState(sac, obj, env, opt, buf, key, it)
-        return ts, (m, stats)
+        return TrainState(sac, obj, env, opt, buf, key, it), (m, stats)
 
-    def _chunk(self, ts: TrainState, static_ready: bool = False):
-        """`iters_per_chunk` fused iterations; returns the state and the interval's metrics.
-        static_ready: no readiness cond (only past min_replay, see `ready_from_chunk`)."""
-        ts, (m, s) = jax.lax.scan(lambda c, _: self._iteration(c, static_ready), ts, None, self.iters_per_chunk)
+    # --- the compiled programs --------------------------------------------------------------
+    def _fill(self, ts: TrainState):
+        """`fill_iters` iterations without updates, from an empty buffer to min_replay rows
+        (as brax's SAC prefills its buffer); returns the state and whether every row is finite."""
+        ts, finite = jax.lax.scan(lambda c, _: self._fill_iteration(c), ts, None, self.fill_iters)
+        return ts, jnp.all(finite)
+
+    def _chunk(self, ts: TrainState):
+        """`iters_per_chunk` training iterations; returns the state and the interval's metrics."""
+        ts, (m, s) = jax.lax.scan(lambda c, _: self._iteration(c), ts, None, self.iters_per_chunk)
         w = s["updated"]
         nw = jnp.maximum(jnp.sum(w), 1.0)
         out = {k: jnp.sum(v * w) / nw for k, v in m.items()}
@@ -532,13 +499,18 @@ class Trainer:
         return ts, out
 
     # --- evaluation -------------------------------------------------------------------------
-    def evaluate(self, ts: TrainState, key=None, episodes: int | None = None):
-        """Deterministic rollout of every option for one episode (vmapped); numbers per option."""
+    def evaluate(self, ts: TrainState, key=None, episodes: int | None = None, metrics=None):
+        """Deterministic rollout of every option for one episode (vmapped); numbers per option.
+        metrics: the caller's own evaluation metrics, `metrics(env, rollout) -> dict` of arrays,
+        computed inside the same compiled call (e.g. `analysis.coverage.position_metrics`);
+        rollout is `rollout_options`' dict over all options and episodes."""
         episodes = episodes or self.cfg.eval_episodes
         key = jax.random.PRNGKey(self.cfg.seed + 1) if key is None else key
-        if not hasattr(self, "_eval_fn"):
-            self._eval_fn = jax.jit(self._evaluate, static_argnums=1)
-        return self._eval_fn(ts.sac.policy, episodes, ts.obj, key)
+        return self._eval_fn(ts.sac.policy, episodes, ts.obj, key, metrics)
+
+    @cached_property
+    def _eval_fn(self):
+        return jax.jit(self._evaluate, static_argnums=(1, 4))
 
     def rollout_options(self, policy, obj_state, key, z, record_inner=False):
         """Roll out options `z` [n] with the deterministic policy for one episode, z held fixed.
@@ -573,7 +545,7 @@ class Trainer:
         _, rec = jax.lax.scan(step, (vs, jnp.ones(n, bool), jnp.zeros(n, jnp.int32)), keys)
         return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rec)
 
-    def _evaluate(self, policy, episodes, obj_state, key):
+    def _evaluate(self, policy, episodes, obj_state, key, metrics=None):
         K = self.objective.num_options
         z = jnp.tile(jnp.arange(K, dtype=jnp.int32), episodes)
         r = self.rollout_options(policy, obj_state, key, z)
@@ -583,14 +555,7 @@ class Trainer:
         length = jnp.sum(valid, 1)
         vel = jnp.sum(r["x_vel"] * valid, 1) / jnp.maximum(length, 1)
         per = lambda v: v.reshape(episodes, K).mean(0)
-        env, extra = self.venv.env, {}
-        if env.has_position:  # LSD/METRA coverage: unique 1x1 x-y cells visited by all skills
-            from jaxskills.analysis.coverage import unique_cells
-
-            extra["coverage_cells"] = unique_cells(r["pos"], valid=valid)
-            room = getattr(env, "in_start_room", lambda xy: None)(r["pos"][:, -1])
-            if room is not None:  # EDL: fraction of skills that end outside the start room
-                extra["frac_outside_start_room"] = jnp.mean(~room)
+        extra = {} if metrics is None else metrics(self.venv.env, r)
         return {**extra, "return": per(ret), "disc_acc": per(acc), "length": per(length.astype(jnp.float32)),
                 "x_velocity": per(vel), "final_pos": r["pos"][:K, -1], "pos": r["pos"][:K]}
 

@@ -30,16 +30,6 @@ from jaxskills.train.loop import ConfigError, RunError, _write_json, load_config
 from jaxskills.train.trainer import Trainer
 
 
-class _ReadOnly(Checkpointer):
-    """Reads another run's checkpoints without cleaning or moving anything there."""
-
-    def _remove_partial(self):
-        pass
-
-    def _move_aside(self, steps):
-        pass
-
-
 def load_skills(run_dir: str, log=None):
     """(config, SACState, env step) of the newest usable checkpoint of the skill run `run_dir`."""
     require_run_dir(run_dir, "--from")
@@ -48,7 +38,7 @@ def load_skills(run_dir: str, log=None):
     cfg = load_config(run_dir)
     tr = Trainer(cfg)
     template = tr.state_template()  # shapes only: nothing allocated
-    ck = _ReadOnly(os.path.join(run_dir, "checkpoints"), log=log)
+    ck = Checkpointer(os.path.join(run_dir, "checkpoints"), log=log, read_only=True)
     try:
         got = ck.restore_latest(template, raw)
     finally:
