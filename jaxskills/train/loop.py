@@ -1,11 +1,12 @@
 """`train(cfg, run_dir)`: the host loop around the fused trainer.
 
-Python runs only between logging intervals: one compiled call per interval, then metrics,
-checkpoints and signals. Run dir layout and resume rules: docs/RUNS.md.
+Python runs only between logging intervals: first one compiled call that fills the replay buffer
+to min_replay (no row logged), then one per interval, each followed by metrics, checkpoints and
+signals. Run dir layout and resume rules: docs/RUNS.md.
 
     config.json      the full Config (what --resume reads)
     run_info.json    config, and per session: versions, git commit, argv, start/end step, status,
-                     what auto settings resolved to (interleave, end_buffer_rows)
+                     what auto settings resolved to (schedule, end_buffer_rows)
     metrics.jsonl    one row per logging interval      tb/   the same scalars for TensorBoard
     checkpoints/     orbax, one dir per env step, last K kept
     eval.json        deterministic evaluation at the end
@@ -220,7 +221,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
 
     _check_loop_args(cfg, checkpoint_every, keep_checkpoints, checkpoint_minutes)
     cfg = resolve_auto(cfg)  # config.json records the layout this machine trains in
-    try:  # before the run dir: what only the built env can tell (e.g. --interleave's substeps)
+    try:  # before the run dir: what only the built env can tell (e.g. --schedule interleave's substeps)
         tr = trainer or Trainer(cfg)
     except ValueError as e:
         raise ConfigError(str(e)) from None
