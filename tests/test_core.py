@@ -1,6 +1,5 @@
 """Core trainer (issue 2): formulas, buffer, episode boundaries, learning, determinism, validation."""
 import dataclasses
-from functools import partial
 import subprocess
 import sys
 

@@ -166,8 +166,8 @@ def test_nan_stops_with_message_before_logging_or_checkpointing(env, tmp_path):
     err = [l for l in r.stderr.splitlines() if l.strip()]
     assert len(err) == 1 and err[0].startswith("error: non-finite ") and "loss" in err[0], r.stderr
     assert "env steps 57-536" in err[0] and "no checkpoint was written yet" in err[0], err
-    ck = os.path.join(d, "checkpoints")
-    assert not read_metrics(d) and (not os.path.exists(ck) or os.listdir(ck) == [])
+    ck, rows = os.path.join(d, "checkpoints"), os.path.join(d, "metrics.jsonl")
+    assert (not os.path.exists(rows) or not read_metrics(d)) and (not os.path.exists(ck) or os.listdir(ck) == [])
     assert json.load(open(os.path.join(d, "run_info.json")))["sessions"][-1]["status"] == "non-finite"
 
 
@@ -300,18 +300,19 @@ def test_checkpoint_policy_auto_and_by_time(tmp_path, monkeypatch):
     cfg = tiny(total_steps=1600, log_every=400)
     steps = lambda d: sorted(int(n) for n in os.listdir(os.path.join(d, "checkpoints")) if n.isdigit())
     loop.train(cfg, str(tmp_path / "a"), quiet=True, checkpoint_every=None, keep_checkpoints=10, evaluate=False)
-    assert steps(tmp_path / "a") == [400, 800, 1200, 1600]
+    ends = [56 + 400 * i for i in (1, 2, 3, 4)]  # after the fill-up's 7 iterations of 8 envs
+    assert steps(tmp_path / "a") == ends
     monkeypatch.setattr(loop, "AUTO_EVERY_INTERVAL_BYTES", 0)
     loop.train(cfg, str(tmp_path / "b"), quiet=True, checkpoint_every=None, keep_checkpoints=10, evaluate=False)
-    assert steps(tmp_path / "b") == [1600]
+    assert steps(tmp_path / "b") == ends[-1:]
     loop.train(cfg, str(tmp_path / "c"), quiet=True, checkpoint_every=0, checkpoint_minutes=1e-9,
                keep_checkpoints=10, evaluate=False)
-    assert steps(tmp_path / "c") == [400, 800, 1200, 1600]
+    assert steps(tmp_path / "c") == ends
 
 
 def test_progress_leaves_a_mid_run_compile_out_of_steps_per_sec(capsys):
     """The progress line's steps/s (and so its ETA) count training time only: a compile mid-run
-    (the loop's second program past min_replay, on a GPU) is excluded."""
+    (e.g. a program compiled after the first update) is excluded."""
     from jaxskills.train.logging import Progress
 
     p = Progress(100)

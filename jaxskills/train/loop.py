@@ -251,7 +251,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     spc, n_envs = tr.steps_per_chunk, cfg.num_envs
     prog = Progress((tr.fill_iters + tr.num_chunks * tr.iters_per_chunk) * n_envs, quiet)
     ts = tr.init_state(cfg.seed)  # --num-seeds > 1: the seeds stacked on a leading axis
-    start_it, empty_buffer = 0, True  # iterations done; whether the buffer needs filling first
+    start_it = 0  # iterations done
     if run_dir:
         ckpt = Checkpointer(os.path.join(run_dir, "checkpoints"), keep_checkpoints, checkpoint_buffer)
         if resume:
@@ -264,9 +264,9 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                 step, ts, meta = got
                 if step % n_envs:
                     raise RunError(f"--resume: checkpoint step {step} is not a multiple of --num-envs ({n_envs})")
-                start_it, empty_buffer = step // n_envs, not meta.get("has_buffer", True)
+                start_it = step // n_envs
                 prog.message(f"resumed {run_dir} at env step {step:,}")
-                if empty_buffer and start_it < tr.total_iters:
+                if not meta.get("has_buffer", True) and start_it < tr.total_iters:
                     prog.message(f"the checkpoint has no replay buffer (--no-checkpoint-buffer): "
                                  f"updates resume once {cfg.min_replay:,} new rows are in it")
             else:
@@ -297,7 +297,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         prog.message(f"compiled {what} in {t:.1f}s")
         return prog_
 
-    fill = empty_buffer and tr.fill_iters and start_it < tr.total_iters
+    fill = start_it < tr.total_iters and tr.needs_fill(ts)
     if fill:
         fill = compiled(tr.train_fill, ts, f"the buffer's fill-up ({tr.fill_iters} iterations x {n_envs} envs)")
     chunk = compiled(tr.train_chunk, ts, f"the training step ({tr.iters_per_chunk} iterations x {n_envs} "

@@ -106,8 +106,8 @@ class Trainer:
         self.schedule = self._resolve_schedule(cfg.schedule, cpu)
         # iterations `fill` runs from an empty buffer: the first training iteration samples
         # min_rows rows (serial: its own rows included; overlap: the buffer before its insert)
-        ahead = 0 if self.schedule != "serial" else n
-        self.fill_iters = max(0, -(-(self.min_rows - ahead) // n))
+        self._ahead = 0 if self.schedule != "serial" else n
+        self.fill_iters = max(0, -(-(self.min_rows - self._ahead) // n))
         # training intervals of a fresh run: past the fill, to total_steps (at least one)
         self.num_chunks = max(1, -(-(self.total_iters - self.fill_iters) // self.iters_per_chunk))
         self.chunk = jax.jit(self._chunk, donate_argnums=0)
@@ -122,6 +122,11 @@ class Trainer:
             if why:
                 raise ValueError("--schedule interleave can't run here: " + "; ".join(why))
         return schedule
+
+    def needs_fill(self, ts: TrainState) -> bool:
+        """Whether ts's buffer holds too few rows for a training iteration (a fresh state, or one
+        restored without its buffer), so that `fill` must run first."""
+        return int(ts.buffer.size) + self._ahead < self.min_rows
 
     @property
     def steps_per_chunk(self) -> int:
