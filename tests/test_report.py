@@ -29,7 +29,8 @@ def _gif_frames(path):
 
 @pytest.fixture(scope="module")
 def maze_run(tmp_path_factory):
-    """A tiny trained DIAYN run on the bottleneck maze (2 logging intervals), then its report."""
+    """A tiny trained DIAYN run on the bottleneck maze (the buffer's fill-up, then 2 logging
+    intervals), then its report."""
     from jaxskills.report import main
     from jaxskills.train.config import make_config
     from jaxskills.train.loop import train
@@ -64,7 +65,7 @@ def test_report_writes_page_summary_and_figures(maze_run):
         assert k in row, k
     cov = s["coverage"]
     assert cov["unique_cells"] >= 1 and 0.0 <= cov["frac_outside_start_room"] <= 1.0
-    assert s["options"]["escape_steps"] == 10 and s["checkpoint_step"] == 128
+    assert s["options"]["escape_steps"] == 10 and s["checkpoint_step"] == 56 + 128  # the fill-up, 2 intervals
     page = open(os.path.join(d, "report.html"), encoding="utf-8").read()
     assert "final disc_acc" in page and "final fresh_acc" not in page  # DIAYN: no option ends
 
