@@ -7,8 +7,8 @@ logging interval is one compiled scan of training iterations (`chunk`):
     → insert the Transition (true s_{t+1}) → U × [sample → r_I = objective.reward → SAC update
     → objective.update]
 
-`--schedule` orders an iteration's parts (the same numbers to float rounding, except `serial` vs
-the others): `serial` as above; `overlap`: the U updates sample the buffer as it was before this
+`--schedule` orders an iteration's parts (`overlap` and `interleave` train alike to float
+rounding; `serial` samples the buffer one iteration fresher): `serial` as above; `overlap`: the U updates sample the buffer as it was before this
 step's insert (the freshest num_envs rows join one iteration later), so they do not wait for the
 env step and a GPU may run the two side by side; `interleave`: also the env's physics substeps
 inside the update loop; `auto`: interleave where it can run on one GPU, else overlap.
@@ -40,7 +40,7 @@ class TrainState:
     opt: OptionState
     buffer: replay.ReplayState
     key: jax.Array
-    iteration: jax.Array  # [] int32 training iterations done (env steps = iteration * num_envs)
+    iteration: jax.Array  # [] int32 iterations done, the fill-up's too (env steps: × num_envs)
 
 
 @dataclass(frozen=True)
