@@ -335,7 +335,8 @@ def test_diayn_on_the_bottleneck_maze_learns_distinct_skills():
     from jaxskills.train.trainer import Trainer
     from tests.conftest import tiny
 
-    cfg = tiny(env="maze_square_bottleneck", num_envs=16, num_skills=4, total_steps=6000, utd=0.25,
+    # the fill-up (7 iterations), then 3 intervals of 187 iterations
+    cfg = tiny(env="maze_square_bottleneck", num_envs=16, num_skills=4, total_steps=9000, utd=0.25,
                batch_size=128, log_every=3000, hidden=(32, 32), disc_hidden=(32, 32), alpha=0.02)
     tr = Trainer(cfg)
     ts, _ = tr.fill(tr.init())

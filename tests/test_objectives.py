@@ -281,10 +281,12 @@ RUNS = {  # chance: 1 / active options (uniform), E_s0 max p^C(Ω|s0) (learned)
 
 @pytest.mark.parametrize("algo", list(RUNS))
 def test_short_run_discriminator_beats_chance(algo):
-    cfg = tiny(algo=algo, env="maze_open", num_envs=16, num_skills=4, total_steps=6000, utd=0.25,
+    # the fill-up (7 iterations), then 3 intervals of 187 iterations
+    cfg = tiny(algo=algo, env="maze_open", num_envs=16, num_skills=4, total_steps=9000, utd=0.25,
                batch_size=128, log_every=3000, episode_length=20, hidden=(32, 32), alpha=0.02,
                disc_hidden=(32, 32), lstm_hidden=16, **RUNS[algo])
     tr = Trainer(cfg)
+    assert tr.num_chunks == 3
     ts, _ = tr.fill(tr.init())
     for _ in range(tr.num_chunks):
         ts, m = tr.chunk(ts)
