@@ -1,9 +1,10 @@
 """Fixed-seed short runs whose logged metrics must not move when the trainer is reorganised.
 
 `tests/data/guard_numbers.json` holds the rows these runs logged on the CPU; `tests/test_guard.py`
-reruns them and compares by env step. Regenerate (only for a change meant to move the numbers):
+reruns them and compares by env step. Regenerate (only for a change meant to move the numbers), or say how close a tree comes to it:
 
     PYTHONPATH=$PWD python -m tests.guard tests/data/guard_numbers.json
+    PYTHONPATH=$PWD python -m tests.guard --compare tests/data/guard_numbers.json
 
 Each run logs every iteration (log_every = num_envs) or every few, with min_replay chosen so that
 the buffer fills at a logging boundary, so the rows compare one to one whether the buffer is
@@ -62,7 +63,31 @@ def run(name) -> list:
     return [{k: v for k, v in r.items() if k not in drop} for r in rows]
 
 
+def compare(path):
+    """Per run: how many of the logged values equal the file's bit for bit, and the largest
+    relative difference of the others."""
+    import math
+
+    ref = json.load(open(path))
+    for name in RUNS:
+        want = {r["env_steps"]: r for r in ref[name]}
+        rows, n, same, worst = run(name), 0, 0, 0.0
+        for row in rows:
+            for k, v in row.items():
+                w = want[row["env_steps"]][k]
+                if isinstance(v, float):
+                    n += 1
+                    if v == w or (math.isnan(v) and math.isnan(w)):
+                        same += 1
+                    else:
+                        worst = max(worst, abs(v - w) / max(abs(w), 1e-12))
+        print(f"{name}: {len(rows)} rows, {same}/{n} values bit-equal, worst relative difference {worst:.2e}")
+
+
 if __name__ == "__main__":
+    if sys.argv[1] == "--compare":
+        compare(sys.argv[2])
+        sys.exit()
     out = {name: run(name) for name in RUNS}
     with open(sys.argv[1], "w") as f:
         json.dump(out, f, indent=0)
