@@ -35,18 +35,12 @@ VARIANTS = {
 
 
 def schedule_fields(name: str) -> dict:
-    """The Config fields of a schedule: `schedule=name` where Config has that field, else the
-    `overlap` / `interleave` pair it stands for (serial: env step, then the updates; overlap: the
-    updates sample the buffer before this iteration's insert; interleave: also the physics substeps
-    inside the update loop; auto: as the `fast` preset, interleave where it can run)."""
-    from jaxskills.train.config import Config
-
+    """The Config fields of a schedule (serial: env step, then the updates; overlap: the updates
+    sample the buffer before this iteration's insert; interleave: also the physics substeps inside
+    the update loop; auto: as the `fast` preset, interleave where it can run)."""
     if name not in SCHEDULES:
         raise ValueError(f"unknown schedule {name!r} (choose from {', '.join(SCHEDULES)})")
-    if "schedule" in {f.name for f in dataclasses.fields(Config)}:
-        return {"schedule": name}
-    return {"serial": dict(overlap=False, interleave=False), "overlap": dict(overlap=True, interleave=False),
-            "interleave": dict(overlap=True, interleave=True), "auto": dict(overlap=True, interleave=None)}[name]
+    return {"schedule": name}
 
 
 def with_fields(cfg, fields: dict):
@@ -98,34 +92,18 @@ def field_overrides(a) -> dict:
     return out
 
 
-def _past_min_replay(tr, ts):
-    """The compiled chunk the training loop runs once the buffer holds min_replay rows."""
-    if getattr(tr, "ready_switch", False) and tr.update_every == 1:  # a second program without the readiness cond
-        return tr.train_chunk_fn(ready=True).lower(ts).compile()
-    return None
-
-
 def measure(cfg, chunks: int = 3, num_seeds: int = 1):
-    """Build a Trainer for cfg, fill its buffer past min_replay, time `chunks` compiled calls."""
+    """Build a Trainer for cfg, fill its buffer to min_replay (its own compiled scan, as a run
+    does), then time `chunks` compiled training intervals after one warm-up."""
     from jaxskills.train.trainer import Trainer
 
     tr = Trainer(cfg)
-    ts = tr.init()
+    ts, _ = tr.fill(tr.init())
     t0 = time.time()
     chunk = tr.chunk.lower(ts).compile()
     compile_s = time.time() - t0
-    warm = 0  # warm-up chunks: fill the buffer past min_replay, so every timed iteration updates
-    while True:
-        ts, m = chunk(ts)
-        warm += tr.steps_per_chunk
-        if warm >= cfg.min_replay + tr.steps_per_chunk:
-            break
+    ts, m = chunk(ts)  # warm-up
     jax.block_until_ready(m)
-    t0 = time.time()
-    ready = _past_min_replay(tr, ts)
-    if ready is not None:
-        chunk = ready
-        compile_s += time.time() - t0
     t0 = time.time()
     ups = 0.0
     for _ in range(chunks):
@@ -142,7 +120,7 @@ def measure(cfg, chunks: int = 3, num_seeds: int = 1):
            "config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
            "xla_flags": os.environ.get("XLA_FLAGS", "")}
     if num_seeds > 1:
-        tss = tr.init_seeds(list(range(num_seeds)))
+        tss, _ = tr.fill_seeds(tr.init_seeds(list(range(num_seeds))))
         t0 = time.time()
         tss, m = tr.chunk_seeds(tss)
         jax.block_until_ready(m)

@@ -14,7 +14,6 @@ from __future__ import annotations
 from benchmarks.common import add_config_args, hidden_of
 
 import argparse
-import dataclasses
 import json
 
 AXES = ("num_envs", "num_skills", "batch_size", "utd", "num_seeds")

@@ -666,7 +666,7 @@ def main(argv=None) -> int:
     try:
         stopped = _run_all(run_cells, budget, deadline, args, log)
     except KeyboardInterrupt:
-        log(f"interrupted (the running cell wrote a checkpoint); continue with the same command")
+        log("interrupted (the running cell wrote a checkpoint); continue with the same command")
         return 130
     study = write_outputs(budget, all_cells, args.out, args.seeds)
     counts = {}

@@ -56,7 +56,7 @@ def test_seed_means_skip_seeds_without_an_episode_or_option_end():
 
 
 def test_interleave_with_vmapped_seeds_trains_like_the_env_step_first():
-    """--interleave (physics substeps inside the update loop) under --num-seeds 2: each seed's
+    """--schedule interleave (physics substeps inside the update loop) under --num-seeds 2: each seed's
     interval metrics are those of the same seeds with the env stepped first (to float rounding)."""
     from jaxskills.train.trainer import Trainer
 
@@ -64,7 +64,7 @@ def test_interleave_with_vmapped_seeds_trains_like_the_env_step_first():
     for inter in (False, True):  # U = 9 updates, 4 substeps: 2 updates beside each
         cfg = tiny(env="test_substep_point", overlap=True, utd=1.125, num_seeds=2, total_steps=400, interleave=inter)
         tr = Trainer(cfg)
-        assert tr.interleave_env == inter
+        assert tr.schedule == ("interleave" if inter else "overlap")
         _, _, rows[inter], _ = train(cfg, quiet=True, evaluate=False, trainer=tr)
     assert rows[True][-1]["updates"] > 0
     for key in ("disc_loss", "q_loss", "pi_loss", "ep_return"):
@@ -92,10 +92,9 @@ SPMD = textwrap.dedent('''
     out = {"devices": jax.local_device_count()}
     for name, d, one in (("1", 1, False), ("2", 2, False), ("2j", 2, True)):
         tr = Trainer(tiny(devices=d, num_envs=8, num_skills=4, total_steps=1200, log_every=400,
-                          batch_size=32, utd=0.25))
-        tr.sac.one_pass = one  # the GPU's path: one pass, the discriminator in the critic ensemble
-        ts = tr.init_state()
-        f = tr.train_chunk_fn()
+                          batch_size=32, utd=0.25, sac_pass="one" if one else "separate"))
+        ts, _ = tr.train_fill(tr.init_state())
+        f = tr.train_chunk
         hlo = f.lower(ts).compile().as_text()
         rows = []
         for _ in range(tr.num_chunks):
@@ -110,7 +109,7 @@ SPMD = textwrap.dedent('''
 
 def test_spmd_two_devices_matches_one():
     """--devices 2 on 2 host CPU devices: envs split, gradients all-reduced, same learning
-    (loss by loss, and the GPU's one pass with the discriminator in the critic ensemble)."""
+    (loss by loss, and SAC's one pass)."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
     r = subprocess.run([sys.executable, "-c", SPMD], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
@@ -223,25 +222,22 @@ ENTRY %main (x: f32[4], k: pred[]) -> f32[4] {
 
 
 def test_update_knobs_carry_every_update_flag_to_measure_and_the_trainer():
-    """benchmarks.common.update_knobs maps every flag of add_update_args to a keyword (a new flag
-    the scripts would silently drop fails here); set_knobs applies the layout knobs to a Trainer."""
+    """benchmarks.common.update_knobs maps every flag of add_update_args to a keyword of
+    steps_per_sec.measure (a new flag the scripts would silently drop fails here); `trainer`
+    builds a Trainer with them."""
     import argparse
 
-    from benchmarks.common import add_update_args, set_knobs, update_knobs
-    from jaxskills.train.trainer import Trainer
+    from benchmarks.common import add_update_args, trainer, update_knobs
 
     p = argparse.ArgumentParser()
     add_update_args(p)
-    a = p.parse_args(["--sac-pass", "one", "--flat-params", "--unroll", "3", "--overlap", "--interleave",
-                      "--static-ready", "--bias-in-dot", "--split-matmuls", "--no-join-disc"])
+    a = p.parse_args(["--sac-pass", "one", "--flat-params", "--unroll", "3", "--interleave"])
     k = update_knobs(a)
-    assert set(k) == {"join_disc" if d == "no_join_disc" else d for d in vars(a)}
-    assert k == dict(sac_pass="one", flat_params=True, join_disc=False, unroll=3, overlap=True, interleave=True,
-                     static_ready=True, bias_in_dot=True, split_matmuls=True)
-    tr = Trainer(tiny(sac_pass="separate"))
-    set_knobs(tr, flat_params=True, join_disc=False, unroll=3, split_matmuls=True)
-    assert tr.sac.flat and not tr.join_disc and tr.update_unroll == 3 and tr.sac.q_net.split_input
-    assert tr.sac.policy_net.split_head
+    assert set(k) == set(vars(a))
+    assert k == dict(sac_pass="one", flat_params=True, unroll=3, schedule="interleave")
+    tr = trainer(tiny(env="test_substep_point", utd=1.125), **k)
+    assert tr.sac.flat and tr.sac.one_pass and tr.update_unroll == 3 and tr.schedule == "interleave"
+    assert p.parse_args(["--overlap"]).schedule == "overlap" and p.parse_args([]).schedule is None
 
 
 def test_adam_layouts_benchmark_counts_both_layouts():
@@ -370,3 +366,18 @@ def test_valor_num_seeds_init_does_not_hang_on_the_cpu():
     except subprocess.TimeoutExpired:
         pytest.fail("init_state() of --algo valor --num-seeds 2 hung (> 180 s)")
     assert "INIT_OK" in r.stdout, r.stderr[-3000:]
+
+
+def test_benchmark_steps_per_sec_times_the_program_past_the_fill_and_its_variants():
+    """steps_per_sec times the training chunk after the buffer's fill-up; --variants A/Bs the
+    layouts in one process, each row saying what ran."""
+    from benchmarks.steps_per_sec import main
+
+    args = ["--env", "maze_open", "--backend", "generalized", "--num-envs", "4", "--batch-size", "32",
+            "--hidden", "16", "--num-skills", "4", "--iters-per-chunk", "20", "--chunks", "1", "--utd", "0.25"]
+    r = main(args + ["--schedule", "overlap"])
+    assert r["env_steps_per_sec"] > 0 and r["updates_per_sec"] > 0 and r["finite"]
+    assert r["config"]["schedule"] == "overlap"
+    rows = main(args + ["--variants", "separate,one_pass+flat"])["variants"]
+    assert rows["separate"]["config"]["sac_pass"] == "separate"
+    assert rows["one_pass+flat"]["config"]["sac_pass"] == "one" and rows["one_pass+flat"]["config"]["flat_params"]

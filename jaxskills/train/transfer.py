@@ -34,16 +34,6 @@ from jaxskills.train.loop import (ConfigError, RunError, check_resume, check_run
 from jaxskills.train.trainer import Trainer
 
 
-class _ReadOnly(Checkpointer):
-    """Reads another run's checkpoints without cleaning or moving anything there."""
-
-    def _remove_partial(self):
-        pass
-
-    def _move_aside(self, steps):
-        pass
-
-
 def load_skills(run_dir: str, log=None):
     """(config, SACState, env step) of the newest usable checkpoint of the skill run `run_dir`."""
     require_run_dir(run_dir, "--from")
@@ -52,7 +42,7 @@ def load_skills(run_dir: str, log=None):
     cfg = load_config(run_dir)
     tr = Trainer(cfg)
     template = tr.state_template()  # shapes only: nothing allocated
-    ck = _ReadOnly(os.path.join(run_dir, "checkpoints"), log=log)
+    ck = Checkpointer(os.path.join(run_dir, "checkpoints"), log=log, read_only=True)
     try:
         got = ck.restore_latest(template, raw)
     finally:
@@ -130,7 +120,7 @@ def _resumed_config(run_dir, changes, check=True):
 
 def _finished(run_dir, cfg) -> bool:
     """Whether the run in `run_dir` trained all of cfg's steps and wrote eval.json."""
-    return os.path.exists(os.path.join(run_dir, "eval.json")) and newest_checkpoint_step(run_dir) == planned_steps(cfg)[1]
+    return os.path.exists(os.path.join(run_dir, "eval.json")) and (newest_checkpoint_step(run_dir) or 0) >= planned_steps(cfg)[1]
 
 
 def _new_run(source, run_dir, overwrite, what, **changes):
