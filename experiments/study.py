@@ -409,7 +409,7 @@ def analyse_cell(cell, cfg, budget, img_dir, log):
 # --- the training-dynamics figure -----------------------------------------------------------------
 DYNAMICS = (("log q (discriminator)", ("log_q_mean", "fresh_log_q")), ("discriminator accuracy", ("disc_acc",)),
             ("policy entropy", ("entropy",)), ("env return per episode", ("ep_return",)),
-            ("x velocity of the options", ("x_velocity",)))
+            ("x speed of the options, mean |v|", ("x_speed",)))
 
 
 def dynamics_figure(env, cells, path):
@@ -597,8 +597,9 @@ def build_parser():
     return p
 
 
-def _run_all(run_cells, budget, deadline, args, log) -> bool:
-    """Train and analyse each cell not yet analysed; True if the deadline stopped it."""
+def _run_all(run_cells, budget, deadline, args, log, all_cells=()) -> bool:
+    """Train and analyse each cell not yet analysed, rewriting the table after each; True if the
+    deadline stopped it."""
     late = lambda: bool(deadline) and time.time() > deadline  # noqa: E731
     for n, (cell, cfg) in enumerate(run_cells, 1):
         state = cell_state(cell)
@@ -616,6 +617,7 @@ def _run_all(run_cells, budget, deadline, args, log) -> bool:
                 continue
         if not args.no_analysis and not late():
             analyse_cell(cell, cfg, budget, os.path.join(args.out, "img"), log)
+            write_outputs(budget, all_cells, args.out, args.seeds)  # a study cut short has its table
     return late()
 
 
@@ -664,7 +666,7 @@ def main(argv=None) -> int:
     deadline = time.time() + 60 * args.max_minutes if args.max_minutes else None
     log(f"study {args.out}: budget {budget.name}, {len(run_cells)} cell(s), about {total / 60:.0f} min left")
     try:
-        stopped = _run_all(run_cells, budget, deadline, args, log)
+        stopped = _run_all(run_cells, budget, deadline, args, log, all_cells)
     except KeyboardInterrupt:
         log("interrupted (the running cell wrote a checkpoint); continue with the same command")
         return 130

@@ -15,7 +15,8 @@ def test_every_config_field_has_help_and_the_cli_shows_it():
     for a in p._actions:  # (the first: --overlap and --interleave are --schedule's aliases)
         helps.setdefault(a.dest, a.help)
     for f in dataclasses.fields(Config):
-        assert helps[f.name] == f.metadata["help"].replace("%", "%%"), f.name
+        # (--algo's help also lists the registered algorithms after the field's own text)
+        assert helps[f.name].startswith(f.metadata["help"].replace("%", "%%")), f.name
     p.format_help()  # every help string formats (a lone % would raise here)
 
 

@@ -8,6 +8,9 @@ import pytest
 
 from tests import guard
 
+# metrics whose definition changed on purpose after the reference was recorded: mean_option_length
+# is the mean length of the options that ended in the interval (it was interval steps / ends)
+NEW_MEANING = {"mean_option_length"}
 REF = json.load(open(os.path.join(os.path.dirname(__file__), "data", "guard_numbers.json")))
 
 
@@ -20,8 +23,10 @@ def test_fixed_seed_run_logs_the_recorded_numbers(name):
     assert [r["env_steps"] for r in rows if r["updates"]] == [s for s, r in ref.items() if r["updates"]]
     for row in rows:
         want = ref[row["env_steps"]]
-        assert sorted(row) == sorted(want), row["env_steps"]
-        for k, v in row.items():
-            w = want[k]
+        assert set(want) - NEW_MEANING <= set(row), row["env_steps"]
+        for k, w in want.items():
+            if k in NEW_MEANING:
+                continue
+            v = row[k]
             same = (math.isnan(v) and math.isnan(w)) if isinstance(v, float) and math.isnan(w) else v == w
             assert same or math.isclose(v, w, rel_tol=2e-5, abs_tol=1e-6), (row["env_steps"], k, v, w)

@@ -146,6 +146,7 @@ def test_a_constant_metric_is_a_flat_line_without_offset():
 def test_eval_json_and_the_report_use_the_same_start_room(env):
     """eval.json's frac_outside_start_room (`Trainer.evaluate`) and the report's (`start_room_fn`)
     come from the env's one `in_start_room`, also in the four-rooms grid and maze."""
+    from jaxskills.analysis.coverage import position_metrics
     from jaxskills.envs import make_base_env
     from jaxskills.report import start_room_fn
 
@@ -159,7 +160,7 @@ def test_eval_json_and_the_report_use_the_same_start_room(env):
         from tests.conftest import tiny
 
         tr = Trainer(tiny(env=env, num_skills=2, num_envs=2, episode_length=10))
-        ev = tr.evaluate(tr.init())
+        ev = tr.evaluate(tr.init(), metrics=position_metrics)
         want = np.mean(~room(np.asarray(ev["final_pos"])))
         assert float(ev["frac_outside_start_room"]) == pytest.approx(want)
 

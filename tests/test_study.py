@@ -161,6 +161,19 @@ def test_bad_input_is_one_line_before_compiling(tmp_path):
     assert "maze_square_bottleneck/valor" in study.select("maze*")
 
 
+def test_x_speed_is_the_mean_step_length_of_the_interval():
+    """The training metric behind the dynamics figure's last panel: mean |x velocity| per env step
+    (the point maze moves at most 0.95 a step; random actions move it)."""
+    from jaxskills.train.config import make_config
+    from jaxskills.train.loop import train
+
+    cfg = make_config("demo", "maze_open", num_envs=4, num_skills=4, batch_size=16, buffer_size=400,
+                      min_replay=16, log_every=40, hidden=(8, 8), disc_hidden=(8, 8), total_steps=120,
+                      random_steps=120)
+    rows = train(cfg, None, quiet=True, evaluate=False)[2]
+    assert rows and all(0.05 < r["x_speed"] <= 0.95 for r in rows), [r.get("x_speed") for r in rows]
+
+
 # --- end to end ------------------------------------------------------------------------------
 CELLS = "maze_square_bottleneck/diayn,maze_square_bottleneck/vic,mountain_car"
 
@@ -215,7 +228,7 @@ def test_smoke_interrupt_then_resume(smoke):
     assert s[1]["start_step"] == s[0]["end_step"] and s[1]["status"] == "finished"
     with open(smoke["out"] / "runs" / "maze_square_bottleneck__diayn" / "metrics.jsonl") as f:
         steps = [json.loads(line)["env_steps"] for line in f]
-    assert steps == sorted(set(steps)) and steps[-1] == 400
+    assert steps == sorted(set(steps)) and steps[-1] >= 400  # (past the fill-up: whole intervals)
 
 
 def test_smoke_failed_cell_is_reported_and_others_run(smoke):

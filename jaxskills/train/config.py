@@ -281,7 +281,8 @@ def validate(cfg: Config) -> None:
     need(cfg.log_every >= cfg.num_envs,
          f"--log-every ({cfg.log_every}) must be >= --num-envs ({cfg.num_envs})")
     need(cfg.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {cfg.eval_episodes}")
-    need(cfg.skill_every >= 0, f"--skill-every must be >= 0 (0: hold --fixed-skill), got {cfg.skill_every}")
+    need(cfg.skill_every >= 0,
+         f"--skill-every must be >= 0 (0: hold --fixed-skill), got {cfg.skill_every}")
     need(cfg.switch_every >= 1, f"--switch-every must be >= 1 env steps, got {cfg.switch_every}")
     need(0 <= cfg.meta_epsilon <= 1, f"--meta-epsilon must be in [0, 1], got {cfg.meta_epsilon}")
     _validate_axes(cfg, need)

@@ -172,12 +172,19 @@ def check_resume(run_dir: str, cfg: Config) -> None:
     if step is None:
         return
     _, total = planned_steps(cfg)
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            recorded = int(json.load(f).get("total_steps", cfg.total_steps))
+    except (OSError, ValueError, TypeError):
+        recorded = cfg.total_steps
+    # a run may end past its --total-steps (the fill-up, whole intervals): only a smaller
+    # --total-steps than the run's own can be below where it is
+    if cfg.total_steps < recorded and total < step:
+        raise ConfigError(f"--resume {run_dir}: the run is at env step {step:,}; --total-steps "
+                          f"{cfg.total_steps:,} is below it (give more to extend the run)")
     if total <= step and os.path.exists(os.path.join(run_dir, "eval.json")):
         raise ConfigError(f"--resume {run_dir}: the run finished at env step {step:,} (eval.json "
                           f"written); give --total-steps above {step:,} to extend it")
-    if total < step:
-        raise ConfigError(f"--resume {run_dir}: the run is at env step {step:,}; --total-steps "
-                          f"{cfg.total_steps:,} is below it (give more to extend the run)")
 
 
 def _to_py(tree):
@@ -296,10 +303,6 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     spc, n_envs = tr.steps_per_chunk, cfg.num_envs
     planned = (tr.fill_iters + tr.num_chunks * tr.iters_per_chunk) * n_envs
     prog = Progress(planned, quiet)
-    if not resume and planned != cfg.total_steps:
-        prog.message(f"--total-steps {cfg.total_steps:,} rounded up to {planned:,}: the buffer's fill-up "
-                     f"and whole logging intervals of {spc:,} env steps (--log-every {cfg.log_every:,}, "
-                     f"--num-envs {n_envs})")
     start_it = 0  # iterations done
     # SIGINT/SIGTERM: during start-up and the first compile (C++ code, which a Python signal
     # handler cannot interrupt) the run stops once it returns, nothing to save yet, the session
@@ -353,6 +356,10 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         every = max(1, -(-checkpoint_every // spc)) if checkpoint_every else None
         last_save = [time.time()]
         sess.update(start_step=start_it * n_envs)
+        if start_it == 0 and planned != cfg.total_steps:
+            prog.message(f"--total-steps {cfg.total_steps:,} rounded up to {planned:,}: the buffer's "
+                         f"fill-up and whole logging intervals of {spc:,} env steps (--log-every "
+                         f"{cfg.log_every:,}, --num-envs {n_envs})")
 
         def compiled(fn, ts, what):
             t = time.time()

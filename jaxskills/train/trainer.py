@@ -477,6 +477,7 @@ class Trainer:
         stats = {"updated": updated.astype(jnp.float32), "episodes": jnp.sum(done),
                  "ep_return_sum": jnp.sum(done * out.ep_return),
                  "ep_length_sum": jnp.sum(done * out.ep_length),
+                 "x_speed_sum": jnp.sum(jnp.abs(out.x_vel)),  # how much the options move
                  **option_end_sums(tr, out.done),
                  "rows_finite": all_finite(tr),  # a NaN state must not pass into the buffer unseen
                  **self.objective.step_stats(ts.obj, tr)}
@@ -498,6 +499,7 @@ class Trainer:
         ne = jnp.sum(s["episodes"])
         out["ep_return"] = jnp.where(ne > 0, jnp.sum(s["ep_return_sum"]) / jnp.maximum(ne, 1), jnp.nan)
         out["ep_length"] = jnp.where(ne > 0, jnp.sum(s["ep_length_sum"]) / jnp.maximum(ne, 1), jnp.nan)
+        out["x_speed"] = jnp.sum(s["x_speed_sum"]) / (self.iters_per_chunk * self.cfg.num_envs)
         out["mean_option_length"] = mean_option_length({k: jnp.sum(s[k]) for k in ("option_ends", "option_length_sum")})
         out["updates"] = jnp.sum(w) * self.updates_per_iter
         out.update(self.objective.interval_metrics(ts.obj, {k: jnp.sum(v) for k, v in s.items()}))
