@@ -445,6 +445,8 @@ def dynamics_figure(env, cells, path):
                 ax.fill_between(x, lo, hi, alpha=0.25)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("env steps", fontsize=8)
+        ax.xaxis.set_major_formatter(plt.FuncFormatter(
+            lambda v, _: f"{v / 1e6:g}M" if abs(v) >= 1e6 else f"{v / 1e3:g}k" if v else "0"))
         ax.tick_params(labelsize=7)
     axes[0][0].legend(fontsize=7)
     fig.suptitle(f"{env}: training dynamics (mean, band = min-max over seeds)", fontsize=10)
@@ -593,6 +595,9 @@ def build_parser():
     p.add_argument("--set", action="append", default=[], metavar="[PATTERN:]FIELD=VALUE",
                    help="override a Config field for every cell (or the cells matching PATTERN)")
     p.add_argument("--no-analysis", action="store_true", help="train only; the table is written next time")
+    p.add_argument("--export", metavar="DIR", default=None,
+                   help="copy the table (study.md, study.json) and its figures, shrunk to small PNGs, to DIR "
+                        "(e.g. docs/study/cpu); trains nothing")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p
 
@@ -619,6 +624,27 @@ def _run_all(run_cells, budget, deadline, args, log, all_cells=()) -> bool:
             analyse_cell(cell, cfg, budget, os.path.join(args.out, "img"), log)
             write_outputs(budget, all_cells, args.out, args.seeds)  # a study cut short has its table
     return late()
+
+
+def export(out: str, dest: str, max_px: int = 900) -> list:
+    """study.md, study.json and img/*.png of the study in `out` into `dest` (figures shrunk to at
+    most `max_px` on a side), for committing next to the docs. Returns the files written."""
+    from PIL import Image
+
+    if not os.path.exists(os.path.join(out, "study.json")):
+        raise StudyError(f"--export: {out} has no study.json yet (run the study first)")
+    os.makedirs(os.path.join(dest, "img"), exist_ok=True)
+    written = []
+    for name in ("study.md", "study.json"):
+        shutil.copyfile(os.path.join(out, name), os.path.join(dest, name))
+        written.append(os.path.join(dest, name))
+    for name in sorted(os.listdir(os.path.join(out, "img"))):
+        if name.endswith(".png"):
+            im = Image.open(os.path.join(out, "img", name))
+            im.thumbnail((max_px, max_px))
+            im.save(os.path.join(dest, "img", name), optimize=True)
+            written.append(os.path.join(dest, "img", name))
+    return written
 
 
 def _spec(budget, seeds, sets):
@@ -649,6 +675,14 @@ def main(argv=None) -> int:
     except StudyError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.export:
+        try:
+            files = export(args.out, args.export)
+        except StudyError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        log(f"exported {len(files)} files to {args.export}")
+        return 0
     run_cells = [(c, cfg) for c, cfg in all_cells if c.id in chosen]
     rows, total = plan(budget, run_cells, args.out)
     if args.plan:

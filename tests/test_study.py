@@ -267,3 +267,17 @@ def test_smoke_rerun_skips_finished_cells(smoke):
     assert smoke["third_rc"] == 0, smoke["third"][1][-2000:]
     assert _sessions(smoke["out"] / "runs" / "maze_square_bottleneck__diayn") == smoke["sessions_after_2"]
     assert len(_sessions(smoke["out"] / "runs" / "mountain_car__diayn")) == 1
+
+
+def test_smoke_export_copies_the_table_and_small_figures(smoke, tmp_path):
+    from PIL import Image
+
+    from experiments import study
+
+    files = study.export(str(smoke["out"]), str(tmp_path / "docs"), max_px=300)
+    names = {os.path.relpath(f, tmp_path / "docs") for f in files}
+    assert {"study.md", "study.json"} <= names and any(n.startswith("img/dynamics_") for n in names)
+    for f in files:
+        if f.endswith(".png"):
+            assert max(Image.open(f).size) <= 300
+    assert _strict(tmp_path / "docs" / "study.json") == _strict(smoke["out"] / "study.json")
