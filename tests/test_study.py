@@ -281,3 +281,17 @@ def test_smoke_export_copies_the_table_and_small_figures(smoke, tmp_path):
         if f.endswith(".png"):
             assert max(Image.open(f).size) <= 300
     assert _strict(tmp_path / "docs" / "study.json") == _strict(smoke["out"] / "study.json")
+
+
+def test_smoke_study_page_in_headless_chromium(smoke, tmp_path):
+    """study.html loads offline in a real browser: every figure decodes, the table renders."""
+    from tests.test_analysis import CHROMIUM, _chromium, _loaded
+
+    if not os.path.exists(CHROMIUM):
+        pytest.skip("needs /usr/bin/chromium (apt-get install -y chromium)")
+    page = str(smoke["out"] / "study.html")
+    n = open(page, encoding="utf-8").read().count("<img")
+    assert n >= 2 and _loaded(page, tmp_path) == (n, n)
+    shot = tmp_path / "shot.png"
+    _chromium(f"file://{os.path.abspath(page)}", tmp_path, f"--screenshot={shot}", "--window-size=1200,1600")
+    assert shot.exists() and os.path.getsize(shot) > 1000
