@@ -481,8 +481,12 @@ def build_tables(budget, cell_cfgs, out, seeds, commit):
                           "report": os.path.relpath(os.path.join(cell.run_dir, "report.html"), out)
                           if os.path.exists(os.path.join(cell.run_dir, "report.html")) else None})
     rows = claims.evaluate_claims(by_cell)
-    return {"budget": dataclasses.asdict(budget), "seeds": seeds, "commit": commit,
-            "command": "python -m experiments.study " + " ".join(sys.argv[1:]),
+    trained_on = sorted({(s.get("git_commit") or "?")[:7] for c, _ in cell_cfgs
+                         for s in (_read(os.path.join(c.run_dir, "run_info.json")) or {}).get("sessions", [])})
+    spec = _read(os.path.join(out, "study_spec.json")) or {}
+    sets = "".join(f" --set {p + ':' if p else ''}{k}={v}" for p, k, v in spec.get("set", []))
+    return {"budget": dataclasses.asdict(budget), "seeds": seeds, "commit": commit, "trained_on": trained_on,
+            "command": f"python -m experiments.study --budget {budget.name} --seeds {seeds} --out {out}{sets}",
             "cells": cells_out, "claims": rows, "per_cell": by_cell,
             "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
@@ -494,8 +498,9 @@ def _md_escape(s):
 def write_markdown(study, path):
     b = study["budget"]
     lines = [f"# Study: budget `{b['name']}`", "",
-             f"Command: `{study['command']}` on commit `{study['commit']}`; {study['seeds']} seed(s) per cell; "
-             f"written {study['written']}.", "",
+             f"Command: `{study['command']}`; cells trained on commit(s) "
+             f"{', '.join(f'`{c}`' for c in study['trained_on']) or 'none yet'}, table written on `{study['commit']}`; "
+             f"{study['seeds']} seed(s) per cell; written {study['written']}.", "",
              "| # | section | claim | metric | threshold | measured (mean [min, max] over seeds) | verdict |",
              "|---|---|---|---|---|---|---|"]
     for r in study["claims"]:
