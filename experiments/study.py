@@ -56,6 +56,7 @@ class Budget:
     deviations: tuple
     seed_steps_per_sec: float  # planning estimate per (env, seed), before a cell has run
     compile_seconds: float
+    report_seconds: float = 45.0  # the analysis per seed (three times this where it classifies)
 
     def total_steps(self, env: str) -> int:
         return int(self.steps.get(env, self.steps["*"]))
@@ -88,7 +89,7 @@ BUDGETS = {
          "MountainCar), so claims of failure stay inconclusive",
          "recoverability from random policies only (the paper's judgement; `gpu` and `paper` also "
          "try every skill from each settled state)", "replay 2e5 rows"),
-        seed_steps_per_sec=250.0, compile_seconds=40.0),
+        seed_steps_per_sec=800.0, compile_seconds=60.0),  # 3 seeds: 885 (HalfCheetah), 1071 (maze) measured
     "smoke": Budget(
         "smoke", "demo", {"*": 160},
         {"num_skills": 4, "num_envs": 4, "batch_size": 32, "buffer_size": 1000, "min_replay": 40,
@@ -213,6 +214,8 @@ def plan(budget, cell_cfgs, out):
         base = speed.get(cell.id) or budget.seed_steps_per_sec / max(1.0, cfg.utd / 0.125 / 2)
         left = max(0, cfg.total_steps - done)
         est = 0.0 if cell.skip_reason else (left * cfg.num_seeds / base + (budget.compile_seconds if left else 0))
+        if cell_state(cell) not in ("analysed", "skipped"):  # HalfCheetah's 3 seeds: 125-143 s on the CPU
+            est += cfg.num_seeds * budget.report_seconds * (3 if cell.env in CLASSIFY_ENVS else 1)
         total += est
         rows.append({"cell": cell.id, "env_steps": cfg.total_steps, "seeds": cfg.num_seeds,
                      "updates_per_env_step": cfg.utd, "done_steps": done, "est_minutes": est / 60,
@@ -698,7 +701,8 @@ def main(argv=None) -> int:
                   f"{r['done_steps']:>12,} {r['est_minutes']:>9.1f}  {r['state']} ({r['speed_from']})")
         print(f"total: about {total / 60:.0f} minutes (a cell's own speed where it has run, else "
               f"{budget.seed_steps_per_sec:,.0f} seed-steps/s, halved per doubling of updates per env "
-              f"step past 0.25, and {budget.compile_seconds:.0f} s compile per cell)")
+              f"step past 0.25, {budget.compile_seconds:.0f} s compile per cell and {budget.report_seconds:.0f} s "
+              f"of analysis per seed, 3x where it classifies)")
         return 0
     os.makedirs(args.out, exist_ok=True)
     write_json(spec_path, new)
