@@ -378,7 +378,7 @@ def analyse_cell(cell, cfg, budget, img_dir, log):
     """Report every seed of a finished cell (seed 0 last, with frames: its report.html stays) and
     keep per seed what the claims read."""
     from jaxskills.analysis import claims
-    from jaxskills.report import make_report, read_metrics
+    from jaxskills.analysis.report import make_report, read_metrics
 
     ev = _read(os.path.join(cell.run_dir, "eval.json"))
     rows = read_metrics(cell.run_dir)
@@ -424,7 +424,7 @@ def dynamics_figure(env, cells, path):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from jaxskills.report import read_metrics
+    from jaxskills.analysis.report import read_metrics
 
     series = {c.id: read_metrics(c.run_dir) for c in cells}
     panels = [(t, ks) for t, ks in DYNAMICS if any(k in r for rows in series.values() for r in rows for k in ks)]

@@ -318,7 +318,7 @@ def test_held_option_rollouts_restart_its_clock(duration, stop, expect):
 
 def test_paper_text_counts_agree_with_their_nouns():
     """The paper-style summary says "one option ends" / "two options end" (and none / no)."""
-    from jaxskills.report import paper_text
+    from jaxskills.analysis.report import paper_text
 
     o = dict(static_frac=0.5, untrained_steps=100, thr_position=0.5, thr_height=0.1, thr_orientation=0.5,
              escape_steps=100)

@@ -398,7 +398,7 @@ def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
 def test_flat_parameters_with_the_gpu_path_for_every_objective(tmp_path, algo):
     """SAC's one pass with flat parameters for the end-paid objectives: a run trains finite,
     checkpoints and reads back (report's loader) in its flat layout on this CPU."""
-    from jaxskills.report import load_run
+    from jaxskills.analysis.report import load_run
 
     kw = {} if algo == "valor" else dict(option_length=10)
     cfg = tiny(algo=algo, env="test_point_goal", flat_params=True, sac_pass="one", total_steps=400, **kw)

@@ -32,7 +32,7 @@ def _gif_frames(path):
 def maze_run(tmp_path_factory):
     """A tiny trained DIAYN run on the bottleneck maze (the buffer's fill-up, then 2 logging
     intervals), then its report."""
-    from jaxskills.report import main
+    from jaxskills.analysis.report import main
     from jaxskills.train.config import make_config
     from jaxskills.train.loop import train
 
@@ -99,7 +99,7 @@ def test_report_cli_help():
 
 
 def test_report_refuses_non_run_dir(tmp_path):
-    from jaxskills.report import main
+    from jaxskills.analysis.report import main
 
     assert main([str(tmp_path), "--quiet"]) == 2
     assert os.listdir(tmp_path) == []  # no report/ made before refusing (tests/test_cli.py: every case)
@@ -108,7 +108,7 @@ def test_report_refuses_non_run_dir(tmp_path):
 def test_escape_window_and_figure_fit_the_env():
     """50-step episodes: a 50-step escape window by default (not 100); the figure of a point
     (no torso) says position, and its title lies inside the figure."""
-    from jaxskills.report import DEFAULTS, escape_figure, escape_steps
+    from jaxskills.analysis.report import DEFAULTS, escape_figure, escape_steps
     from jaxskills.train.config import make_config
 
     cfg = make_config("demo", "maze_square_bottleneck")
@@ -148,7 +148,7 @@ def test_eval_json_and_the_report_use_the_same_start_room(env):
     come from the env's one `in_start_room`, also in the four-rooms grid and maze."""
     from jaxskills.analysis.coverage import position_metrics
     from jaxskills.envs import make_base_env
-    from jaxskills.report import start_room_fn
+    from jaxskills.analysis.report import start_room_fn
 
     e = make_base_env(env)
     room = start_room_fn(e)
@@ -187,7 +187,7 @@ def test_report_page_in_headless_chromium(maze_run, tmp_path):
 def test_brax_report_renders_mujoco_frames(tmp_path):
     """An untrained inverted-pendulum checkpoint: MuJoCo frames, torso recorded (one compile)."""
     pytest.importorskip("mujoco")
-    from jaxskills.report import main
+    from jaxskills.analysis.report import main
     from jaxskills.train.checkpoint import Checkpointer
     from jaxskills.train.config import make_config
     from jaxskills.train.loop import config_dict

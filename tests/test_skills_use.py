@@ -81,7 +81,7 @@ def test_finetune_starts_from_the_best_skill_and_improves(skill_run, tmp_path, c
     for f in ("config.json", "metrics.jsonl", "eval.json", "finetune.json", "comparison.json",
               "comparison.png", "baseline/config.json", "baseline/eval.json"):
         assert os.path.exists(os.path.join(run, f)), f
-    from jaxskills.report import make_report
+    from jaxskills.analysis.report import make_report
 
     rep = make_report(run, no_frames=True, untrained_episodes=4, escape_random=2, escape_steps=10,
                       quiet=True)  # the report of a finetune run shows the comparison

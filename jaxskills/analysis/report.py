@@ -1,0 +1,733 @@
+"""`python -m jaxskills.report RUN_DIR`: what the skills of a trained run do.
+
+Loads the newest usable checkpoint of RUN_DIR (read-only: nothing in checkpoints/ is moved),
+rolls out every skill for one episode with the deterministic policy (vmapped), and writes
+
+    RUN_DIR/report.html     self-contained page (images inlined), opens offline
+    RUN_DIR/summary.json    every number of the page (per skill and totals), flags, timings
+    RUN_DIR/report/         the figures:
+        skills.png          one row per skill, frames across its episode (the paper's Fig. 1)
+        final_poses.png     final poses of up to --grid-skills sampled skills (supplementary fig.)
+        skill_<k>.gif       an animation of skill k, for the first --gif-skills skills
+        training.png        discriminator loss and accuracy over training (metrics.jsonl)
+        return.png, velocity.png, accuracy.png   per-skill env return, forward velocity and
+                            discriminator accuracy on the rollout
+        xy.png              x-y traces (envs with a position; MountainCar: position-velocity)
+        escape.png          per skill: the largest torso move any skill / a random policy makes
+                            from its settled state
+
+Frames come from MuJoCo offscreen rendering for brax envs (MUJOCO_GL=egl by default) and
+from matplotlib for envs without a renderer (mazes, grid worlds, MountainCar).
+
+The per-skill classification (the paper's supplementary text, automated):
+  static              the observation barely changes over the last --static-frac of the
+                      episode (`classify.is_static`: mean RMS step < --static-step and max RMS
+                      deviation < --static-dev, raw obs units)
+  reachable untrained the settled observation lies within the cloud of observations that an
+                      untrained controller reaches in its first --untrained-steps steps
+                      (uniform random actions and/or the freshly initialised policy of every
+                      skill; `classify.reachable_untrained`, standardised nearest-neighbour
+                      distance below the --untrained-quantile of the cloud's own NN distances)
+  recoverability      from the settled state (last state of the episode, or the terminal one),
+                      every skill of the agent (a fresh option, t = 0) and --escape-random
+                      random policies run --escape-steps steps; the largest change of the
+                      torso from the settled state is measured. move = position change >
+                      --thr-position; posture = height change > --thr-height or orientation
+                      change > --thr-orientation. Both: recoverable; one: semi-recoverable;
+                      neither: unrecoverable. Envs without a torso (no brax state) have only
+                      move: recoverable or unrecoverable. Steps after a termination do not count.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+DEFAULTS = dict(
+    seed=0, seed_index=0, steps=None, out=None, frame_height=240, frame_width=320, row_frames=8, row_skills=0,
+    grid_skills=20, gif_skills=10, gif_frames=100, gif_fps=20, no_frames=False,
+    static_frac=0.5, static_step=0.05, static_dev=0.1,
+    untrained="both", untrained_episodes=32, untrained_steps=100, untrained_quantile=0.95,
+    untrained_threshold=None,
+    escape_steps=None, escape_random=8, escape_skills=True, escape_batch=512,
+    thr_position=0.5, thr_height=0.1, thr_orientation=0.5, torso=0, cell=1.0, quiet=False,
+)
+
+
+class ReportError(RuntimeError):
+    """The run cannot be reported as asked (the CLI prints one line, exit code 2)."""
+
+
+# --- loading --------------------------------------------------------------------------------
+def load_run(run_dir, log=print):
+    """(cfg, trainer, step, TrainState, notes) of the newest checkpoint that restores.
+
+    Read-only (nothing in the run is moved aside). The checkpoint is restored against its own
+    saved config (so config fields added to the code after the run was written do not refuse
+    it); config.json fills the rest with defaults.
+    """
+    from jaxskills.train.checkpoint import Checkpointer
+    from jaxskills.train.loop import config_dict, load_config
+    from jaxskills.train.trainer import Trainer
+
+    if not os.path.exists(os.path.join(run_dir, "config.json")):
+        raise FileNotFoundError(f"{run_dir}: no config.json there (not a run dir)")
+    cfg = load_config(run_dir)
+    tr = Trainer(cfg)
+    notes = []
+    ck_dir = os.path.join(run_dir, "checkpoints")
+    if not os.path.isdir(ck_dir) or not os.listdir(ck_dir):
+        raise FileNotFoundError(f"{run_dir}: no checkpoints/")
+    ck = Checkpointer(ck_dir, log=notes.append, read_only=True)
+    template = tr.state_template()  # shapes only, no buffer memory (stacked for --num-seeds)
+    try:
+        got = ck.restore_latest(template, None)
+    finally:
+        ck.close()
+    if got is None:
+        raise RuntimeError(f"{run_dir}: no usable checkpoint ({'; '.join(notes)})")
+    step, st, meta = got
+    want, saved = config_dict(cfg), meta.get("config", {})
+    diff = sorted(k for k in saved if k in want and saved[k] != want[k])
+    if diff:
+        notes.append(f"checkpoint {step}: config differs from config.json in {diff}")
+    for n in notes:
+        log(n)
+    return cfg, tr, step, st, notes
+
+
+def read_metrics(run_dir):
+    rows = []
+    path = os.path.join(run_dir, "metrics.jsonl")
+    if os.path.exists(path):
+        with open(path) as f:
+            for line in f:
+                line = line.strip()
+                if line:
+                    try:
+                        rows.append(json.loads(line))
+                    except json.JSONDecodeError:
+                        pass  # a line cut by a kill
+    return rows
+
+
+def start_room_fn(env):
+    """in-start-room predicate on [..., 2] positions for layouts with a start room, else None:
+    the env's own `in_start_room` (what eval.json's frac_outside_start_room uses too)."""
+    f = getattr(env, "in_start_room", None)
+    if f is None or f(np.zeros(2, np.float32)) is None:
+        return None
+    return lambda xy: np.asarray(f(np.asarray(xy, np.float32)))
+
+
+# --- the measurements -------------------------------------------------------------------------
+def _np(tree):
+    import jax
+
+    return jax.tree.map(np.asarray, jax.device_get(tree))
+
+
+def _untrained_obs(tr, roller, o, key, T):
+    """Observations [N, D] of the untrained controllers' first --untrained-steps steps."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxskills.analysis import classify
+
+    env, k = roller.env, int(o["untrained_steps"])
+    k1, k2, k3 = jax.random.split(key, 3)
+    parts = []
+    if o["untrained"] in ("random", "both"):
+        parts.append(classify.untrained_states(env, k1, int(o["untrained_episodes"]), k))
+    if o["untrained"] in ("init", "both"):
+        K = tr.objective.num_options
+        # the policy SACState.init would draw from k2 (only the policy: no critics/optimisers)
+        policy0 = jax.jit(lambda k: tr.sac.policy_net.init(
+            jax.random.split(k)[0], jnp.zeros((1, tr.sac.obs_size))))(k2)
+        z = jnp.arange(K, dtype=jnp.int32)
+        # run as long as the main rollout (T steps: the same compiled function), keep k steps
+        rec, _ = roller.skills(policy0, z, roller.reset_states(k3, K), T)
+        obs, valid = np.asarray(rec["obs"])[:, :k + 1], np.asarray(rec["state_valid"])[:, :k + 1]
+        parts.append(obs[valid])
+    return np.concatenate(parts, 0)
+
+
+def _batched(fn, n_items, batch):
+    """Run fn(idx) over index batches of a fixed size (the last one padded, so one compile)."""
+    outs = []
+    for i in range(0, n_items, batch):
+        idx = np.arange(i, i + batch)
+        real = idx < n_items
+        out = fn(np.where(real, idx, n_items - 1))
+        outs.append({k: v[real] for k, v in out.items()})
+    return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
+
+
+def _changes(rec, torso: bool):
+    """Largest change from the first state over each rollout: dict of [n] arrays."""
+    from jaxskills.analysis import classify
+
+    sv = np.asarray(rec["state_valid"])
+    m = lambda a: np.where(sv[..., None], a, a[:, :1])  # noqa: E731 - no change after termination
+    if torso:
+        return classify.torso_changes(pos=m(np.asarray(rec["torso_pos"])),
+                                      rot=m(np.asarray(rec["torso_rot"])), time_axis=1)
+    p = m(np.asarray(rec["pos"], np.float64))
+    d = np.linalg.norm(p - p[:, :1], axis=-1).max(1)
+    return {"position": d, "height": np.zeros_like(d), "orientation": np.zeros_like(d)}
+
+
+def escape_steps(o, cfg) -> int:
+    """--escape-steps, by default the paper's 100 steps or the run's episode length if shorter
+    (a window longer than the episodes the skills were trained on measures something else)."""
+    return int(o["escape_steps"]) if o["escape_steps"] is not None else min(100, cfg.episode_length)
+
+
+def escape_tests(roller, policy, last, o, key, K):
+    """For each settled state k: changes by every skill [K, K] and by random policies [K, M]."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxskills.analysis.rollout import has_torso, take_states
+
+    T, M = int(o["escape_steps"]), int(o["escape_random"])
+    torso = has_torso(roller.env)
+    out = {}
+    if o["escape_skills"]:
+        n = K * K
+        start_of = np.repeat(np.arange(K), K)  # row r: settled state r // K, skill r % K
+        z_of = np.tile(np.arange(K), K)
+
+        def run(idx):
+            rec, _ = roller.skills(policy, jnp.asarray(z_of[idx]), take_states(last, start_of[idx]),
+                                   T, light=True)
+            return _changes(_np(rec), torso)
+
+        ch = _batched(run, n, min(int(o["escape_batch"]), n))
+        out["skills"] = {k: v.reshape(K, K) for k, v in ch.items()}
+    if M > 0:
+        n = K * M
+        start_of = np.repeat(np.arange(K), M)
+        keys = jax.random.split(key, -(-n // min(int(o["escape_batch"]), n)))
+        counter = iter(range(len(keys)))
+
+        def run(idx):
+            rec, _ = roller.random(take_states(last, start_of[idx]), keys[next(counter)], T,
+                                   light=True)
+            return _changes(_np(rec), torso)
+
+        ch = _batched(run, n, min(int(o["escape_batch"]), n))
+        out["random"] = {k: v.reshape(K, M) for k, v in ch.items()}
+    return out
+
+
+def classify_escapes(esc, o, torso: bool):
+    """Recoverability classes [K] for 'all' (skills and random), 'skills' and 'random'."""
+    from jaxskills.analysis import classify
+
+    thr = {"position": o["thr_position"], "height": o["thr_height"],
+           "orientation": o["thr_orientation"]}
+    res = {}
+    sets = dict(esc)
+    if len(esc) == 2:
+        sets["all"] = {k: np.concatenate([esc["skills"][k], esc["random"][k]], 1)
+                       for k in esc["skills"]}
+    for name, ch in sets.items():
+        if torso:
+            res[name] = classify.recoverability(ch, thr)
+        else:  # position only: recoverable or not
+            move = np.asarray(ch["position"]).max(-1) > thr["position"]
+            res[name] = np.where(move, "recoverable", "unrecoverable")
+    if "all" not in res and sets:
+        res["all"] = res[next(iter(sets))]
+    return res
+
+
+# --- the report -------------------------------------------------------------------------------
+def _word(n, zero="no"):
+    words = (zero, "one", "two", "three", "four", "five", "six", "seven", "eight", "nine",
+             "ten", "eleven", "twelve")
+    return words[n] if 0 <= n < len(words) else str(n)
+
+
+def _options_end(n):
+    return "option ends" if n == 1 else "options end"
+
+
+def paper_text(counts, K, o, torso, has_esc):
+    s = [f"Out of {K} options, {_word(counts['static'], 'none')} "
+         f"{'holds' if counts['static'] == 1 else 'hold'} a static state over the last "
+         f"{o['static_frac']:.0%} of the episode."]
+    s.append(f"{_word(counts['reachable_untrained'], 'none').capitalize()} of the settled states "
+             f"{'is' if counts['reachable_untrained'] == 1 else 'are'} "
+             f"easily reached with no training whatsoever (an untrained controller gets as close "
+             f"within its first {o['untrained_steps']} steps).")
+    if has_esc:
+        if torso:
+            n = counts["unrecoverable"]
+            s.append(f"Furthermore, {_word(n)} {_options_end(n)} up in states that "
+                     f"are completely unrecoverable, {_word(counts['semi-recoverable'], 'none')} in "
+                     f"semi-recoverable states, and {_word(counts['recoverable'], 'none')} in recoverable "
+                     f"states (from which some skill of the agent or a random policy changes the "
+                     f"torso's position by more than {o['thr_position']} and its height by more "
+                     f"than {o['thr_height']} or orientation by more than {o['thr_orientation']} rad "
+                     f"within {o['escape_steps']} steps).")
+        else:
+            n = counts["unrecoverable"]
+            s.append(f"{_word(n).capitalize()} {_options_end(n)} in states no "
+                     f"skill or random policy leaves by more than {o['thr_position']} within "
+                     f"{o['escape_steps']} steps; {_word(counts['recoverable'])} are recoverable.")
+    return " ".join(s)
+
+
+def make_report(run_dir, **opts):
+    """Write report.html, summary.json and the figures for RUN_DIR; returns the summary dict."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxskills.analysis import classify, html, plots, render
+    from jaxskills.analysis.coverage import plot_traces, unique_cells
+    from jaxskills.analysis.frames import StateDrawer, frame_indices, skill_frames, state_xy
+    from jaxskills.analysis.rollout import Roller, has_torso
+
+    o = {**DEFAULTS, **opts}
+    unknown = set(opts) - set(DEFAULTS)
+    if unknown:
+        raise TypeError(f"unknown option(s): {sorted(unknown)}")
+    log = (lambda m: None) if o["quiet"] else (lambda m: print(m, file=sys.stderr, flush=True))
+    timings, t_all = {}, time.time()
+
+    def tick(name, t0):
+        timings[name] = round(time.time() - t0, 2)
+        log(f"  {name}: {timings[name]:.1f}s")
+
+    out_dir = o["out"] or os.path.join(run_dir, "report")
+    t0 = time.time()
+    cfg, tr, step, ts, notes = load_run(run_dir, log)
+    if cfg.num_seeds > 1:  # a --num-seeds run: report one of its seeds
+        if not 0 <= int(o["seed_index"]) < cfg.num_seeds:
+            raise ReportError(f"--seed-index {o['seed_index']}: must be in [0, --num-seeds ({cfg.num_seeds}))")
+        ts = tr.seed_state(ts, int(o["seed_index"]))
+        notes.append(f"--num-seeds {cfg.num_seeds} run: reporting seed index {o['seed_index']} "
+                     f"(seed {tr.seeds[int(o['seed_index'])]})")
+    elif int(o["seed_index"]) != 0:
+        raise ReportError(f"--seed-index {o['seed_index']}: this run trained one seed (--num-seeds 1)")
+    o["escape_steps"] = escape_steps(o, cfg)
+    os.makedirs(out_dir, exist_ok=True)  # only once the run has loaded: a refused dir stays as it was
+    tick("load", t0)
+    env = tr.venv.env
+    K = int(tr.objective.num_options)
+    T = int(o["steps"] or cfg.episode_length)
+    torso = has_torso(env)
+    roller = Roller(tr, o["torso"])
+    key = jax.random.PRNGKey(int(o["seed"]))
+    k_roll, k_untr, k_esc = jax.random.split(key, 3)
+    policy = ts.sac.policy
+    z = jnp.arange(K, dtype=jnp.int32)
+    log(f"report of {run_dir}: {cfg.algo} on {cfg.env}, checkpoint at env step {step:,}, "
+        f"{K} skills x {T} steps")
+
+    # 1. every skill, one deterministic episode
+    t0 = time.time()
+    rec_j, last = roller.skills_from_reset(policy, z, k_roll, T)
+    rec = _np(rec_j)
+    valid, sv = rec["valid"], rec["state_valid"]
+    length = valid.sum(1)
+    ret = (rec["reward"] * valid).sum(1)
+    xvel = (rec["x_vel"][:, 1:] * valid).sum(1) / np.maximum(length, 1)
+    acc = np.asarray(jax.jit(tr.objective.eval_accuracy)(ts.obj, rec_j["obs"][:, 1:], z,
+                                                         rec_j["valid"]), np.float64)
+    tick("rollout", t0)
+
+    # 2. static, reachable untrained
+    t0 = time.time()
+    obs = rec["obs"]
+    settled_idx = length  # s_L: the terminal state, or s_T
+    settled_obs = obs[np.arange(K), settled_idx]
+    st_step, st_dev = np.zeros(K), np.zeros(K)
+    for k in range(K):
+        st_step[k], st_dev[k] = classify.static_scores(obs[k, :settled_idx[k] + 1], o["static_frac"])
+    static = (st_step < o["static_step"]) & (st_dev < o["static_dev"])
+    ref = _untrained_obs(tr, roller, o, k_untr, T)
+    reach, reach_d, reach_thr = classify.reachable_untrained(
+        settled_obs, ref, o["untrained_threshold"], o["untrained_quantile"])
+    tick("static+untrained", t0)
+
+    # 3. recoverability
+    t0 = time.time()
+    esc = escape_tests(roller, policy, last, o, k_esc, K)
+    classes = classify_escapes(esc, o, torso) if esc else {}
+    tick("escape", t0)
+
+    per_skill = []
+    for k in range(K):
+        row = {"skill": k, "return": float(ret[k]), "x_velocity": float(xvel[k]),
+               "length": int(length[k]), "disc_acc": float(acc[k]),
+               "static": bool(static[k]), "static_step": float(st_step[k]),
+               "static_dev": float(st_dev[k]), "reachable_untrained": bool(reach[k]),
+               "untrained_dist": float(reach_d[k])}
+        for name, ch in esc.items():
+            for m in ("position", "height", "orientation") if torso else ("position",):
+                row[f"{name}_max_{m}"] = float(np.asarray(ch[m][k]).max())
+            if name == "skills":
+                row["best_escape_skill"] = int(np.argmax(ch["position"][k]))
+        for name, c in classes.items():
+            row["recoverability" if name == "all" else f"recoverability_{name}"] = str(c[k])
+        per_skill.append(row)
+
+    cls_in = {"static": static, "reachable_untrained": reach}
+    if "all" in classes:
+        cls_in["recoverability"] = classes["all"]
+    counts = classify.summarize(cls_in)
+    by_set = {name: {c: int((np.asarray(v) == c).sum()) for c in classify.RECOVERABILITY}
+              for name, v in classes.items()}
+    text = paper_text(counts, K, o, torso, bool(classes))
+
+    # 4. coverage
+    coverage = None
+    if getattr(env, "has_position", False):
+        xy = rec["pos"]
+        final_xy = xy[np.arange(K), settled_idx]
+        coverage = {"cell": o["cell"],
+                    "unique_cells": int(unique_cells(xy, o["cell"], sv)),
+                    "unique_cells_per_skill": [int(unique_cells(xy[k], o["cell"], sv[k]))
+                                               for k in range(K)],
+                    "final_pos": final_xy}
+        room = start_room_fn(env)
+        if room is not None:
+            outside = ~np.asarray(room(final_xy), bool)
+            coverage["frac_outside_start_room"] = float(outside.mean())
+            coverage["outside_start_room"] = outside
+            ever = ~np.asarray(room(xy), bool) & sv
+            coverage["frac_ever_outside_start_room"] = float(ever.any(1).mean())
+        for k in range(K):
+            per_skill[k]["unique_cells"] = coverage["unique_cells_per_skill"][k]
+
+    # 5. figures
+    imgs = {}
+    t0 = time.time()
+    P = lambda name: os.path.join(out_dir, name)  # noqa: E731
+    rows = read_metrics(run_dir)
+    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "fresh_prior_acc", "mi_bits", "fresh_mi_bits",
+                        "prior_loss", "prior_entropy", "valor_k", "ep_return")
+            if any(k in r for r in rows)]  # (fresh_*: on the interval's option ends, before q trains on them)
+    if rows and keys:
+        imgs["training"] = plots.plot_training_curves(rows, keys, P("training.png"))
+    imgs["return"] = plots.plot_per_skill_bars(ret, "return (env reward)", P("return.png"),
+                                               title="per-skill return")
+    imgs["velocity"] = plots.plot_per_skill_bars(xvel, "mean forward velocity", P("velocity.png"),
+                                                 title="per-skill forward velocity")
+    if np.isfinite(acc).any():
+        imgs["accuracy"] = plots.plot_per_skill_bars(np.nan_to_num(acc), "discriminator accuracy",
+                                                     P("accuracy.png"),
+                                                     title="discriminator accuracy on the rollout")
+    if getattr(env, "has_position", False):
+        import matplotlib.pyplot as plt
+
+        if getattr(env, "name", "") == "mountain_car":
+            tr_xy = [state_xy(env, rec, k)[sv[k]] for k in range(K)]
+            imgs["xy"] = plots.plot_xy_traces(tr_xy, P("xy.png"), title="position-velocity traces",
+                                              xlabel="position", ylabel="velocity",
+                                              labels=[f"skill {k}" for k in range(K)] if K <= 20 else None)
+        else:
+            tr_xy = [np.where(sv[k][:, None], rec["pos"][k], np.nan)[None] for k in range(K)]
+            lay = env if (hasattr(env, "segments") or hasattr(env, "walls")) else None
+            fig = plot_traces(tr_xy, lay, P("xy.png"), title="x-y traces (torso)" if torso else "x-y traces")
+            plt.close(fig)
+            imgs["xy"] = P("xy.png")
+    if esc:
+        imgs["escape"] = _escape_plot(esc, o, P("escape.png"), torso)
+    tick("plots", t0)
+
+    t0 = time.time()
+    frame_files = {}
+    if not o["no_frames"]:
+        H, W = int(o["frame_height"]), int(o["frame_width"])
+        row_sk = list(range(K if not o["row_skills"] else min(K, int(o["row_skills"]))))
+        rng = np.random.default_rng(int(o["seed"]))
+        grid_sk = sorted(rng.choice(K, min(K, int(o["grid_skills"])), replace=False).tolist())
+        gif_sk = list(range(min(K, int(o["gif_skills"]))))
+        drawer = None if env.has_renderer else StateDrawer(env, H, W)
+        rows_f, rows_t, final_f = {}, {}, {}
+        for k in sorted(set(row_sk) | set(grid_sk) | set(gif_sk)):
+            n_valid = int(settled_idx[k]) + 1
+            want = {"row": frame_indices(n_valid, int(o["row_frames"])) if k in row_sk else [],
+                    "final": [n_valid - 1],
+                    "gif": frame_indices(n_valid, int(o["gif_frames"])) if k in gif_sk else []}
+            idx = np.unique(np.concatenate([np.asarray(v, int) for v in want.values()]))
+            fr = skill_frames(env, rec, k, idx, H, W, drawer, label=f"skill {k}")
+            pick = lambda ii: fr[np.searchsorted(idx, ii)]  # noqa: E731
+            if k in row_sk:
+                rows_f[k], rows_t[k] = pick(want["row"]), want["row"]
+            final_f[k] = pick(want["final"])[0]
+            if k in gif_sk:
+                frame_files[k] = render.save_gif(pick(want["gif"]), P(f"skill_{k}.gif"),
+                                                 int(o["gif_fps"]))
+        imgs["skills"] = render.skill_rows_figure(
+            [rows_f[k] for k in row_sk], P("skills.png"), max(len(rows_t[k]) for k in row_sk),
+            labels=[f"skill {k}" for k in row_sk], times=[rows_t[k] for k in row_sk])
+        imgs["final_poses"] = render.final_pose_grid(np.stack([final_f[k] for k in grid_sk]),
+                                                     P("final_poses.png"), min(5, len(grid_sk)),
+                                                     labels=[f"skill {k}" for k in grid_sk])
+        summary_frames = {"row_skills": row_sk, "grid_skills": grid_sk, "gif_skills": gif_sk}
+    else:
+        summary_frames = {}
+    tick("frames", t0)
+
+    # 6. summary + page
+    summary = {
+        "run_dir": os.path.abspath(run_dir), "algo": cfg.algo, "env": cfg.env,
+        "checkpoint_step": int(step), "num_skills": K, "rollout_steps": T,
+        "renderer": "mujoco" if env.has_renderer else "matplotlib",
+        "options": o, "notes": notes,
+        "totals": {"mean_return": float(ret.mean()), "mean_x_velocity": float(xvel.mean()),
+                   "mean_disc_acc": float(np.nanmean(acc)) if np.isfinite(acc).any() else None},
+        "classification": {**counts, "text": text, "recoverability_by_controllers": by_set,
+                           "untrained_threshold": reach_thr, "untrained_reference_states": len(ref),
+                           "thresholds": {"position": o["thr_position"], "height": o["thr_height"],
+                                          "orientation": o["thr_orientation"]},
+                           "has_torso": torso},
+        "coverage": coverage, "per_skill": per_skill, "frames": summary_frames,
+        "eval_json": _read_json(os.path.join(run_dir, "eval.json")),
+        "comparison": _read_json(os.path.join(run_dir, "comparison.json")),  # finetune runs
+        "files": {k: os.path.relpath(v, run_dir) for k, v in imgs.items()}
+        | {f"gif_{k}": os.path.relpath(v, run_dir) for k, v in frame_files.items()},
+        "timings_s": timings,
+    }
+    sections = _sections(summary, imgs, frame_files, cfg, rows)
+    t0 = time.time()
+    html.write_summary(run_dir, summary)
+    page = html.write_report(run_dir, sections,
+                             title=f"jaxskills report: {cfg.algo} on {cfg.env} "
+                                   f"({os.path.basename(os.path.abspath(run_dir))})")
+    tick("write", t0)
+    timings["total"] = round(time.time() - t_all, 2)
+    html.write_summary(run_dir, summary)  # with the total
+    log(f"wrote {page}, {os.path.join(run_dir, 'summary.json')} and {out_dir}/ "
+        f"({timings['total']:.0f}s)")
+    log(text)
+    return summary
+
+
+def _read_json(path):
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def _escape_plot(esc, o, path, torso):
+    from jaxskills.analysis.plots import plt
+
+    fig = escape_figure(esc, o, torso)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return str(path)
+
+
+def escape_figure(esc, o, torso):
+    """Per skill, the largest change any skill / a random policy makes from its settled state:
+    torso position, height and orientation, or (no torso: a point) the position alone."""
+    from jaxskills.analysis.plots import plt
+
+    ms = ("position", "height", "orientation") if torso else ("position",)
+    thr = {"position": o["thr_position"], "height": o["thr_height"],
+           "orientation": o["thr_orientation"]}
+    K = next(iter(esc.values()))["position"].shape[0]
+    fig, axes = plt.subplots(len(ms), 1, figsize=(max(5, 0.25 * K + 2), 2.2 * len(ms)),
+                             squeeze=False)
+    x = np.arange(K)
+    wdt = 0.8 / len(esc)
+    for ax, m in zip(axes[:, 0], ms):
+        for i, (name, ch) in enumerate(esc.items()):
+            ax.bar(x + (i - (len(esc) - 1) / 2) * wdt, np.asarray(ch[m]).max(-1), wdt,
+                   label=f"best of {'the agent skills' if name == 'skills' else 'random policies'}")
+        ax.axhline(thr[m], color="k", ls="--", lw=0.8)
+        ax.set_ylabel(f"max {m} change", fontsize=8)
+        ax.set_xticks(x, [str(i) for i in x], fontsize=7 if K > 20 else 9)
+    axes[0, 0].legend(fontsize=7)
+    axes[0, 0].set_title(f"largest {'torso' if torso else 'position'} change within {o['escape_steps']} "
+                         f"steps\nfrom each settled state (dashed: threshold)", fontsize=9)
+    axes[-1, 0].set_xlabel("skill (settled state)")
+    fig.tight_layout()
+    return fig
+
+
+def _sections(s, imgs, gifs, cfg, rows):
+    cap = {"training": "discriminator loss and accuracy over training (metrics.jsonl)",
+           "skills": "one row per skill: frames across its deterministic episode (paper Fig. 1)",
+           "final_poses": "final poses of sampled skills (paper supplementary figure)",
+           "return": "per-skill return (env reward)", "velocity": "per-skill forward velocity",
+           "accuracy": "per-skill discriminator accuracy", "xy": "traces",
+           "escape": f"largest {'torso' if s['classification']['has_torso'] else 'position'} change "
+                     f"from each settled state"}
+    img = lambda *ks: [(cap[k], imgs[k]) for k in ks if k in imgs]  # noqa: E731
+    c = s["classification"]
+    o = s["options"]
+    run = {"algo": s["algo"], "env": s["env"], "checkpoint env step": s["checkpoint_step"],
+           "skills": s["num_skills"], "rollout steps": s["rollout_steps"],
+           "renderer": s["renderer"], "preset": cfg.preset, "total_steps": cfg.total_steps,
+           "num_envs": cfg.num_envs}
+    from jaxskills.analysis.plots import curve_points
+
+    for k in ("disc_loss", "disc_acc", "mi_bits", "fresh_acc", "fresh_prior_acc", "fresh_mi_bits"):
+        pts = curve_points(rows or [], k)  # the last interval with a value (fresh_*: NaN where none ended)
+        if pts:
+            run[f"final {k}"] = pts[-1][1]
+    out = [{"title": "Run", "table": run, "text": "\n\n".join(s["notes"])},
+           {"title": "What the skills do", "images": img("skills", "final_poses")
+            + [(f"skill {k}", p) for k, p in gifs.items()]},
+           {"title": "Training", "images": img("training")},
+           {"title": "Per skill", "images": img("return", "velocity", "accuracy", "xy")}]
+    if s["coverage"]:
+        cov = {k: v for k, v in s["coverage"].items()
+               if k in ("cell", "unique_cells", "frac_outside_start_room",
+                        "frac_ever_outside_start_room")}
+        out.append({"title": "Coverage", "table": cov,
+                    "text": f"Unique {o['cell']}x{o['cell']} cells visited by all skills together"
+                            + (" ; fraction of skills ending outside the start room."
+                               if "frac_outside_start_room" in cov else ".")})
+    counts = {k: c[k] for k in ("n_options", "static", "reachable_untrained", "unrecoverable",
+                                "semi-recoverable", "recoverable") if k in c}
+    by = c.get("recoverability_by_controllers", {})
+    txt = c["text"]
+    if by:
+        txt += "\n\nRecoverability by controller set: " + "; ".join(
+            f"{name}: " + ", ".join(f"{v} {k}" for k, v in d.items()) for name, d in by.items())
+    txt += (f"\n\nThresholds: static step < {o['static_step']}, dev < {o['static_dev']} (last "
+            f"{o['static_frac']:.0%}); untrained: NN distance < {c['untrained_threshold']:.3g} std "
+            f"({c['untrained_reference_states']} reference states, {o['untrained']}); escape: "
+            f"position > {o['thr_position']}, height > {o['thr_height']}, orientation > "
+            f"{o['thr_orientation']} rad within {o['escape_steps']} steps.")
+    comp = s.get("comparison")
+    if comp:  # experiments.finetune: the finetuned skill against SAC from scratch, same budget
+        fig = os.path.join(s["run_dir"], "comparison.png")
+        tab = {f"{who} {k}": v for who in ("finetune", "scratch") for k, v in comp.get(who, {}).items()
+               if not isinstance(v, list)}
+        out.append({"title": f"Finetuning skill {comp.get('skill')} vs SAC from scratch",
+                    "table": tab, "images": [("training return, finetuned skill vs SAC from scratch "
+                                              "(same config, seed and budget)", fig)]
+                    if os.path.exists(fig) else []})
+    ev = s.get("eval_json") or {}
+    if "controller_return" in ev:  # experiments.controller
+        out.append({"title": "Skill controller", "table": {k: ev[k] for k in (
+            "switch_every", "controller_return", "random_skills_return", "best_skill", "best_skill_return")
+            if k in ev}, "text": "greedy meta-policy vs a uniformly random skill every k steps vs the "
+                                 "best single skill held for the whole episode"})
+    out.append({"title": "Classification", "text": txt, "table": counts,
+                "images": img("escape")})
+    cols = [k for k in s["per_skill"][0] if k not in ("static_dev",)]
+    out.append({"title": "Per-skill numbers",
+                "table": [{k: r[k] for k in cols if k in r} for r in s["per_skill"]]})
+    out.append({"title": "Timings (s)", "table": s["timings_s"]})
+    return out
+
+
+# --- command line -----------------------------------------------------------------------------
+def _defaulted(group, defaults, specs):
+    """Options (flag, type, help) whose default is defaults[flag's name], shown in the help."""
+    for flag, typ, help in specs:
+        group.add_argument(flag, type=typ, default=defaults[flag[2:].replace("-", "_")],
+                           help=f"{help} (default: %(default)s)".lstrip())
+
+
+class _Parser(argparse.ArgumentParser):
+    """Bad options in one line (argparse would print the whole usage block before it)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see --help)\n")
+
+
+# options that must be at least this (checked before the run loads)
+_MINIMUM = {"steps": 1, "frame_height": 8, "frame_width": 8, "row_frames": 1, "row_skills": 0,
+            "grid_skills": 1, "gif_skills": 0, "gif_frames": 1, "gif_fps": 1, "untrained_episodes": 1,
+            "untrained_steps": 1, "escape_steps": 1, "escape_random": 0, "escape_batch": 1, "seed_index": 0,
+            "seed": 0}
+
+
+def check_options(o) -> list:
+    """One line per option out of range (None: the option's default from the run)."""
+    errs = [f"--{k.replace('_', '-')} must be >= {lo}, got {o[k]}" for k, lo in _MINIMUM.items()
+            if o.get(k) is not None and o[k] < lo]
+    for k in ("static_frac", "untrained_quantile"):
+        if not 0 < o[k] <= 1:
+            errs.append(f"--{k.replace('_', '-')} must be in (0, 1], got {o[k]}")
+    return errs
+
+
+def build_parser():
+    d = DEFAULTS
+    p = _Parser(prog="python -m jaxskills.report", description=__doc__,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", help="a run dir (config.json, checkpoints/, metrics.jsonl)")
+    a = p.add_argument
+    a("--seed", type=int, default=d["seed"], help="PRNG seed of the rollouts (default: %(default)s)")
+    a("--steps", type=int, default=None, help="rollout length (default: the run's --episode-length)")
+    a("--out", default=None, help="figure folder (default: RUN_DIR/report)")
+    a("--seed-index", type=int, default=d["seed_index"],
+      help="which seed of a --num-seeds run to report (default: %(default)s)")
+    g = p.add_argument_group("frames")
+    _defaulted(g, d, [("--frame-height", int, ""), ("--frame-width", int, ""),
+                      ("--row-frames", int, "frames per skill row in skills.png"),
+                      ("--row-skills", int, "rows in skills.png: the first N skills, 0 = all"),
+                      ("--grid-skills", int, "skills sampled for final_poses.png"),
+                      ("--gif-skills", int, "GIFs for the first N skills, 0 = none"),
+                      ("--gif-frames", int, "frames per GIF, evenly over the episode"), ("--gif-fps", int, "")])
+    g.add_argument("--no-frames", action="store_true", help="skip rendering (numbers and plots only)")
+    g = p.add_argument_group("classification")
+    _defaulted(g, d, [("--static-frac", float, "static: judged over the last fraction of the episode"),
+                      ("--static-step", float, "static: mean RMS per-step obs change below this"),
+                      ("--static-dev", float, "static: max RMS deviation from the segment mean below this")])
+    g.add_argument("--untrained", choices=("random", "init", "both"), default=d["untrained"],
+                   help="untrained controllers: uniform random actions, the freshly initialised "
+                        "policy (every skill), or both (default: %(default)s)")
+    _defaulted(g, d, [("--untrained-episodes", int, "random-action episodes"),
+                      ("--untrained-steps", int, "first k steps of each untrained episode"),
+                      ("--untrained-quantile", float, "threshold = this quantile of the reference's own NN distances")])
+    g.add_argument("--untrained-threshold", type=float, default=None,
+                   help="fixed NN distance threshold in std units (default: from the quantile)")
+    g.add_argument("--escape-steps", type=int, default=None,
+                   help="T: steps each escape attempt runs from the settled state "
+                        "(default: 100, or the run's --episode-length if shorter)")
+    _defaulted(g, d, [("--escape-random", int, "random policies per settled state")])
+    g.add_argument("--no-escape-skills", dest="escape_skills", action="store_false",
+                   help="do not try the agent's skills from the settled states (K x K rollouts)")
+    _defaulted(g, d, [("--escape-batch", int, "rollouts per compiled batch in the escape tests"),
+                      ("--thr-position", float, "escape: horizontal torso move (m)"),
+                      ("--thr-height", float, "escape: torso height change (m)"),
+                      ("--thr-orientation", float, "escape: torso rotation (rad)"),
+                      ("--torso", int, "brax body index of the torso, x.pos[i] (0 = MuJoCo body 1)"),
+                      ("--cell", float, "coverage cell size")])
+    a("--quiet", action="store_true", help="no progress on stderr")
+    return p
+
+
+def main(argv=None):
+    from jaxskills import cli_setup; cli_setup()  # XLA GPU defaults, quiet third-party start-up: before JAX starts
+    args = vars(build_parser().parse_args(argv))
+    run_dir = args.pop("run_dir")
+    errs = check_options(args)
+    if args["out"] and os.path.exists(args["out"]) and not os.path.isdir(args["out"]):
+        errs.append(f"--out {args['out']}: a file, not a folder")
+    if errs:
+        for e in errs:
+            print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
+        make_report(run_dir, **args)
+    except (FileNotFoundError, RuntimeError) as e:
+        print(f"error: {str(e).splitlines()[0]}", file=sys.stderr)
+        return 2
+    print(os.path.join(run_dir, "report.html"), flush=True)  # alone on stdout, as the training commands' run dir
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
