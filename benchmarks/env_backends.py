@@ -11,10 +11,12 @@ import time
 import jax
 
 
-def bench(env_name, backend, num_envs, steps):
+def bench(env_name, backend, num_envs, steps, episode_length=1000):
+    """Env steps/s of `steps` vmapped random-action steps (physics and auto-reset, no learning)
+    in one compiled scan, timed on its second call; compile time apart."""
     from jaxskills.envs import make_env
 
-    venv = make_env(env_name, backend, 1000, num_envs)
+    venv = make_env(env_name, backend, episode_length, num_envs)
 
     def run(vs, key):
         def body(c, k):

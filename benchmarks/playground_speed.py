@@ -13,39 +13,17 @@ halfcheetah (backend --brax-backend) 5 per 50 ms: the env steps are not the same
 from __future__ import annotations
 
 import argparse
-import time
 
 import jax
 
 from benchmarks.common import emit
+from benchmarks.env_backends import bench
 from benchmarks.steps_per_sec import bench_config, measure
 
 
 def raw_env_steps_per_sec(env, backend, num_envs, episode_length, steps):
-    from jaxskills.envs import make_env
-
-    v = make_env(env, backend, episode_length, num_envs)
-
-    @jax.jit
-    def run(vs, key):
-        def body(vs, k):
-            k1, k2 = jax.random.split(k)
-            a = jax.random.uniform(k1, (num_envs, v.action_size), minval=-1.0, maxval=1.0)
-            vs, out = v.step(vs, a, k2)
-            return vs, out.reward.sum()
-
-        return jax.lax.scan(body, vs, jax.random.split(key, steps))
-
-    vs = jax.jit(v.reset)(jax.random.PRNGKey(0))
-    t0 = time.time()
-    compiled = run.lower(vs, jax.random.PRNGKey(1)).compile()
-    compile_s = time.time() - t0
-    vs, r = compiled(vs, jax.random.PRNGKey(1))
-    jax.block_until_ready(r)
-    t0 = time.time()
-    vs, r = compiled(vs, jax.random.PRNGKey(2))
-    jax.block_until_ready(r)
-    return {"raw_env_steps_per_sec": steps * num_envs / (time.time() - t0), "raw_compile_s": compile_s}
+    r = bench(env, backend, num_envs, steps, episode_length)
+    return {"raw_env_steps_per_sec": r["env_steps_per_sec"], "raw_compile_s": r["compile_s"]}
 
 
 def main(argv=None):

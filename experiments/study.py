@@ -30,6 +30,8 @@ import subprocess
 import sys
 import time
 
+from jaxskills.jsonio import read_json as _read
+
 # --- the matrix --------------------------------------------------------------------------------
 # (cell id, env, algo, overrides of the budget's preset). "diayn-utd1" is the control for the
 # budget: the budget's envs and batch but the paper's one update per env step.
@@ -193,7 +195,7 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
     return cells
 
 
-def _measured_speed(cell_cfgs, out):
+def _measured_speed(cell_cfgs):
     """Seed-steps/s of the cells already trained in this study (their own timing), by env."""
     speed = {}
     for cell, cfg in cell_cfgs:
@@ -205,9 +207,9 @@ def _measured_speed(cell_cfgs, out):
     return speed
 
 
-def plan(budget, cell_cfgs, out):
+def plan(budget, cell_cfgs):
     """Rows (cell, env steps per seed, seeds, updates, estimated minutes, state) and the total."""
-    speed = _measured_speed(cell_cfgs, out)
+    speed = _measured_speed(cell_cfgs)
     rows, total = [], 0.0
     for cell, cfg in cell_cfgs:
         done = _last_step(cell.run_dir) or 0
@@ -225,14 +227,6 @@ def plan(budget, cell_cfgs, out):
 
 
 # --- the cells' state on disk --------------------------------------------------------------------
-def _read(path):
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, json.JSONDecodeError):
-        return None
-
-
 def _last_step(run_dir):
     path = os.path.join(run_dir, "metrics.jsonl")
     if not os.path.exists(path):
@@ -692,7 +686,7 @@ def main(argv=None) -> int:
         log(f"exported {len(files)} files to {args.export}")
         return 0
     run_cells = [(c, cfg) for c, cfg in all_cells if c.id in chosen]
-    rows, total = plan(budget, run_cells, args.out)
+    rows, total = plan(budget, run_cells)
     if args.plan:
         print(f"budget {budget.name} (preset {budget.preset}), {args.seeds} seed(s) per cell, out {args.out}")
         print(f"{'cell':32s} {'env steps':>12s} {'seeds':>5s} {'utd':>6s} {'done':>12s} {'est. min':>9s}  state")
@@ -720,7 +714,6 @@ def main(argv=None) -> int:
     log(f"wrote {os.path.join(args.out, 'study.md')}: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
     if stopped:
         log(f"stopped after --max-minutes {args.max_minutes:g}; continue with the same command")
-        return 0
     return 0
 
 

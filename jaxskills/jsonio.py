@@ -41,3 +41,13 @@ def write_json(path: str, obj, indent: int = 1, **kw) -> str:
         f.write(text)
     os.replace(tmp, path)
     return path
+
+
+def read_json(path: str):
+    """The JSON in `path`, or None where the file is missing or unreadable (a cut-short write
+    elsewhere, a hand edit): callers treat None as "not there yet"."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (OSError, json.JSONDecodeError):
+        return None

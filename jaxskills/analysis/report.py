@@ -49,6 +49,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
+from jaxskills.jsonio import read_json  # noqa: E402
+
 DEFAULTS = dict(
     seed=0, seed_index=0, steps=None, out=None, frame_height=240, frame_width=320, row_frames=8, row_skills=0,
     grid_skills=20, gif_skills=10, gif_frames=100, gif_fps=20, no_frames=False,
@@ -72,7 +74,7 @@ def load_run(run_dir, log=print):
     saved config (so config fields added to the code after the run was written do not refuse
     it); config.json fills the rest with defaults.
     """
-    from jaxskills.train.checkpoint import Checkpointer
+    from jaxskills.train.checkpoint import restore_read_only
     from jaxskills.train.loop import config_dict, load_config
     from jaxskills.train.trainer import Trainer
 
@@ -84,12 +86,8 @@ def load_run(run_dir, log=print):
     ck_dir = os.path.join(run_dir, "checkpoints")
     if not os.path.isdir(ck_dir) or not os.listdir(ck_dir):
         raise FileNotFoundError(f"{run_dir}: no checkpoints/")
-    ck = Checkpointer(ck_dir, log=notes.append, read_only=True)
-    template = tr.state_template()  # shapes only, no buffer memory (stacked for --num-seeds)
-    try:
-        got = ck.restore_latest(template, None)
-    finally:
-        ck.close()
+    # shapes only, no buffer memory (stacked for --num-seeds)
+    got = restore_read_only(ck_dir, tr.state_template(), None, log=notes.append)
     if got is None:
         raise RuntimeError(f"{run_dir}: no usable checkpoint ({'; '.join(notes)})")
     step, st, meta = got
@@ -494,8 +492,8 @@ def make_report(run_dir, **opts):
                                           "orientation": o["thr_orientation"]},
                            "has_torso": torso},
         "coverage": coverage, "per_skill": per_skill, "frames": summary_frames,
-        "eval_json": _read_json(os.path.join(run_dir, "eval.json")),
-        "comparison": _read_json(os.path.join(run_dir, "comparison.json")),  # finetune runs
+        "eval_json": read_json(os.path.join(run_dir, "eval.json")),
+        "comparison": read_json(os.path.join(run_dir, "comparison.json")),  # finetune runs
         "files": {k: os.path.relpath(v, run_dir) for k, v in imgs.items()}
         | {f"gif_{k}": os.path.relpath(v, run_dir) for k, v in frame_files.items()},
         "timings_s": timings,
@@ -513,14 +511,6 @@ def make_report(run_dir, **opts):
         f"({timings['total']:.0f}s)")
     log(text)
     return summary
-
-
-def _read_json(path):
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, json.JSONDecodeError):
-        return None
 
 
 def _escape_plot(esc, o, path, torso):

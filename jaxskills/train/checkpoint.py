@@ -200,3 +200,13 @@ class Checkpointer:
 
     def close(self):
         self.mngr.close()
+
+
+def restore_read_only(ck_dir: str, template, cfg_dict: dict | None = None, log=None):
+    """(step, state, metadata) of the newest checkpoint in `ck_dir` that restores against
+    `template`, or None; nothing in the folder is moved or written (reports, transfer)."""
+    ck = Checkpointer(ck_dir, log=log, read_only=True)
+    try:
+        return ck.restore_latest(template, cfg_dict)
+    finally:
+        ck.close()

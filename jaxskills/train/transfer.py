@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxskills.envs import make_base_env, make_env
-from jaxskills.train.checkpoint import Checkpointer
+from jaxskills.train.checkpoint import restore_read_only
 from jaxskills.train.config import Config, resolve_axes, validate
 from jaxskills.jsonio import write_json
 from jaxskills.train.loop import (ConfigError, RunError, check_resume, check_run_dir, load_config, newest_checkpoint_step,
@@ -41,12 +41,8 @@ def load_skills(run_dir: str, log=None):
         raw = json.load(f)  # compared as written (not through today's Config defaults)
     cfg = load_config(run_dir)
     tr = Trainer(cfg)
-    template = tr.state_template()  # shapes only: nothing allocated
-    ck = Checkpointer(os.path.join(run_dir, "checkpoints"), log=log, read_only=True)
-    try:
-        got = ck.restore_latest(template, raw)
-    finally:
-        ck.close()
+    # shapes only: nothing allocated
+    got = restore_read_only(os.path.join(run_dir, "checkpoints"), tr.state_template(), raw, log=log)
     if got is None:
         raise RunError(f"--from {run_dir}: no usable checkpoint in {run_dir}/checkpoints")
     step, ts, _ = got
