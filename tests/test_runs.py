@@ -248,6 +248,20 @@ def test_checkpointer_other_config_and_corruption_without_manifest(tmp_path):
     ck.close()
 
 
+def test_a_checkpoint_from_before_a_config_field_existed_resumes_at_its_default(tmp_path):
+    """A field added to Config after the run was written (skill_every, say) matches the old
+    checkpoint where the resumed config has the field's default; any other value does not."""
+    ck = Checkpointer(str(tmp_path / "checkpoints"), keep=2, log=lambda m: None)
+    tmpl = {"n": jnp.zeros((), jnp.int32)}
+    ck.save(1, {"n": jnp.array(5, jnp.int32)}, {"lr": 1e-3})  # no skill_every in it
+    assert int(ck.restore_latest(tmpl, {"lr": 1e-3, "skill_every": 0})[1]["n"]) == 5
+    logs = []
+    ck.log = logs.append
+    assert ck.restore_latest(tmpl, {"lr": 1e-3, "skill_every": 50}) is None
+    assert "differs in: skill_every" in logs[0]
+    ck.close()
+
+
 def test_no_usable_checkpoint_changes_nothing(tmp_path):
     ck = Checkpointer(str(tmp_path / "c"), log=lambda m: None)
     ck.save(1, {"a": jnp.ones(3)}, {"lr": 1.0})

@@ -12,6 +12,7 @@ overwritten by the continued run).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -22,7 +23,7 @@ import zlib
 import jax
 import orbax.checkpoint as ocp
 
-from jaxskills.train.config import schedule_aliases
+from jaxskills.train.config import Config, schedule_aliases
 
 
 MANIFEST = "jaxskills_files.json"
@@ -33,6 +34,16 @@ def _meta_keys(cfg_dict):
     # fields that may change on resume without changing the trajectory of training
     skip = {"total_steps", "eval_episodes"}
     return {k: v for k, v in cfg_dict.items() if k not in skip}
+
+
+def _added_defaults(saved: dict, want: dict) -> dict:
+    """The Config defaults of the fields that `want` has and `saved` lacks: fields added to the
+    code after the checkpoint was written, whose default is the behaviour the run trained with
+    (a new switch is off by default), so a run from older code resumes under it."""
+    defaults = {f.name: f.default for f in dataclasses.fields(Config)
+                if f.default is not dataclasses.MISSING}
+    missing = [k for k in want if k not in saved and k in defaults]
+    return json.loads(json.dumps({k: defaults[k] for k in missing}))
 
 
 def _crc(path, block=1 << 22):
@@ -152,6 +163,7 @@ class Checkpointer:
         got = schedule_aliases(meta.get("config", {}))  # a run from before --schedule: the same
         if want is None:  # each checkpoint against its own config
             want = got
+        got = {**_added_defaults(got, want), **got}
         if got != want:
             diff = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
             raise ValueError(f"written with another config (differs in: {', '.join(diff)})")
