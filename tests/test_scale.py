@@ -350,6 +350,9 @@ VALOR_SEEDS_INIT = textwrap.dedent('''
     for i, seed in enumerate(tr.seeds):  # each seed's state is a lone run's
         for a, b in zip(jax.tree.leaves(tr.seed_state(ts, i)), jax.tree.leaves(tr.init(seed))):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # what the report and transfer restore a --num-seeds checkpoint against: the same shapes
+    shapes = lambda t: [(x.shape, x.dtype) for x in jax.tree.leaves(t)]
+    assert shapes(tr.state_template()) == shapes(ts)
     print("INIT_OK")
 ''')
 

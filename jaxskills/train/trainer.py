@@ -240,7 +240,8 @@ class Trainer:
         """Shapes and dtypes of `init_state()` (for restoring a checkpoint; nothing allocated)."""
         if self.cfg.num_seeds == 1:
             return jax.eval_shape(self._init, jax.random.PRNGKey(0))
-        return jax.eval_shape(self.init_seeds, self.seeds)
+        # the seeds stay Python ints (init_seeds makes each seed's key from int(s))
+        return jax.eval_shape(lambda: self.init_seeds(self.seeds))
 
     @cached_property
     def train_chunk(self):
