@@ -250,7 +250,9 @@ def cell_state(cell) -> str:
                     and os.path.exists(os.path.join(cell.run_dir, "eval.json")))
     if finished:
         a = _read(_analysis_path(cell))
-        return "analysed" if a and a.get("env_steps") == _last_step(cell.run_dir) else "trained"
+        # an analysis where a seed's report failed is redone on the next run (after a fix)
+        done = a and a.get("env_steps") == _last_step(cell.run_dir) and not a.get("report_errors")
+        return "analysed" if done else "trained"
     if os.path.exists(_failed_path(cell)):
         return "failed"
     return "partial" if os.path.exists(os.path.join(cell.run_dir, "config.json")) else "new"
@@ -381,7 +383,7 @@ def analyse_cell(cell, cfg, budget, img_dir, log):
     opts = dict(budget.report)
     if cell.env not in CLASSIFY_ENVS:
         opts.update(NO_ESCAPE)
-    recs = [None] * len(per_seed)
+    recs, errors = [None] * len(per_seed), {}
     for i in reversed(range(len(per_seed))):
         t = time.time()
         o = {**opts, "quiet": True, "seed_index": i}
@@ -390,7 +392,8 @@ def analyse_cell(cell, cfg, budget, img_dir, log):
         try:
             summary = make_report(cell.run_dir, **o)
         except Exception as e:  # noqa: BLE001 - the table still gets eval.json's numbers
-            log(f"  {cell.id} seed {i}: report failed ({type(e).__name__}: {str(e).splitlines()[0][:200]})")
+            errors[str(i)] = f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"
+            log(f"  {cell.id} seed {i}: report failed ({errors[str(i)]}); the next run redoes it")
             summary = None
         recs[i] = claims.seed_record(summary, per_seed[i], rows, i, cfg.episode_length, step)
         log(f"  analysed {cell.id} seed {i} in {time.time() - t:.0f}s")
@@ -398,7 +401,8 @@ def analyse_cell(cell, cfg, budget, img_dir, log):
     if os.path.exists(frames):
         os.makedirs(img_dir, exist_ok=True)
         shutil.copyfile(frames, os.path.join(img_dir, f"skills_{cell.slug}.png"))
-    result = {"cell": cell.id, "env_steps": step, "seeds": list(range(len(per_seed))), "records": recs}
+    result = {"cell": cell.id, "env_steps": step, "seeds": list(range(len(per_seed))), "records": recs,
+              "report_errors": errors}
     write_json(_analysis_path(cell), result)
     return result
 

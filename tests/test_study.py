@@ -161,6 +161,26 @@ def test_bad_input_is_one_line_before_compiling(tmp_path):
     assert "maze_square_bottleneck/valor" in study.select("maze*")
 
 
+def test_a_cell_whose_report_failed_is_analysed_again(tmp_path):
+    """A finished cell counts as analysed only where every seed's report ran: one that failed
+    (a bug in the report, since fixed) is redone by the next run of the study."""
+    from experiments import study
+
+    cell, _ = study.make_cells(study.BUDGETS["smoke"], str(tmp_path), 1, "mountain_car")[0]
+    os.makedirs(cell.run_dir)
+    for name, obj in (("run_info.json", {"sessions": [{"status": "finished"}]}), ("eval.json", {})):
+        study.write_json(os.path.join(cell.run_dir, name), obj)
+    with open(os.path.join(cell.run_dir, "metrics.jsonl"), "w") as f:
+        f.write(json.dumps({"env_steps": 160}) + "\n")
+    assert study.cell_state(cell) == "trained"
+    os.makedirs(tmp_path / "analysis")
+    path = tmp_path / "analysis" / f"{cell.slug}.json"
+    study.write_json(str(path), {"env_steps": 160, "report_errors": {"0": "ConcretizationTypeError: ..."}})
+    assert study.cell_state(cell) == "trained"
+    study.write_json(str(path), {"env_steps": 160, "report_errors": {}})
+    assert study.cell_state(cell) == "analysed"
+
+
 def test_x_speed_is_the_mean_step_length_of_the_interval():
     """The training metric behind the dynamics figure's last panel: mean |x velocity| per env step
     (the point maze moves at most 0.95 a step; random actions move it)."""
