@@ -197,3 +197,33 @@ def test_urlb_end_to_end_and_resume(tmp_path, capsys):
     capsys.readouterr()
     assert urlb.main([a if a != "32" else "48" for a in TINY] + ["--out", out]) == 2
     assert "other settings (finetune_steps" in capsys.readouterr().err
+
+
+# --- every algorithm and the report on a DMC task, tiny -------------------------------------------
+ALGO_RUN = ["--env", "dmc_walker_walk", "--num-envs", "2", "--num-skills", "4", "--episode-length", "20",
+            "--batch-size", "16", "--min-replay", "16", "--buffer-size", "256", "--hidden", "16,16",
+            "--disc-hidden", "16,16", "--log-every", "20", "--total-steps", "40", "--utd", "0.25",
+            "--option-length", "10", "--traj-points", "4", "--eval-episodes", "1", "--quiet"]
+
+
+@needs_pg
+@pytest.mark.parametrize("algo", ["vic", "valor", "proposal"])
+def test_every_algorithm_trains_on_a_dmc_task(algo, tmp_path, capsys):
+    """`python -m experiments.run --algo A --env dmc_walker_walk` unchanged: trains, logs finite
+    numbers and evaluates every option (DIAYN is the URLB test's pre-training)."""
+    from experiments.common import main
+
+    d = tmp_path / algo
+    assert main(ALGO_RUN + ["--algo", algo, "--run-dir", str(d)]) == 0, capsys.readouterr().err[-2000:]
+    rows = [json.loads(line) for line in open(d / "metrics.jsonl")]
+    assert rows and all(r["finite"] for r in rows) and rows[-1]["env_steps"] >= 40
+    ev = json.load(open(d / "eval.json"))
+    assert len(ev["return"]) == 4 and all(np.isfinite(ev["return"]))
+    if algo == "vic":  # the report, frames from MuJoCo's renderer as for Brax
+        from jaxskills.analysis.report import make_report
+
+        s = make_report(str(d), quiet=True, gif_skills=0, grid_skills=2, row_skills=4, frame_height=48,
+                        frame_width=64, untrained_episodes=2, untrained_steps=5, escape_steps=5,
+                        escape_random=1, escape_skills=False)
+        assert os.path.getsize(d / "report" / "skills.png") > 0 and os.path.getsize(d / "report.html") > 0
+        assert len(s["per_skill"]) == 4 and s["renderer"] == "mujoco"

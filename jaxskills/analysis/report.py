@@ -284,14 +284,133 @@ def paper_text(counts, K, o, torso, has_esc):
     return " ".join(s)
 
 
+def _per_skill_rows(K, ret, xvel, length, acc, static, st_step, st_dev, reach, reach_d, esc, classes, torso):
+    """One dict per skill: its rollout's numbers, its classification and its escape tests."""
+    per_skill = []
+    for k in range(K):
+        row = {"skill": k, "return": float(ret[k]), "x_velocity": float(xvel[k]),
+               "length": int(length[k]), "disc_acc": float(acc[k]),
+               "static": bool(static[k]), "static_step": float(st_step[k]),
+               "static_dev": float(st_dev[k]), "reachable_untrained": bool(reach[k]),
+               "untrained_dist": float(reach_d[k])}
+        for name, ch in esc.items():
+            for m in ("position", "height", "orientation") if torso else ("position",):
+                row[f"{name}_max_{m}"] = float(np.asarray(ch[m][k]).max())
+            if name == "skills":
+                row["best_escape_skill"] = int(np.argmax(ch["position"][k]))
+        for name, c in classes.items():
+            row["recoverability" if name == "all" else f"recoverability_{name}"] = str(c[k])
+        per_skill.append(row)
+    return per_skill
+
+
+def _coverage(env, rec, settled_idx, o, per_skill):
+    """Cells visited, final positions and (mazes) the start room left, per skill and in all; adds
+    unique_cells to each per-skill row."""
+    from jaxskills.analysis.coverage import unique_cells
+
+    K, sv = len(per_skill), rec["state_valid"]
+    xy = rec["pos"]
+    final_xy = xy[np.arange(K), settled_idx]
+    coverage = {"cell": o["cell"],
+                "unique_cells": int(unique_cells(xy, o["cell"], sv)),
+                "unique_cells_per_skill": [int(unique_cells(xy[k], o["cell"], sv[k]))
+                                           for k in range(K)],
+                "final_pos": final_xy}
+    room = start_room_fn(env)
+    if room is not None:
+        outside = ~np.asarray(room(final_xy), bool)
+        coverage["frac_outside_start_room"] = float(outside.mean())
+        coverage["outside_start_room"] = outside
+        ever = ~np.asarray(room(xy), bool) & sv
+        coverage["frac_ever_outside_start_room"] = float(ever.any(1).mean())
+    for k in range(K):
+        per_skill[k]["unique_cells"] = coverage["unique_cells_per_skill"][k]
+    return coverage
+
+
+def _frames(env, rec, settled_idx, o, K, P, imgs, frame_files):
+    """The skills' frames (MuJoCo's renderer, or matplotlib for envs without one): one row per
+    skill (skills.png), the final poses of sampled skills, and GIFs; adds the images to `imgs` and
+    the GIFs to `frame_files`, returns which skills each shows."""
+    from jaxskills.analysis import render
+    from jaxskills.analysis.frames import StateDrawer, frame_indices, skill_frames
+
+    H, W = int(o["frame_height"]), int(o["frame_width"])
+    row_sk = list(range(K if not o["row_skills"] else min(K, int(o["row_skills"]))))
+    rng = np.random.default_rng(int(o["seed"]))
+    grid_sk = sorted(rng.choice(K, min(K, int(o["grid_skills"])), replace=False).tolist())
+    gif_sk = list(range(min(K, int(o["gif_skills"]))))
+    drawer = None if env.has_renderer else StateDrawer(env, H, W)
+    rows_f, rows_t, final_f = {}, {}, {}
+    for k in sorted(set(row_sk) | set(grid_sk) | set(gif_sk)):
+        n_valid = int(settled_idx[k]) + 1
+        want = {"row": frame_indices(n_valid, int(o["row_frames"])) if k in row_sk else [],
+                "final": [n_valid - 1],
+                "gif": frame_indices(n_valid, int(o["gif_frames"])) if k in gif_sk else []}
+        idx = np.unique(np.concatenate([np.asarray(v, int) for v in want.values()]))
+        fr = skill_frames(env, rec, k, idx, H, W, drawer, label=f"skill {k}")
+        pick = lambda ii: fr[np.searchsorted(idx, ii)]  # noqa: E731
+        if k in row_sk:
+            rows_f[k], rows_t[k] = pick(want["row"]), want["row"]
+        final_f[k] = pick(want["final"])[0]
+        if k in gif_sk:
+            frame_files[k] = render.save_gif(pick(want["gif"]), P(f"skill_{k}.gif"),
+                                             int(o["gif_fps"]))
+    imgs["skills"] = render.skill_rows_figure(
+        [rows_f[k] for k in row_sk], P("skills.png"), max(len(rows_t[k]) for k in row_sk),
+        labels=[f"skill {k}" for k in row_sk], times=[rows_t[k] for k in row_sk])
+    imgs["final_poses"] = render.final_pose_grid(np.stack([final_f[k] for k in grid_sk]),
+                                                 P("final_poses.png"), min(5, len(grid_sk)),
+                                                 labels=[f"skill {k}" for k in grid_sk])
+    return {"row_skills": row_sk, "grid_skills": grid_sk, "gif_skills": gif_sk}
+
+
+def _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P):
+    """training.png (metrics.jsonl's curves), the per-skill bars, x-y traces and escape.png."""
+    from jaxskills.analysis import plots
+    from jaxskills.analysis.coverage import plot_traces
+    from jaxskills.analysis.frames import state_xy
+
+    imgs, sv = {}, rec["state_valid"]
+    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "fresh_prior_acc", "mi_bits", "fresh_mi_bits",
+                        "prior_loss", "prior_entropy", "valor_k", "ep_return")
+            if any(k in r for r in rows)]  # (fresh_*: on the interval's option ends, before q trains on them)
+    if rows and keys:
+        imgs["training"] = plots.plot_training_curves(rows, keys, P("training.png"))
+    imgs["return"] = plots.plot_per_skill_bars(ret, "return (env reward)", P("return.png"),
+                                               title="per-skill return")
+    imgs["velocity"] = plots.plot_per_skill_bars(xvel, "mean forward velocity", P("velocity.png"),
+                                                 title="per-skill forward velocity")
+    if np.isfinite(acc).any():
+        imgs["accuracy"] = plots.plot_per_skill_bars(np.nan_to_num(acc), "discriminator accuracy",
+                                                     P("accuracy.png"),
+                                                     title="discriminator accuracy on the rollout")
+    if getattr(env, "has_position", False):
+        import matplotlib.pyplot as plt
+
+        if getattr(env, "name", "") == "mountain_car":
+            tr_xy = [state_xy(env, rec, k)[sv[k]] for k in range(K)]
+            imgs["xy"] = plots.plot_xy_traces(tr_xy, P("xy.png"), title="position-velocity traces",
+                                              xlabel="position", ylabel="velocity",
+                                              labels=[f"skill {k}" for k in range(K)] if K <= 20 else None)
+        else:
+            tr_xy = [np.where(sv[k][:, None], rec["pos"][k], np.nan)[None] for k in range(K)]
+            lay = env if (hasattr(env, "segments") or hasattr(env, "walls")) else None
+            fig = plot_traces(tr_xy, lay, P("xy.png"), title="x-y traces (torso)" if torso else "x-y traces")
+            plt.close(fig)
+            imgs["xy"] = P("xy.png")
+    if esc:
+        imgs["escape"] = _escape_plot(esc, o, P("escape.png"), torso)
+    return imgs
+
+
 def make_report(run_dir, **opts):
     """Write report.html, summary.json and the figures for RUN_DIR; returns the summary dict."""
     import jax
     import jax.numpy as jnp
 
-    from jaxskills.analysis import classify, html, plots, render
-    from jaxskills.analysis.coverage import plot_traces, unique_cells
-    from jaxskills.analysis.frames import StateDrawer, frame_indices, skill_frames, state_xy
+    from jaxskills.analysis import classify, html
     from jaxskills.analysis.rollout import Roller, has_torso
 
     o = {**DEFAULTS, **opts}
@@ -335,7 +454,7 @@ def make_report(run_dir, **opts):
     t0 = time.time()
     rec_j, last = roller.skills_from_reset(policy, z, k_roll, T)
     rec = _np(rec_j)
-    valid, sv = rec["valid"], rec["state_valid"]
+    valid = rec["valid"]
     length = valid.sum(1)
     ret = (rec["reward"] * valid).sum(1)
     xvel = (rec["x_vel"][:, 1:] * valid).sum(1) / np.maximum(length, 1)
@@ -363,21 +482,8 @@ def make_report(run_dir, **opts):
     classes = classify_escapes(esc, o, torso) if esc else {}
     tick("escape", t0)
 
-    per_skill = []
-    for k in range(K):
-        row = {"skill": k, "return": float(ret[k]), "x_velocity": float(xvel[k]),
-               "length": int(length[k]), "disc_acc": float(acc[k]),
-               "static": bool(static[k]), "static_step": float(st_step[k]),
-               "static_dev": float(st_dev[k]), "reachable_untrained": bool(reach[k]),
-               "untrained_dist": float(reach_d[k])}
-        for name, ch in esc.items():
-            for m in ("position", "height", "orientation") if torso else ("position",):
-                row[f"{name}_max_{m}"] = float(np.asarray(ch[m][k]).max())
-            if name == "skills":
-                row["best_escape_skill"] = int(np.argmax(ch["position"][k]))
-        for name, c in classes.items():
-            row["recoverability" if name == "all" else f"recoverability_{name}"] = str(c[k])
-        per_skill.append(row)
+    per_skill = _per_skill_rows(K, ret, xvel, length, acc, static, st_step, st_dev, reach, reach_d,
+                                esc, classes, torso)
 
     cls_in = {"static": static, "reachable_untrained": reach}
     if "all" in classes:
@@ -388,94 +494,19 @@ def make_report(run_dir, **opts):
     text = paper_text(counts, K, o, torso, bool(classes))
 
     # 4. coverage
-    coverage = None
-    if getattr(env, "has_position", False):
-        xy = rec["pos"]
-        final_xy = xy[np.arange(K), settled_idx]
-        coverage = {"cell": o["cell"],
-                    "unique_cells": int(unique_cells(xy, o["cell"], sv)),
-                    "unique_cells_per_skill": [int(unique_cells(xy[k], o["cell"], sv[k]))
-                                               for k in range(K)],
-                    "final_pos": final_xy}
-        room = start_room_fn(env)
-        if room is not None:
-            outside = ~np.asarray(room(final_xy), bool)
-            coverage["frac_outside_start_room"] = float(outside.mean())
-            coverage["outside_start_room"] = outside
-            ever = ~np.asarray(room(xy), bool) & sv
-            coverage["frac_ever_outside_start_room"] = float(ever.any(1).mean())
-        for k in range(K):
-            per_skill[k]["unique_cells"] = coverage["unique_cells_per_skill"][k]
+    coverage = _coverage(env, rec, settled_idx, o, per_skill) if getattr(env, "has_position", False) else None
 
     # 5. figures
-    imgs = {}
     t0 = time.time()
     P = lambda name: os.path.join(out_dir, name)  # noqa: E731
     rows = read_metrics(run_dir)
-    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "fresh_prior_acc", "mi_bits", "fresh_mi_bits",
-                        "prior_loss", "prior_entropy", "valor_k", "ep_return")
-            if any(k in r for r in rows)]  # (fresh_*: on the interval's option ends, before q trains on them)
-    if rows and keys:
-        imgs["training"] = plots.plot_training_curves(rows, keys, P("training.png"))
-    imgs["return"] = plots.plot_per_skill_bars(ret, "return (env reward)", P("return.png"),
-                                               title="per-skill return")
-    imgs["velocity"] = plots.plot_per_skill_bars(xvel, "mean forward velocity", P("velocity.png"),
-                                                 title="per-skill forward velocity")
-    if np.isfinite(acc).any():
-        imgs["accuracy"] = plots.plot_per_skill_bars(np.nan_to_num(acc), "discriminator accuracy",
-                                                     P("accuracy.png"),
-                                                     title="discriminator accuracy on the rollout")
-    if getattr(env, "has_position", False):
-        import matplotlib.pyplot as plt
-
-        if getattr(env, "name", "") == "mountain_car":
-            tr_xy = [state_xy(env, rec, k)[sv[k]] for k in range(K)]
-            imgs["xy"] = plots.plot_xy_traces(tr_xy, P("xy.png"), title="position-velocity traces",
-                                              xlabel="position", ylabel="velocity",
-                                              labels=[f"skill {k}" for k in range(K)] if K <= 20 else None)
-        else:
-            tr_xy = [np.where(sv[k][:, None], rec["pos"][k], np.nan)[None] for k in range(K)]
-            lay = env if (hasattr(env, "segments") or hasattr(env, "walls")) else None
-            fig = plot_traces(tr_xy, lay, P("xy.png"), title="x-y traces (torso)" if torso else "x-y traces")
-            plt.close(fig)
-            imgs["xy"] = P("xy.png")
-    if esc:
-        imgs["escape"] = _escape_plot(esc, o, P("escape.png"), torso)
+    imgs = _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P)
     tick("plots", t0)
 
     t0 = time.time()
-    frame_files = {}
+    frame_files, summary_frames = {}, {}
     if not o["no_frames"]:
-        H, W = int(o["frame_height"]), int(o["frame_width"])
-        row_sk = list(range(K if not o["row_skills"] else min(K, int(o["row_skills"]))))
-        rng = np.random.default_rng(int(o["seed"]))
-        grid_sk = sorted(rng.choice(K, min(K, int(o["grid_skills"])), replace=False).tolist())
-        gif_sk = list(range(min(K, int(o["gif_skills"]))))
-        drawer = None if env.has_renderer else StateDrawer(env, H, W)
-        rows_f, rows_t, final_f = {}, {}, {}
-        for k in sorted(set(row_sk) | set(grid_sk) | set(gif_sk)):
-            n_valid = int(settled_idx[k]) + 1
-            want = {"row": frame_indices(n_valid, int(o["row_frames"])) if k in row_sk else [],
-                    "final": [n_valid - 1],
-                    "gif": frame_indices(n_valid, int(o["gif_frames"])) if k in gif_sk else []}
-            idx = np.unique(np.concatenate([np.asarray(v, int) for v in want.values()]))
-            fr = skill_frames(env, rec, k, idx, H, W, drawer, label=f"skill {k}")
-            pick = lambda ii: fr[np.searchsorted(idx, ii)]  # noqa: E731
-            if k in row_sk:
-                rows_f[k], rows_t[k] = pick(want["row"]), want["row"]
-            final_f[k] = pick(want["final"])[0]
-            if k in gif_sk:
-                frame_files[k] = render.save_gif(pick(want["gif"]), P(f"skill_{k}.gif"),
-                                                 int(o["gif_fps"]))
-        imgs["skills"] = render.skill_rows_figure(
-            [rows_f[k] for k in row_sk], P("skills.png"), max(len(rows_t[k]) for k in row_sk),
-            labels=[f"skill {k}" for k in row_sk], times=[rows_t[k] for k in row_sk])
-        imgs["final_poses"] = render.final_pose_grid(np.stack([final_f[k] for k in grid_sk]),
-                                                     P("final_poses.png"), min(5, len(grid_sk)),
-                                                     labels=[f"skill {k}" for k in grid_sk])
-        summary_frames = {"row_skills": row_sk, "grid_skills": grid_sk, "gif_skills": gif_sk}
-    else:
-        summary_frames = {}
+        summary_frames = _frames(env, rec, settled_idx, o, K, P, imgs, frame_files)
     tick("frames", t0)
 
     # 6. summary + page
