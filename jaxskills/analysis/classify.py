@@ -155,6 +155,19 @@ def summarize(classes) -> dict:
 
 
 # --- measurements with physics (JAX; any jaxskills Env) ------------------------------------
+def _random_actions(env, start, keys, steps: int, record):
+    """`envs.rollout.rollout` of uniform random actions from the batched EnvStates `start` [n],
+    env i's actions drawn from split(keys[i], steps) (one [A] draw a step); record's [n, T, ...]."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxskills.envs.rollout import per_env_keys, random_actor, rollout
+
+    rec, _ = rollout(env, start, random_actor(env.action_size), record, per_env_keys(keys, steps),
+                     carry=jnp.zeros(len(keys), jnp.int32))
+    return rec
+
+
 def random_policy_rollout(env, start, key, n: int, steps: int):
     """`n` uniform-random-action rollouts of `steps` steps from the unbatched EnvState `start`.
 
@@ -162,19 +175,15 @@ def random_policy_rollout(env, start, key, n: int, steps: int):
     pipeline states for `torso_changes(states)`. Ignores termination (physics goes on).
     """
     import jax
+    import jax.numpy as jnp
 
-    def one(k):
-        def step(s, k):
-            a = jax.random.uniform(k, (env.action_size,), minval=-1.0, maxval=1.0)
-            s = env.step(s, a)
-            return s, s.inner
+    def run(start, key):
+        starts = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), start)
+        rec = _random_actions(env, starts, jax.random.split(key, n), steps, lambda s: {"inner": s.inner})
+        time_major = lambda a, b: jnp.concatenate([a[None], jnp.swapaxes(b, 0, 1)])  # noqa: E731
+        return jax.tree.map(time_major, starts.inner, rec["inner"])
 
-        _, inner = jax.lax.scan(step, start, jax.random.split(k, steps))
-        return inner
-
-    inner = jax.jit(jax.vmap(one, out_axes=1))(jax.random.split(key, n))
-    first = jax.tree.map(lambda x: jax.numpy.broadcast_to(x, (1, n) + x.shape), start.inner)
-    return jax.tree.map(lambda a, b: jax.numpy.concatenate([a, b]), first, inner)
+    return jax.jit(run)(start, key)
 
 
 def untrained_states(env, key, n: int, k: int) -> np.ndarray:
@@ -182,14 +191,8 @@ def untrained_states(env, key, n: int, k: int) -> np.ndarray:
     (the "no training whatsoever" reference of `reachable_untrained`)."""
     import jax
 
-    def one(kk):
-        k0, k1 = jax.random.split(kk)
+    def run(key):
+        k0, k1 = jax.vmap(jax.random.split, out_axes=1)(jax.random.split(key, n))  # each episode's split
+        return _random_actions(env, jax.vmap(env.reset)(k0), k1, k, lambda s: {"obs": s.obs})["obs"]
 
-        def step(s, kk):
-            s = env.step(s, jax.random.uniform(kk, (env.action_size,), minval=-1.0, maxval=1.0))
-            return s, s.obs
-
-        return jax.lax.scan(step, env.reset(k0), jax.random.split(k1, k))[1]
-
-    obs = jax.jit(jax.vmap(one))(jax.random.split(key, n))
-    return np.asarray(obs).reshape(n * k, -1)
+    return np.asarray(jax.jit(run)(key)).reshape(n * k, -1)

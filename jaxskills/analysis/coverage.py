@@ -8,6 +8,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from jaxskills.envs.rollout import last_valid
+
 
 def unique_cells(xy, cell: float = 1.0, valid=None):
     """Number of distinct `cell` x `cell` squares (floor(xy / cell)) visited.
@@ -103,12 +105,13 @@ def plot_traces(traces, layout=None, path=None, ax=None, title=None):
 def position_metrics(env, rollout) -> dict:
     """Evaluation metrics of an env with a position (`Trainer.evaluate`'s `metrics`): LSD/METRA's
     coverage, the unique 1x1 x-y cells visited by all skills, and where the env has a start room,
-    EDL's fraction of skills that end outside it. rollout: `Trainer.rollout_options`' dict."""
+    EDL's fraction of skills that end (at their last valid position) outside it. rollout:
+    `Trainer.rollout_options`' dict."""
     if not env.has_position:
         return {}
-    pos = rollout["pos"]
-    out = {"coverage_cells": unique_cells(pos, valid=rollout["valid"])}
-    room = getattr(env, "in_start_room", lambda xy: None)(pos[:, -1])
+    pos, valid = rollout["pos"], rollout["valid"]
+    out = {"coverage_cells": unique_cells(pos, valid=valid)}
+    room = getattr(env, "in_start_room", lambda xy: None)(last_valid(pos, valid))
     if room is not None:
         out["frac_outside_start_room"] = jnp.mean(~room)
     return out

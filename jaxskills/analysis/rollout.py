@@ -1,8 +1,8 @@
 """Small jitted rollouts for analysis: every skill from a reset, or from given EnvStates.
 
-Unlike `Trainer.rollout_options` (which records whole pipeline states through the auto-resetting
-`VecEnv`), these step the base env (`tr.venv.env`) directly under vmap + lax.scan and record
-only what the report needs, so 50 skills x 1000 steps of HalfCheetah stay a few MB:
+The scan is `envs.rollout.rollout` (as `Trainer.rollout_options`'), on the base env
+(`tr.venv.env`), recording only what the report needs, so 50 skills x 1000 steps of HalfCheetah
+stay a few MB:
 
     obs [n, T+1, obs]   states s_0..s_T         pos [n, T+1, 2]   x_vel [n, T+1]
     reward [n, T]       valid [n, T] (no termination before step t, like rollout_options)
@@ -20,7 +20,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxskills.objectives.base import OptionState
+from jaxskills.envs.rollout import random_actor, rollout
 
 
 def has_torso(env) -> bool:
@@ -41,8 +41,7 @@ class Roller:
         self.act_size = tr.act_size
         self._skills = jax.jit(self._skills_impl, static_argnums=(3, 4))
         self._random = jax.jit(self._random_impl, static_argnums=(2, 3))
-        self._reset = jax.jit(lambda k, n: jax.vmap(self.env.reset)(jax.random.split(k, n)),
-                              static_argnums=1)
+        self._reset = jax.jit(tr.eval_states, static_argnums=1)
 
     # --- what is recorded -------------------------------------------------------------------
     def _select(self, s):
@@ -58,53 +57,24 @@ class Roller:
 
     def reset_states(self, key, n: int):
         """n initial EnvStates (batched), drawn as `Trainer.rollout_options` draws them."""
-        k_reset, _ = jax.random.split(key)
-        return self._reset(k_reset, int(n))
+        return self._reset(key, int(n))
 
     # --- the scan ---------------------------------------------------------------------------
-    def _run(self, start, steps, action_fn, keys, light):
+    def _run(self, start, steps, act, keys, light):
         n = start.obs.shape[0]
         sel = (lambda s: {k: v for k, v in self._select(s).items()
                           if k in ("pos", "torso_pos", "torso_rot")}) if light else self._select
-
-        def body(carry, k):
-            s, last, alive, t = carry
-            a, t_next = action_fn(s, t, k)
-            s2 = jax.vmap(self.env.step)(s, a)
-            rec = {**sel(s2), "reward": s2.reward, "valid": alive, "option_t": t}
-            keep = lambda new, old: jnp.where(alive.reshape(alive.shape + (1,) * (new.ndim - 1)),
-                                              new, old)
-            last = jax.tree.map(keep, s2, last)
-            return (s2, last, alive & ~s2.terminated, t_next), rec
-
-        init = (start, start, jnp.ones(n, bool), jnp.zeros(n, jnp.int32))
-        (_, last, _, _), rec = jax.lax.scan(body, init, keys)
-        rec = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rec)  # [n, T, ...]
-        first = sel(start)
-        for k, v in first.items():
+        rec, last = rollout(self.env, start, act, sel, keys, steps, jnp.zeros(n, jnp.int32))
+        for k, v in sel(start).items():
             rec[k] = jnp.concatenate([v[:, None], rec[k]], 1)  # s_0..s_T
         rec["state_valid"] = jnp.concatenate([jnp.ones((n, 1), bool), rec["valid"]], 1)
         return rec, last
 
     def _skills_impl(self, policy, z, start, steps, light):
-        obj, sac = self.tr.objective, self.tr.sac
-
-        def act(s, t, k):
-            a = sac.act(policy, obj.policy_input(s.obs, z, t), None, deterministic=True)
-            # where the option ends by itself (training's rule: a fixed length, a learned stop)
-            # the held skill starts afresh, t = 0 (its time-left input back to 1)
-            ends = obj.option_ends(None, OptionState(z, s.obs, t + 1, ()), None, a)
-            return a[..., :self.act_size], jnp.where(ends, 0, t + 1)
-
-        return self._run(start, steps, act, jnp.zeros((steps, 2), jnp.uint32), light)
+        return self._run(start, steps, self.tr.option_actor(policy, None, z), None, light)
 
     def _random_impl(self, start, key, steps, light):
-        n = start.obs.shape[0]
-
-        def act(s, t, k):
-            return jax.random.uniform(k, (n, self.act_size), minval=-1.0, maxval=1.0), t + 1
-
-        return self._run(start, steps, act, jax.random.split(key, steps), light)
+        return self._run(start, steps, random_actor(self.act_size), jax.random.split(key, steps), light)
 
     # --- public -----------------------------------------------------------------------------
     def skills(self, policy, z, start, steps: int, light: bool = False):

@@ -11,6 +11,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxskills.envs.base import Env, EnvState
+from jaxskills.envs.rollout import reset_batch
 
 
 @struct.dataclass
@@ -48,8 +49,7 @@ class VecEnv:
         self.name = env.name
 
     def reset(self, key: jax.Array) -> VecState:
-        keys = jax.random.split(key, self.num_envs)
-        s = jax.vmap(self.env.reset)(keys)
+        s = reset_batch(self.env, key, self.num_envs)
         n = self.num_envs
         return VecState(s, jnp.zeros(n, jnp.int32), jnp.zeros(n, jnp.float32))
 
@@ -82,7 +82,7 @@ class VecEnv:
         out = StepOut(s.obs, s.reward, terminated, truncated, s.pos, s.x_vel, ep_ret, t)
 
         def reset_done(s):
-            fresh = jax.vmap(self.env.reset)(jax.random.split(key, self.num_envs))
+            fresh = reset_batch(self.env, key, self.num_envs)
 
             def pick(a, b):
                 m = done.reshape(done.shape + (1,) * (a.ndim - 1))

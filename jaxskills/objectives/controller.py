@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxskills.envs import make_env
+from jaxskills.envs.rollout import rollout as env_rollout
 from jaxskills.objectives.base import Objective, Transition
 from jaxskills.objectives.extrinsic import skill_inputs
 from jaxskills.objectives.presets import end_buffer_rows
@@ -134,28 +134,23 @@ def from_config(cfg, obs_size):
 
 
 def rollout(trainer, ts, key, episodes: int, mode: str = "greedy"):
-    """Deterministic skills, one episode each of `episodes` envs; the skill re-chosen every k steps
-    by the greedy meta-policy (`greedy`) or uniformly at random (`uniform`, the baseline).
+    """Deterministic skills, one episode each of `episodes` envs (from `trainer.eval_states(key,
+    episodes)`); the skill re-chosen every k steps by the greedy meta-policy (`greedy`) or
+    uniformly at random (`uniform`, the baseline).
     Returns return [E], z [E, T] (the skill followed at each step), valid [E, T]."""
-    cfg, obj = trainer.cfg, trainer.objective
-    venv = make_env(cfg.env, cfg.backend, cfg.episode_length, episodes)
-    k_reset, key = jax.random.split(key)
-    vs = venv.reset(k_reset)
+    obj = trainer.objective
 
-    def step(carry, k):
-        vs, z, t, alive, ret = carry
-        k_z, k_env = jax.random.split(k)
-        obs = vs.env.obs
-        pick = jnp.argmax(obj.q_values(ts.obj, obs), -1) if mode == "greedy" else \
+    def act(s, carry, k):
+        z, t = carry
+        k_z, _ = jax.random.split(k)
+        pick = jnp.argmax(obj.q_values(ts.obj, s.obs), -1) if mode == "greedy" else \
             jax.random.randint(k_z, (episodes,), 0, obj.num_options)
         z = jnp.where(t % obj.k == 0, pick.astype(jnp.int32), z)
-        a = trainer.sac.act(ts.sac.policy, obj.policy_input(obs, z, t % obj.k), None, deterministic=True)
-        vs, out = venv.step(vs, a[..., :trainer.act_size], k_env)
-        rec = (z, alive)
-        ret = ret + out.reward * alive
-        return (vs, z, t + 1, alive & ~out.terminated, ret), rec
+        a = trainer.sac.act(ts.sac.policy, obj.policy_input(s.obs, z, t % obj.k), None, deterministic=True)
+        return a[..., :trainer.act_size], (z, t + 1), {"z": z}
 
-    n = episodes
-    init = (vs, jnp.zeros(n, jnp.int32), jnp.zeros((), jnp.int32), jnp.ones(n, bool), jnp.zeros(n))
-    (_, _, _, _, ret), (z, valid) = jax.lax.scan(step, init, jax.random.split(key, cfg.episode_length))
-    return ret, z.T, valid.T
+    keys = jax.random.split(jax.random.split(key)[1], trainer.venv.episode_length)
+    carry = (jnp.zeros(episodes, jnp.int32), jnp.zeros((), jnp.int32))
+    rec, _ = env_rollout(trainer.venv.env, trainer.eval_states(key, episodes), act, lambda s: {}, keys,
+                         carry=carry)
+    return jnp.sum(rec["reward"] * rec["valid"], 1), rec["z"], rec["valid"]

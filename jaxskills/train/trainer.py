@@ -24,6 +24,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxskills.envs import make_env
+from jaxskills.envs.rollout import last_valid, reset_batch, rollout
 from jaxskills.envs.wrappers import VecState
 from jaxskills.objectives.base import OptionState, Transition, mean_option_length, option_end_sums
 from jaxskills.objectives.registry import make_objective
@@ -112,7 +113,6 @@ class Trainer:
         self.num_chunks = max(1, -(-(self.total_iters - self.fill_iters) // self.iters_per_chunk))
         self.chunk = jax.jit(self._chunk, donate_argnums=0)
         self.fill = jax.jit(self._fill, donate_argnums=0)
-        self._eval_envs = {n: self.venv}
 
     def _resolve_schedule(self, schedule: str, cpu: bool) -> str:
         if schedule == "auto":  # the `fast` preset: interleave where it can, on one GPU (no mesh)
@@ -512,6 +512,8 @@ class Trainer:
     # --- evaluation -------------------------------------------------------------------------
     def evaluate(self, ts: TrainState, key=None, episodes: int | None = None, metrics=None):
         """Deterministic rollout of every option for one episode (vmapped); numbers per option.
+        final_pos [K, 2] and pos [K, T, 2] are the first episode's; final_pos is each option's
+        last valid position (the terminal state's where the episode terminated).
         metrics: the caller's own evaluation metrics, `metrics(env, rollout) -> dict` of arrays,
         computed inside the same compiled call (e.g. `analysis.coverage.position_metrics`);
         rollout is `rollout_options`' dict over all options and episodes."""
@@ -523,38 +525,44 @@ class Trainer:
     def _eval_fn(self):
         return jax.jit(self._evaluate, static_argnums=(1, 4))
 
+    def eval_states(self, key, n: int):
+        """The n initial EnvStates (batched) that `rollout_options(…, key, …)` starts from: drawn
+        from the first half of `split(key)` as `VecEnv.reset` draws them."""
+        return reset_batch(self.venv.env, jax.random.split(key)[0], n)
+
+    def option_actor(self, policy, obj_state, z):
+        """`envs.rollout.rollout`'s act for the deterministic policy holding options z [n]; the
+        carry is each env's time into its option (start it at zeros(n) int32): where the option
+        ends by itself (a fixed length, a learned stop) the held option starts afresh, t = 0, as in
+        training (no objective's own end reads s_{t+1}, which the actor does not see). info:
+        option_t, that time when acting."""
+        obj = self.objective
+
+        def act(s, t, _):
+            a = self.sac.act(policy, obj.policy_input(s.obs, z, t), None, deterministic=True)
+            ends = obj.option_ends(obj_state, OptionState(z, s.obs, t + 1, ()), None, a)
+            return a[..., :self.act_size], jnp.where(ends, 0, t + 1), {"option_t": t}
+
+        return act
+
     def rollout_options(self, policy, obj_state, key, z, record_inner=False):
-        """Roll out options `z` [n] with the deterministic policy for one episode, z held fixed.
+        """Roll out options `z` [n] with the deterministic policy for one episode, z held fixed,
+        on the base env from `eval_states(key, n)` (no auto-reset: after a termination the
+        physics goes on, masked by `valid`).
 
-        Returns obs [n,T,obs], pos [n,T,2], x_vel [n,T], reward [n,T], valid [n,T] (before the
-        first termination), option_t [n,T] (steps into the current option when acting; it restarts
-        from 0 where the option ends by itself) and the env's inner states if `record_inner`."""
-        cfg, obj = self.cfg, self.objective
+        Returns obs [n,T,obs], pos [n,T,2], x_vel [n,T] (of s_1..s_T), reward [n,T], valid [n,T]
+        (no termination before step t), option_t [n,T] (steps into the current option when
+        acting; it restarts from 0 where the option ends by itself) and, if `record_inner`, the
+        env's inner states s_1..s_T (inner)."""
         n = z.shape[0]
-        if n not in self._eval_envs:
-            self._eval_envs[n] = make_env(cfg.env, cfg.backend, cfg.episode_length, n)
-        venv = self._eval_envs[n]
-        k_reset, key = jax.random.split(key)
-        vs = venv.reset(k_reset)
 
-        def step(carry, k):
-            vs, alive, t = carry
-            x = obj.policy_input(vs.env.obs, z, t)
-            a = self.sac.act(policy, x, None, deterministic=True)
-            vs2, out = venv.step(vs, a[..., :self.act_size], k)
-            rec = {"obs": out.next_obs, "pos": out.pos, "x_vel": out.x_vel,
-                   "reward": out.reward, "valid": alive, "option_t": t}
-            if record_inner:
-                rec["inner"] = jax.tree.map(lambda x: x, vs.env.inner)
-            alive = alive & ~out.terminated
-            # where the option ends by itself (a fixed length, a learned stop) the held option
-            # starts afresh, t = 0, as in training
-            ends = obj.option_ends(obj_state, OptionState(z, vs.env.obs, t + 1, ()), out.next_obs, a)
-            return (vs2, alive, jnp.where(ends, 0, t + 1)), rec
+        def record(s):
+            rec = {"obs": s.obs, "pos": s.pos, "x_vel": s.x_vel}
+            return {**rec, "inner": s.inner} if record_inner else rec
 
-        keys = jax.random.split(key, cfg.episode_length)
-        _, rec = jax.lax.scan(step, (vs, jnp.ones(n, bool), jnp.zeros(n, jnp.int32)), keys)
-        return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rec)
+        rec, _ = rollout(self.venv.env, self.eval_states(key, n), self.option_actor(policy, obj_state, z),
+                         record, steps=self.venv.episode_length, carry=jnp.zeros(n, jnp.int32))
+        return rec
 
     def _evaluate(self, policy, episodes, obj_state, key, metrics=None):
         K = self.objective.num_options
@@ -568,7 +576,7 @@ class Trainer:
         per = lambda v: v.reshape(episodes, K).mean(0)
         extra = {} if metrics is None else metrics(self.venv.env, r)
         return {**extra, "return": per(ret), "disc_acc": per(acc), "length": per(length.astype(jnp.float32)),
-                "x_velocity": per(vel), "final_pos": r["pos"][:K, -1], "pos": r["pos"][:K]}
+                "x_velocity": per(vel), "final_pos": last_valid(r["pos"][:K], valid[:K]), "pos": r["pos"][:K]}
 
 
 def all_finite(tree) -> jax.Array:
