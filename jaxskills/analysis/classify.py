@@ -158,7 +158,6 @@ def summarize(classes) -> dict:
 def _random_actions(env, start, keys, steps: int, record):
     """`envs.rollout.rollout` of uniform random actions from the batched EnvStates `start` [n],
     env i's actions drawn from split(keys[i], steps) (one [A] draw a step); record's [n, T, ...]."""
-    import jax
     import jax.numpy as jnp
 
     from jaxskills.envs.rollout import per_env_keys, random_actor, rollout
