@@ -24,6 +24,7 @@ import fnmatch
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -644,6 +645,12 @@ def export(out: str, dest: str, max_px: int = 900) -> list:
     for name in ("study.md", "study.json"):
         shutil.copyfile(os.path.join(out, name), os.path.join(dest, name))
         written.append(os.path.join(dest, name))
+    # the cells' reports stay in the study dir: name them there rather than link where they are not
+    md = os.path.join(dest, "study.md")
+    with open(md) as f:
+        text = re.sub(r"\[report\]\((runs/[^)]+)\)", r"`\1` (study dir)", f.read())
+    with open(md, "w") as f:
+        f.write(text)
     for name in sorted(os.listdir(os.path.join(out, "img"))):
         if name.endswith(".png"):
             im = Image.open(os.path.join(out, "img", name))

@@ -301,6 +301,10 @@ def test_smoke_export_copies_the_table_and_small_figures(smoke, tmp_path):
         if f.endswith(".png"):
             assert max(Image.open(f).size) <= 300
     assert _strict(tmp_path / "docs" / "study.json") == _strict(smoke["out"] / "study.json")
+    # no link to a report that stays behind in the study dir
+    md = (tmp_path / "docs" / "study.md").read_text()
+    assert "](runs/" in (smoke["out"] / "study.md").read_text() and "](runs/" not in md
+    assert "`runs/maze_square_bottleneck__diayn/report.html` (study dir)" in md
 
 
 def test_smoke_study_page_in_headless_chromium(smoke, tmp_path):
