@@ -141,6 +141,12 @@ def test_proposal_fewer_static_options():
                                    "halfcheetah/vic": [better]})
     assert row(good, 8)["verdict"] == claims.REPRODUCED
     assert row(same, 8)["verdict"] == claims.NOT_REPRODUCED
+    # VALOR is shown beside them where it ran, and a static VALOR does not change the verdict
+    with_valor = claims.evaluate_claims({"halfcheetah/diayn": [diayn], "halfcheetah/proposal": [better],
+                                         "halfcheetah/vic": [better], "halfcheetah/valor": [diayn]})
+    assert row(with_valor, 8)["verdict"] == claims.REPRODUCED
+    assert "for reference, valor: static 100%" in row(with_valor, 8)["measured"]
+    assert "valor" not in row(good, 8)["measured"]
 
 
 def test_bad_input_is_one_line_before_compiling(tmp_path):

@@ -294,8 +294,10 @@ def claim_proposal(by_cell):
     thr = "proposal and VIC below DIAYN on both shares, and on the static options' accuracy"
     names = ("diayn", "proposal", "vic")
     cells = [f"halfcheetah/{a}" for a in names]
+    # VALOR (fixed prior, no switching: the other design axis) is shown beside them, outside the verdict
+    shown = names + (("valor",) if by_cell.get("halfcheetah/valor") else ())
     vals = {}
-    for a in names:
+    for a in shown:
         recs = by_cell.get(f"halfcheetah/{a}", [])
         vals[a] = {
             "static": _stats([frac_true(r.get("static")) for r in recs]),
@@ -318,6 +320,10 @@ def claim_proposal(by_cell):
     measured = "; ".join(f"{a}: static {_fmt(vals[a]['static'], True)}, unrecoverable "
                          f"{_fmt(vals[a]['unrecoverable'], True)}, acc of static "
                          f"{_fmt(vals[a]['static_acc'], True)}" for a in names)
+    if "valor" in vals:
+        v = vals["valor"]
+        measured += (f"; for reference, valor: static {_fmt(v['static'], True)}, unrecoverable "
+                     f"{_fmt(v['unrecoverable'], True)}, acc of static {_fmt(v['static_acc'], True)}")
     decided = all(_decided(by_cell.get(c, []), "halfcheetah") for c in cells)
     return _row(8, "§V", text, metric, thr, measured, passed, decided, False, cells, vals)
 
