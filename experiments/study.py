@@ -711,6 +711,10 @@ def main(argv=None) -> int:
         return 0
     os.makedirs(args.out, exist_ok=True)
     write_json(spec_path, new)
+    # started in the background (`cmd &` in a script), a process inherits SIGINT ignored: `kill -INT`
+    # still stops the study at a checkpoint, as Ctrl-C does
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     deadline = time.time() + 60 * args.max_minutes if args.max_minutes else None
     log(f"study {args.out}: budget {budget.name}, {len(run_cells)} cell(s), about {total / 60:.0f} min left")
     try:

@@ -229,7 +229,10 @@ def smoke(tmp_path_factory):
     out = tmp_path_factory.mktemp("study") / "smoke"
     diayn = out / "runs" / "maze_square_bottleneck__diayn"
     env = {**os.environ, "JAXSKILLS_PACE_S": "1.5"}  # a pause per interval, to interrupt between them
-    p = _study(out, "--only", "maze_square_bottleneck/diayn", "--set", "total_steps=400", env=env)
+    # started with SIGINT ignored, as a background job of a script is: SIGINT must still stop it
+    ignore = lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)  # noqa: E731
+    p = _study(out, "--only", "maze_square_bottleneck/diayn", "--set", "total_steps=400", env=env,
+               preexec_fn=ignore)
     t0 = time.time()
     while not (diayn / "metrics.jsonl").exists() and time.time() - t0 < 600 and p.poll() is None:
         time.sleep(0.2)
