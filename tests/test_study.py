@@ -169,7 +169,7 @@ def test_bad_input_is_one_line_before_compiling(tmp_path):
 
 def test_a_cell_whose_report_failed_is_analysed_again(tmp_path):
     """A finished cell counts as analysed only where every seed's report ran: one that failed
-    (a bug in the report, since fixed) is redone by the next run of the study."""
+    (a bug in the report, say) is redone by the next run of the study."""
     from experiments import study
 
     cell, _ = study.make_cells(study.BUDGETS["smoke"], str(tmp_path), 1, "mountain_car")[0]

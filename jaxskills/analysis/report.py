@@ -329,10 +329,10 @@ def _coverage(env, rec, settled_idx, o, per_skill):
     return coverage
 
 
-def _frames(env, rec, settled_idx, o, K, P, imgs, frame_files):
+def _frames(env, rec, settled_idx, o, K, P):
     """The skills' frames (MuJoCo's renderer, or matplotlib for envs without one): one row per
-    skill (skills.png), the final poses of sampled skills, and GIFs; adds the images to `imgs` and
-    the GIFs to `frame_files`, returns which skills each shows."""
+    skill (skills.png), the final poses of sampled skills, and GIFs. Returns (images, GIFs by
+    skill, which skills each shows)."""
     from jaxskills.analysis import render
     from jaxskills.analysis.frames import StateDrawer, frame_indices, skill_frames
 
@@ -342,7 +342,7 @@ def _frames(env, rec, settled_idx, o, K, P, imgs, frame_files):
     grid_sk = sorted(rng.choice(K, min(K, int(o["grid_skills"])), replace=False).tolist())
     gif_sk = list(range(min(K, int(o["gif_skills"]))))
     drawer = None if env.has_renderer else StateDrawer(env, H, W)
-    rows_f, rows_t, final_f = {}, {}, {}
+    rows_f, rows_t, final_f, imgs, frame_files = {}, {}, {}, {}, {}
     for k in sorted(set(row_sk) | set(grid_sk) | set(gif_sk)):
         n_valid = int(settled_idx[k]) + 1
         want = {"row": frame_indices(n_valid, int(o["row_frames"])) if k in row_sk else [],
@@ -363,7 +363,7 @@ def _frames(env, rec, settled_idx, o, K, P, imgs, frame_files):
     imgs["final_poses"] = render.final_pose_grid(np.stack([final_f[k] for k in grid_sk]),
                                                  P("final_poses.png"), min(5, len(grid_sk)),
                                                  labels=[f"skill {k}" for k in grid_sk])
-    return {"row_skills": row_sk, "grid_skills": grid_sk, "gif_skills": gif_sk}
+    return imgs, frame_files, {"row_skills": row_sk, "grid_skills": grid_sk, "gif_skills": gif_sk}
 
 
 def _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P):
@@ -506,7 +506,8 @@ def make_report(run_dir, **opts):
     t0 = time.time()
     frame_files, summary_frames = {}, {}
     if not o["no_frames"]:
-        summary_frames = _frames(env, rec, settled_idx, o, K, P, imgs, frame_files)
+        shown, frame_files, summary_frames = _frames(env, rec, settled_idx, o, K, P)
+        imgs.update(shown)
     tick("frames", t0)
 
     # 6. summary + page
