@@ -60,6 +60,8 @@ class Budget:
     seed_steps_per_sec: float  # planning estimate per (env, seed), before a cell has run
     compile_seconds: float
     report_seconds: float = 45.0  # the analysis per seed (three times this where it classifies)
+    cells: tuple = ()  # the cells this budget trains (patterns as --only takes them); (): all
+    cell_overrides: tuple = ()  # ((pattern, {Config field: value}), ...) beyond `overrides`
 
     def total_steps(self, env: str) -> int:
         return int(self.steps.get(env, self.steps["*"]))
@@ -93,6 +95,28 @@ BUDGETS = {
          "recoverability from random policies only (the paper's judgement; `gpu` and `paper` also "
          "try every skill from each settled state)", "replay 2e5 rows"),
         seed_steps_per_sec=800.0, compile_seconds=60.0),  # 3 seeds: 885 (HalfCheetah), 1071 (maze) measured
+    # The claims that fit a 2-core CPU at the paper's own totals (1M: InvertedPendulum, MountainCar,
+    # the maze), and HalfCheetah DIAYN / proposal at the peer sizes for 2M of the paper's 10M (a
+    # failure seen there is "holds at 2M of 10M", never "reproduced": claims.py).
+    "cpu-full": Budget(
+        "cpu-full", "demo",
+        {"inverted_pendulum": 1_000_000, "mountain_car": 1_000_000, MAZE: 1_000_000,
+         "halfcheetah": 2_000_000, "*": 10_000_000},
+        {"num_skills": 50, "buffer_size": 1_000_000},
+        {"escape_skills": False, "gif_skills": 0, "grid_skills": 10, "row_skills": 10,
+         "frame_height": 120, "frame_width": 160},
+        ("`demo` preset at 50 skills: 32 envs, batch 256, 0.125 updates per env step, 2x256 nets "
+         "(the paper: 1 env, batch 128, 1 update per env step, 2x300); replay 1e6 as the paper's",
+         "only the cells that fit a 2-core CPU: InvertedPendulum, MountainCar and the maze at the "
+         "paper's 1M env steps; HalfCheetah DIAYN and proposal at 2M of the paper's 10M",
+         "HalfCheetah at the peer sizes: 256 envs, batch 256, 0.25 updates per env step, 2x256",
+         "recoverability from random policies only (the paper's judgement; `gpu` and `paper` also "
+         "try every skill from each settled state)"),
+        seed_steps_per_sec=800.0, compile_seconds=60.0,
+        cells=(f"{MAZE}/diayn", "mountain_car/diayn", "inverted_pendulum/diayn", f"{MAZE}/vic",
+               f"{MAZE}/valor", "halfcheetah/diayn", "halfcheetah/proposal"),
+        cell_overrides=(("halfcheetah/*", {"num_envs": 256, "batch_size": 256, "utd": 0.25,
+                                           "hidden": (256, 256)}),)),
     "smoke": Budget(
         "smoke", "demo", {"*": 160},
         {"num_skills": 4, "num_envs": 4, "batch_size": 32, "buffer_size": 1000, "min_replay": 40,
@@ -172,12 +196,17 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
     from jaxskills.train.config import make_config, validate
 
     chosen = select(only)
+    in_budget = set(select(",".join(budget.cells))) if budget.cells else None
     cells, errs = [], []
     for cid, env, algo, ov in MATRIX:
         if cid not in chosen:
             continue
-        kw = {**budget.overrides, **ov, "algo": algo, "seed": 0, "num_seeds": seeds,
-              "total_steps": budget.total_steps(env)}
+        kw = dict(budget.overrides)
+        for pat, cov in budget.cell_overrides:
+            if cid in select(pat):
+                kw.update(cov)
+        kw.update({**ov, "algo": algo, "seed": 0, "num_seeds": seeds,  # the cell's own axis wins
+                   "total_steps": budget.total_steps(env)})
         for pat, k, v in sets:
             if pat is None or cid in select(pat):
                 kw[k] = v
@@ -189,6 +218,8 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
             continue
         skip = ("same run as halfcheetah/diayn at this budget (one update per env step already)"
                 if cid.endswith("-utd1") and make_config(budget.preset, env, algo=algo).utd == 1.0 else "")
+        if in_budget is not None and cid not in in_budget:
+            skip = f"not in the {budget.name} budget"
         cells.append((Cell(cid, env, algo, kw, os.path.join(out, "runs", cid.replace("/", "__")), skip),
                       cfg))
     if errs:
@@ -591,7 +622,7 @@ def build_parser():
                 formatter_class=argparse.ArgumentDefaultsHelpFormatter, allow_abbrev=False)
     p.add_argument("--budget", required=True, choices=list(BUDGETS),
                    help="paper: the paper's settings and totals; gpu: the fast preset at the paper's "
-                        "totals; cpu: about 2 h on a 2-core CPU; smoke: seconds per cell (tests)")
+                        "totals; cpu: a short matrix on a 2-core CPU; cpu-full: the cells that fit a CPU at the paper's totals; smoke: the tests' tiny cells")
     p.add_argument("--out", required=True, help="study dir (rerun the same command to continue it)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per cell, vmapped in one program")
     p.add_argument("--only", default=None, help="comma-separated cells to run, e.g. hopper or "
