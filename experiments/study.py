@@ -532,7 +532,8 @@ def write_markdown(study, path):
     b = study["budget"]
     lines = [f"# Study: budget `{b['name']}`", "",
              f"Command: `{study['command']}`; cells trained on commit(s) "
-             f"{', '.join(f'`{c}`' for c in study['trained_on']) or 'none yet'}, table written on `{study['commit']}`; "
+             f"{', '.join(f'`{c}`' for c in study['trained_on']) or 'none yet'}, table written on `{study['commit']}`"
+             + (f", claims judged on `{study['judged_on']}`" if study.get("judged_on") else "") + "; "
              f"{study['seeds']} seed(s) per cell; written {study['written']}.", "",
              "| # | section | claim | metric | threshold | measured (mean [min, max] over seeds) | verdict |",
              "|---|---|---|---|---|---|---|"]
@@ -620,10 +621,10 @@ def build_parser():
     p = _Parser(description="Rerun the seed paper's study: train the matrix, measure every claim, write "
                             "study.md / study.html / study.json (docs/STUDY.md).",
                 formatter_class=argparse.ArgumentDefaultsHelpFormatter, allow_abbrev=False)
-    p.add_argument("--budget", required=True, choices=list(BUDGETS),
+    p.add_argument("--budget", choices=list(BUDGETS),
                    help="paper: the paper's settings and totals; gpu: the fast preset at the paper's "
                         "totals; cpu: a short matrix on a 2-core CPU; cpu-full: the cells that fit a CPU at the paper's totals; smoke: the tests' tiny cells")
-    p.add_argument("--out", required=True, help="study dir (rerun the same command to continue it)")
+    p.add_argument("--out", help="study dir (rerun the same command to continue it)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per cell, vmapped in one program")
     p.add_argument("--only", default=None, help="comma-separated cells to run, e.g. hopper or "
                                                 "halfcheetah/vic or 'maze*' (the table shows every cell)")
@@ -636,6 +637,9 @@ def build_parser():
     p.add_argument("--export", metavar="DIR", default=None,
                    help="copy the table (study.md, study.json) and its figures, shrunk to small PNGs, to DIR "
                         "(e.g. docs/study/cpu); trains nothing")
+    p.add_argument("--rejudge", metavar="DIR", default=None,
+                   help="judge the claims of the table in DIR (a study dir or an export, e.g. docs/study/cpu) "
+                        "again from its per-seed records under the current claims.py; trains nothing")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p
 
@@ -677,11 +681,7 @@ def export(out: str, dest: str, max_px: int = 900) -> list:
         shutil.copyfile(os.path.join(out, name), os.path.join(dest, name))
         written.append(os.path.join(dest, name))
     # the cells' reports stay in the study dir: name them there rather than link where they are not
-    md = os.path.join(dest, "study.md")
-    with open(md) as f:
-        text = re.sub(r"\[report\]\((runs/[^)]+)\)", r"`\1` (study dir)", f.read())
-    with open(md, "w") as f:
-        f.write(text)
+    _unlink_reports(os.path.join(dest, "study.md"))
     for name in sorted(os.listdir(os.path.join(out, "img"))):
         if name.endswith(".png"):
             im = Image.open(os.path.join(out, "img", name))
@@ -691,14 +691,52 @@ def export(out: str, dest: str, max_px: int = 900) -> list:
     return written
 
 
+def rejudge(dest: str) -> dict:
+    """The claims of a written (or exported) table judged again from its per-seed records
+    (study.json's per_cell) under the current `claims.py`: study.json and study.md rewritten in
+    place, nothing trained or analysed."""
+    from jaxskills.analysis import claims
+    from jaxskills.train import loop
+
+    study = _read(os.path.join(dest, "study.json"))
+    if not study or "per_cell" not in study:
+        raise StudyError(f"--rejudge: {dest} has no study.json with per-seed records")
+    study["claims"] = claims.evaluate_claims(study["per_cell"])
+    study["judged_on"] = loop._git("rev-parse", "--short", "HEAD")
+    write_json(os.path.join(dest, "study.json"), study)
+    write_markdown(study, os.path.join(dest, "study.md"))
+    if not os.path.exists(os.path.join(dest, "study_spec.json")):  # an export: its reports stay behind
+        _unlink_reports(os.path.join(dest, "study.md"))
+    return study
+
+
+def _unlink_reports(md):
+    with open(md) as f:
+        text = re.sub(r"\[report\]\((runs/[^)]+)\)", r"`\1` (study dir)", f.read())
+    with open(md, "w") as f:
+        f.write(text)
+
+
 def _spec(budget, seeds, sets):
     return {"budget": budget.name, "seeds": seeds, "set": [list(s) for s in sets]}
 
 
 def main(argv=None) -> int:
     from jaxskills import cli_setup; cli_setup()  # XLA GPU defaults, quiet third-party start-up: before JAX starts
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.rejudge and not (args.budget and args.out):
+        parser.error("the following arguments are required: --budget, --out")
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    if args.rejudge:
+        try:
+            study = rejudge(args.rejudge)
+        except StudyError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        log(f"judged {len(study['claims'])} claims again in {args.rejudge}: "
+            + ", ".join(f"{r['claim']} {r['verdict']}" for r in study["claims"]))
+        return 0
     try:
         if args.seeds < 1:
             raise StudyError(f"--seeds must be >= 1, got {args.seeds}")

@@ -41,6 +41,29 @@ def test_verdict_rules():
     assert V(False, False, positive=True) == claims.INCONCLUSIVE
     assert V(False, True, positive=True) == claims.NOT_REPRODUCED
     assert V(None, True, positive=True) == claims.NO_DATA
+    assert V(claims.SPLIT, True, positive=True) == claims.SEEDS_SPLIT
+    # a failure seen before the paper's total holds there, and is never called reproduced
+    assert V(True, False, positive=False, env_steps=2_000_000, paper_total=10_000_000) == \
+        "holds at 2M of 10M env steps"
+
+
+def test_seed_vote_needs_a_clear_majority():
+    assert claims.seed_vote([True, True, False]) is True  # 2 of 3
+    assert claims.seed_vote([True, False, False]) is False
+    assert claims.seed_vote([True, False]) == claims.SPLIT  # 1 of 2 is no majority
+    assert claims.seed_vote([True, True, False, False]) == claims.SPLIT
+    assert claims.seed_vote([True, True, True, False]) is True  # 3 of 4
+    assert claims.seed_vote([None, None]) is None and claims.seed_vote([None, True]) is True
+
+
+def test_mean_over_threshold_with_most_seeds_below_is_not_reproduced():
+    # MountainCar's cpu-table case: one seed far above 50 % pulls the mean over it
+    def mc(n_goal):
+        return dict(rec([400] * n_goal + [999] * (K - n_goal), steps=10 ** 6), episode_length=999)
+    r = row(claims.evaluate_claims({"mountain_car/diayn": [mc(9), mc(4), mc(4)]}), 2)
+    assert r["values"]["share"]["mean"] > claims.MOST
+    assert r["verdict"] == claims.NOT_REPRODUCED and r["seed_passes"] == [True, False, False]
+    assert "90%, 40%, 40%" in r["measured"] and "passes in 1 of 3 seed(s)" in r["measured"]
 
 
 def test_pendulum_balancing_vs_falling():
@@ -91,8 +114,10 @@ def test_static_cheetah_vs_moving_cheetah():
     # static poses the discriminator cannot tell apart are not the paper's finding either
     blind = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, 0.01, still, acc=0.1)]})
     assert row(blind, 4)["verdict"] == claims.NOT_REPRODUCED
-    early = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, 0.01, still, steps=100_000)]})
-    assert row(early, 4)["verdict"] == claims.INCONCLUSIVE
+    early = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, 0.01, still, steps=2_000_000)]})
+    assert row(early, 4)["verdict"] == "holds at 2M of 10M env steps"
+    early_moving = claims.evaluate_claims({"halfcheetah/diayn": [rec(T, 3.0, moving, steps=2_000_000)]})
+    assert row(early_moving, 4)["verdict"] == claims.INCONCLUSIVE
     ant = claims.evaluate_claims({"ant/diayn": [rec(T, 0.01, still)]})
     assert row(ant, 5)["verdict"] == claims.REPRODUCED
 
@@ -127,7 +152,7 @@ def test_maze_first_room():
     early = {"maze_square_bottleneck/diayn": [rec(50, frac_outside_start_room=0.0, steps=60_000)]}
     assert row(claims.evaluate_claims(stay), 7)["verdict"] == claims.REPRODUCED
     assert row(claims.evaluate_claims(leave), 7)["verdict"] == claims.NOT_REPRODUCED
-    assert row(claims.evaluate_claims(early), 7)["verdict"] == claims.INCONCLUSIVE
+    assert row(claims.evaluate_claims(early), 7)["verdict"] == "holds at 60k of 1M env steps"
 
 
 def test_proposal_fewer_static_options():

@@ -10,17 +10,31 @@ user can apply the metrics to their own runs:
     rec = claims.seed_record(summary_json, eval_json, metrics_rows)   # one seed of one run
     claims.frac_full_episode(rec["length"], rec["episode_length"])
 
-Verdicts (`verdict`): a claim that a behaviour appears (options solve the task) is *reproduced* as
-soon as it is measured, at any budget; one that a behaviour never appears (options stay static)
-is decided only at the paper's own env-step total, since a shorter run may simply not have got
-there yet; anything not decided is *inconclusive at this budget*.
+Verdicts (`verdict`): each seed is judged on its own against the threshold, and the seeds vote
+(`seed_vote`, `SEED_MAJORITY`). A claim that a behaviour appears (options solve the task) is
+*reproduced* as soon as a clear majority of seeds shows it, at any budget; one that a behaviour
+never appears (options stay static) is *reproduced* only at the paper's own env-step total, and
+*holds at N of M env steps* where a majority shows it earlier, since a longer run may still leave
+it; a claim that fails is *not reproduced* only at the paper's total; seeds that split, or a
+failure before the total, leave it *inconclusive*.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE = "reproduced", "not reproduced", "inconclusive at this budget"
 NO_DATA = "not run"
+SEEDS_SPLIT = "inconclusive: the seeds disagree"
+SPLIT = "split"  # seed_vote's answer where neither side has SEED_MAJORITY
+# A claim holds (or fails) when it holds (fails) in at least this share of the seeds that measured
+# it, each seed judged against the threshold on its own: 2 of 3, 2 of 2, 4 of 5, 3 of 4. Not the
+# mean over seeds: one seed far past the threshold pulls the mean over it while most seeds miss
+# (MountainCar in the `cpu` table: 60 %, 48 %, 46 % of options reach the goal, mean 51 %). Two
+# thirds is the smallest clear majority of the three seeds the study trains, and unlike an
+# interval over seeds it assumes nothing about a distribution that three samples cannot check.
+SEED_MAJORITY = 2 / 3
 
 # "most [of 50 options] solve" (§IV): more than half of them.
 MOST = 0.5
@@ -145,15 +159,45 @@ def seed_record(summary: dict | None, eval_seed: dict, rows: list, seed_index: i
 
 
 # --- claims ---------------------------------------------------------------------------------
-def verdict(passed: bool | None, decided: bool, positive: bool) -> str:
-    """`passed`: the measurement agrees with the paper (None: not measured). `decided`: the run had
-    the paper's env-step total. A positive claim (a behaviour appears) is reproduced at any budget;
-    a negative one only at the paper's; a failure is decided only at the paper's budget."""
+def seed_vote(passes) -> bool | str | None:
+    """True where at least `SEED_MAJORITY` of the seeds that measured the claim pass it, False where
+    that share fails it, `SPLIT` in between; None where no seed measured it (None entries)."""
+    v = [bool(p) for p in passes if p is not None]
+    if not v:
+        return None
+    need = math.ceil(SEED_MAJORITY * len(v) - 1e-9)
+    if sum(v) >= need:
+        return True
+    if len(v) - sum(v) >= need:
+        return False
+    return SPLIT
+
+
+def _steps_text(n: int) -> str:
+    return f"{n / 1e6:g}M" if n >= 1e6 else f"{n / 1e3:g}k"
+
+
+def verdict(passed, decided: bool, positive: bool, env_steps: int = 0, paper_total: int = 0) -> str:
+    """`passed`: the seeds' vote (`seed_vote`: True / False / SPLIT; None: not measured). `decided`:
+    the run had the paper's env-step total. A positive claim (a behaviour appears) is reproduced at
+    any budget; a negative one only at the paper's, before which it "holds at N of M env steps"; a
+    failure is decided only at the paper's budget."""
     if passed is None:
         return NO_DATA
+    if passed == SPLIT:  # before the paper's total, more steps may still settle it
+        return SEEDS_SPLIT if decided else INCONCLUSIVE
     if passed:
-        return REPRODUCED if (positive or decided) else INCONCLUSIVE
+        if positive or decided:
+            return REPRODUCED
+        if env_steps and paper_total:
+            return f"holds at {_steps_text(env_steps)} of {_steps_text(paper_total)} env steps"
+        return INCONCLUSIVE
     return NOT_REPRODUCED if decided else INCONCLUSIVE
+
+
+def _votes_text(passes) -> str:
+    v = [p for p in passes if p is not None]
+    return f"passes in {sum(map(bool, v))} of {len(v)} seed(s)" if v else ""
 
 
 def _stats(values):
@@ -165,33 +209,43 @@ def _stats(values):
 
 
 def _fmt(s, pct=False):
+    """mean [min, max] over seeds, then every seed's value."""
     if s is None:
         return "n/a"
     f = (lambda x: f"{100 * x:.0f}%") if pct else (lambda x: f"{x:.3g}")
     if s["min"] == s["max"]:
-        return f(s["mean"])
-    return f"{f(s['mean'])} [{f(s['min'])}, {f(s['max'])}]"
+        return f(s["mean"]) + (f" (all {len(s['per_seed'])} seeds)" if len(s["per_seed"]) > 1 else "")
+    return f"{f(s['mean'])} [{f(s['min'])}, {f(s['max'])}] (seeds {', '.join(map(f, s['per_seed']))})"
 
 
 def _decided(recs, env):
     return bool(recs) and all(r["env_steps"] >= paper_steps(env) for r in recs)
 
 
-def _row(num, section, claim, metric, threshold, measured, passed, decided, positive, cells,
+def _row(num, section, claim, metric, threshold, measured, passes, positive, cells, by_env,
          values=None):
+    """A table row. `passes`: per seed, whether that seed meets the threshold (None: not measured);
+    `by_env`: {env: seed records} whose env-step totals decide whether the claim is decided."""
+    vote = seed_vote(passes or [])
+    decided = bool(by_env) and all(_decided(recs, env) for env, recs in by_env)
+    steps = min((r["env_steps"] for _, recs in by_env for r in recs), default=0)
+    paper = max((paper_steps(env) for env, _ in by_env), default=0)
+    votes = _votes_text(passes or [])
     return {"claim": num, "section": section, "text": claim, "metric": metric,
-            "threshold": threshold, "measured": measured, "values": values or {},
-            "verdict": verdict(passed, decided, positive), "cells": cells}
+            "threshold": threshold, "measured": measured + (f"; {votes}" if votes else ""),
+            "values": values or {}, "seed_passes": [None if p is None else bool(p) for p in passes or []],
+            "verdict": verdict(vote, decided, positive, steps, paper), "cells": cells}
 
 
 def _solve_claim(num, section, text, env, recs, metric_name, fn):
     cell = f"{env}/diayn"
+    thr = f"> {MOST:.0%} of options"
     if not recs:
-        return _row(num, section, text, metric_name, f"> {MOST:.0%} of options", "n/a", None, False,
-                    True, [cell])
-    s = _stats([fn(r) for r in recs])
-    return _row(num, section, text, metric_name, f"> {MOST:.0%} of options", _fmt(s, pct=True),
-                s["mean"] > MOST, _decided(recs, env), True, [cell], {"share": s})
+        return _row(num, section, text, metric_name, thr, "n/a", None, True, [cell], [])
+    shares = [fn(r) for r in recs]
+    s = _stats(shares)
+    return _row(num, section, text, metric_name, thr, _fmt(s, pct=True), [x > MOST for x in shares],
+                True, [cell], [(env, recs)], {"share": s})
 
 
 def claim_hopper(recs):
@@ -201,16 +255,18 @@ def claim_hopper(recs):
               f"options (|v| > {MOVE_SPEED} m/s moves) among them")
     thr = f"> {MOST:.0%} stay up, and at least one option of each kind"
     if not recs:
-        return _row(3, "§IV", text, metric, thr, "n/a", None, False, True, ["hopper/diayn"])
-    up = _stats([frac_full_episode(r["length"], r["episode_length"]) for r in recs])
+        return _row(3, "§IV", text, metric, thr, "n/a", None, True, ["hopper/diayn"], [])
+    ups = [frac_full_episode(r["length"], r["episode_length"]) for r in recs]
     kinds = [velocity_kinds(r["x_velocity"], np.asarray(r["length"]) >= r["episode_length"])
              for r in recs]
+    up = _stats(ups)
     ks = {k: _stats([d[k] for d in kinds]) for k in ("forward", "still", "backward", "spread")}
-    all_kinds = all(ks[k]["mean"] >= 1 for k in ("forward", "still", "backward"))
+    passes = [u > MOST and all(d[k] >= 1 for k in ("forward", "still", "backward"))
+              for u, d in zip(ups, kinds)]
     measured = (f"{_fmt(up, True)} up; forward {_fmt(ks['forward'])}, still {_fmt(ks['still'])}, "
                 f"backward {_fmt(ks['backward'])}; v spread {_fmt(ks['spread'])} m/s")
-    return _row(3, "§IV", text, metric, thr, measured, up["mean"] > MOST and all_kinds,
-                _decided(recs, "hopper"), True, ["hopper/diayn"], {"up": up, **ks})
+    return _row(3, "§IV", text, metric, thr, measured, passes, True, ["hopper/diayn"],
+                [("hopper", recs)], {"up": up, **ks})
 
 
 def _static_failure(num, env, recs, text):
@@ -220,16 +276,17 @@ def _static_failure(num, env, recs, text):
            f"{SOLVED_ACC:.0%}")
     cell = f"{env}/diayn"
     if not recs:
-        return _row(num, "§IV", text, metric, thr, "n/a", None, False, False, [cell])
-    st = _stats([frac_true(r.get("static")) for r in recs])
-    best = _stats([best_forward_velocity(r["x_velocity"]) for r in recs])
-    acc = _stats([float(np.nanmean(r["disc_acc"])) for r in recs])
+        return _row(num, "§IV", text, metric, thr, "n/a", None, False, [cell], [])
+    sts = [frac_true(r.get("static")) for r in recs]
+    bests = [best_forward_velocity(r["x_velocity"]) for r in recs]
+    accs = [float(np.nanmean(r["disc_acc"])) for r in recs]
+    st, best, acc = _stats(sts), _stats(bests), _stats(accs)
     loss = _stats([r["final"].get("disc_loss") for r in recs])
-    passed = None if st is None else (st["mean"] > STATIC_MAJORITY and best["mean"] < MEANINGFUL_SPEED
-                                      and acc["mean"] >= SOLVED_ACC)
+    passes = [None if s_ is None else (s_ > STATIC_MAJORITY and b < MEANINGFUL_SPEED and a >= SOLVED_ACC)
+              for s_, b, a in zip(sts, bests, accs)]
     measured = (f"static {_fmt(st, True)}; best v {_fmt(best)} m/s; accuracy {_fmt(acc, True)}; "
                 f"disc loss {_fmt(loss)}")
-    return _row(num, "§IV", text, metric, thr, measured, passed, _decided(recs, env), False, [cell],
+    return _row(num, "§IV", text, metric, thr, measured, passes, False, [cell], [(env, recs)],
                 {"static": st, "best_velocity": best, "eval_acc": acc, "disc_loss": loss})
 
 
@@ -241,14 +298,15 @@ def claim_budget_control(recs_fast, recs_ctrl):
     thr = "the control is static too (> 50 % static, best < 1 m/s): the paper's effect, not under-training"
     cells = ["halfcheetah/diayn", "halfcheetah/diayn-utd1"]
     if not recs_ctrl:
-        return _row("4b", "§IV", text, metric, thr, "n/a", None, False, False, cells)
-    st = _stats([frac_true(r.get("static")) for r in recs_ctrl])
-    best = _stats([best_forward_velocity(r["x_velocity"]) for r in recs_ctrl])
+        return _row("4b", "§IV", text, metric, thr, "n/a", None, False, cells, [])
+    sts = [frac_true(r.get("static")) for r in recs_ctrl]
+    bests = [best_forward_velocity(r["x_velocity"]) for r in recs_ctrl]
+    st, best = _stats(sts), _stats(bests)
     st_f = _stats([frac_true(r.get("static")) for r in recs_fast]) if recs_fast else None
-    passed = None if st is None else (st["mean"] > STATIC_MAJORITY and best["mean"] < MEANINGFUL_SPEED)
+    passes = [None if s_ is None else (s_ > STATIC_MAJORITY and b < MEANINGFUL_SPEED) for s_, b in zip(sts, bests)]
     measured = f"control static {_fmt(st, True)}, best v {_fmt(best)} m/s; DIAYN static {_fmt(st_f, True)}"
-    return _row("4b", "§IV", text, metric, thr, measured, passed, _decided(recs_ctrl, "halfcheetah"),
-                False, cells, {"static": st, "best_velocity": best, "static_diayn": st_f})
+    return _row("4b", "§IV", text, metric, thr, measured, passes, False, cells, [("halfcheetah", recs_ctrl)],
+                {"static": st, "best_velocity": best, "static_diayn": st_f})
 
 
 def claim_counts(recs):
@@ -259,13 +317,15 @@ def claim_counts(recs):
     cell = ["halfcheetah/diayn"]
     recs = [r for r in recs if "recoverability" in r]
     if not recs:
-        return _row(6, "suppl.", text, metric, thr, "n/a", None, False, False, cell)
+        return _row(6, "suppl.", text, metric, thr, "n/a", None, False, cell, [])
     shares = [recoverability_shares(r["recoverability"], r["reachable_untrained"]) for r in recs]
     st = {k: _stats([s[k] for s in shares]) for k in PAPER_COUNTS_OF_20}
-    passed = all(abs(st[k]["mean"] - n / 20) <= COUNT_TOLERANCE for k, n in PAPER_COUNTS_OF_20.items())
-    measured = "; ".join(f"{k} {20 * st[k]['mean']:.1f} (paper {n})" for k, n in PAPER_COUNTS_OF_20.items())
-    return _row(6, "suppl.", text, metric, thr, measured, passed, _decided(recs, "halfcheetah"), False,
-                cell, {k: v for k, v in st.items()})
+    passes = [all(abs(s[k] - n / 20) <= COUNT_TOLERANCE for k, n in PAPER_COUNTS_OF_20.items()) for s in shares]
+    measured = "; ".join(f"{k} {20 * st[k]['mean']:.1f} (paper {n}; seeds "
+                         f"{', '.join(f'{20 * x:.1f}' for x in st[k]['per_seed'])})"
+                         for k, n in PAPER_COUNTS_OF_20.items())
+    return _row(6, "suppl.", text, metric, thr, measured, passes, False, cell, [("halfcheetah", recs)],
+                {k: v for k, v in st.items()})
 
 
 def claim_maze(by_cell):
@@ -275,15 +335,17 @@ def claim_maze(by_cell):
     thr = f"DIAYN <= {LEAVE_ROOM_MAX:.0%}"
     env = "maze_square_bottleneck"
     cells = [f"{env}/{a}" for a in ("diayn", "vic", "valor")]
-    st = {a: _stats([r.get("frac_outside_start_room") for r in by_cell.get(f"{env}/{a}", [])])
-          for a in ("diayn", "vic", "valor")}
+    outs = {a: [r.get("frac_outside_start_room") for r in by_cell.get(f"{env}/{a}", [])]
+            for a in ("diayn", "vic", "valor")}
+    st = {a: _stats(v) for a, v in outs.items()}
     cov = {a: _stats([r.get("coverage_cells") for r in by_cell.get(f"{env}/{a}", [])])
            for a in ("diayn", "vic", "valor")}
     if st["diayn"] is None:
-        return _row(7, "§III, §V", text, metric, thr, "n/a", None, False, False, cells)
+        return _row(7, "§III, §V", text, metric, thr, "n/a", None, False, cells, [])
     measured = "; ".join(f"{a} {_fmt(st[a], True)} ({_fmt(cov[a])} cells)" for a in st)
-    return _row(7, "§III, §V", text, metric, thr, measured, st["diayn"]["mean"] <= LEAVE_ROOM_MAX,
-                _decided(by_cell[f"{env}/diayn"], env), False, cells, {"outside": st, "cells_visited": cov})
+    passes = [None if x is None else x <= LEAVE_ROOM_MAX for x in outs["diayn"]]
+    return _row(7, "§III, §V", text, metric, thr, measured + " (the vote: DIAYN's seeds)", passes, False,
+                cells, [(env, by_cell[f"{env}/diayn"])], {"outside": st, "cells_visited": cov})
 
 
 def claim_proposal(by_cell):
@@ -296,27 +358,29 @@ def claim_proposal(by_cell):
     cells = [f"halfcheetah/{a}" for a in names]
     # VALOR (fixed prior, no switching: the other design axis) is shown beside them, outside the verdict
     shown = names + (("valor",) if by_cell.get("halfcheetah/valor") else ())
-    vals = {}
+    per_seed, vals = {}, {}
     for a in shown:
         recs = by_cell.get(f"halfcheetah/{a}", [])
-        vals[a] = {
-            "static": _stats([frac_true(r.get("static")) for r in recs]),
-            "unrecoverable": _stats([recoverability_shares(r["recoverability"])["unrecoverable"]
-                                     for r in recs if "recoverability" in r]),
-            "static_acc": _stats([mean_where(r["disc_acc"], r["static"]) for r in recs
-                                  if r.get("static") is not None]),
-        }
+        per_seed[a] = [{"static": frac_true(r.get("static")),
+                        "unrecoverable": recoverability_shares(r["recoverability"])["unrecoverable"]
+                        if "recoverability" in r else None,
+                        "static_acc": mean_where(r["disc_acc"], r["static"]) if r.get("static") is not None
+                        else None} for r in recs]
+        vals[a] = {k: _stats([p[k] for p in per_seed[a]]) for k in ("static", "unrecoverable", "static_acc")}
     if vals["diayn"]["static"] is None or all(vals[a]["static"] is None for a in names[1:]):
-        return _row(8, "§V", text, metric, thr, "n/a", None, False, False, cells, vals)
+        return _row(8, "§V", text, metric, thr, "n/a", None, False, cells, [], vals)
 
-    def lower(a, k):
-        x, y = vals[a][k], vals["diayn"][k]
+    def lower(x, y, k):
         if x is None or y is None:
             return x is None and k == "static_acc"  # no static option: nothing is paid there
-        return x["mean"] < y["mean"]
+        return x < y
 
     present = [a for a in names[1:] if vals[a]["static"] is not None]
-    passed = all(lower(a, k) for a in present for k in ("static", "unrecoverable", "static_acc"))
+    # seed i of each algorithm against seed i of DIAYN (the same seed, a paired comparison)
+    n = min(len(per_seed[a]) for a in ("diayn", *present))
+    passes = [None if per_seed["diayn"][i]["static"] is None else
+              all(lower(per_seed[a][i][k], per_seed["diayn"][i][k], k)
+                  for a in present for k in ("static", "unrecoverable", "static_acc")) for i in range(n)]
     measured = "; ".join(f"{a}: static {_fmt(vals[a]['static'], True)}, unrecoverable "
                          f"{_fmt(vals[a]['unrecoverable'], True)}, acc of static "
                          f"{_fmt(vals[a]['static_acc'], True)}" for a in names)
@@ -324,8 +388,8 @@ def claim_proposal(by_cell):
         v = vals["valor"]
         measured += (f"; for reference, valor: static {_fmt(v['static'], True)}, unrecoverable "
                      f"{_fmt(v['unrecoverable'], True)}, acc of static {_fmt(v['static_acc'], True)}")
-    decided = all(_decided(by_cell.get(c, []), "halfcheetah") for c in cells)
-    return _row(8, "§V", text, metric, thr, measured, passed, decided, False, cells, vals)
+    return _row(8, "§V", text, metric, thr, measured, passes, False, cells,
+                [("halfcheetah", by_cell.get(c, [])) for c in cells], vals)
 
 
 def evaluate_claims(by_cell: dict) -> list:
