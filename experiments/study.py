@@ -77,7 +77,7 @@ BUDGETS = {
          "one update per env step) and is skipped"),
         seed_steps_per_sec=100.0, compile_seconds=60.0),
     "gpu": Budget(
-        "gpu", "fast", _PAPER_STEPS, {}, {},
+        "gpu", "fast", _PAPER_STEPS, {}, {"gif_skills": 0},
         ("`fast` preset: 512 envs, batch 512, 0.125 updates per env step (the paper: 1 env, batch "
          "128, 1 update per env step), replay 1e6 (the paper: 1e7 on HalfCheetah)",
          "the maze (no budget in the seed paper) trains 1M steps"),
