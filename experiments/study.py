@@ -81,7 +81,8 @@ BUDGETS = {
         ("`fast` preset: 512 envs, batch 512, 0.125 updates per env step (the paper: 1 env, batch "
          "128, 1 update per env step), replay 1e6 (the paper: 1e7 on HalfCheetah)",
          "the maze (no budget in the seed paper) trains 1M steps"),
-        seed_steps_per_sec=20_000.0, compile_seconds=60.0),
+        # measured: halfcheetah/diayn, 3 seeds vmapped, 16.4k env steps/s per seed on an H200
+        seed_steps_per_sec=16_000.0, compile_seconds=60.0),
     "cpu": Budget(
         "cpu", "demo",
         {"inverted_pendulum": 200_000, "mountain_car": 200_000, MAZE: 100_000, "*": 100_000},
