@@ -10,7 +10,7 @@ import optax
 import pytest
 
 from jaxskills.envs import make_env
-from jaxskills.objectives.options import DIAYN, DIAYNConfig
+from jaxskills.objectives.options import OptionObjective, OptionSpec
 from jaxskills.rl import replay
 from jaxskills.rl.networks import tanh_gaussian
 from jaxskills.rl.sac import SAC, Batch, SACConfig
@@ -23,12 +23,12 @@ from tests.conftest import tiny
 # --- formulas -----------------------------------------------------------------------------
 def test_diayn_reward_is_log_q_minus_log_p():
     K, obs = 5, 3
-    d = DIAYN(DIAYNConfig(num_skills=K, hidden=(8,)), obs)
+    d = OptionObjective(OptionSpec(num_options=K, hidden=(8,)), obs)  # DIAYN: the spec's defaults
     st = d.init(jax.random.PRNGKey(0))
     x = jax.random.normal(jax.random.PRNGKey(1), (6, obs))
     z = jnp.array([0, 1, 2, 3, 4, 0])
     # by hand: relu MLP then log-softmax, in numpy float64
-    p = jax.tree.map(np.asarray, st.params)["params"]
+    p = jax.tree.map(np.asarray, st.disc.params)["params"]
     h = np.maximum(np.asarray(x, np.float64) @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"], 0)
     logits = h @ p["Dense_1"]["kernel"] + p["Dense_1"]["bias"]
     logq = logits - np.log(np.exp(logits).sum(-1, keepdims=True))
@@ -39,7 +39,7 @@ def test_diayn_reward_is_log_q_minus_log_p():
 
     B.z = z
     np.testing.assert_allclose(d.reward(st, B), want, rtol=1e-5, atol=1e-5)
-    d2 = DIAYN(DIAYNConfig(num_skills=K, hidden=(8,), add_log_p=False), obs)
+    d2 = OptionObjective(OptionSpec(num_options=K, hidden=(8,), add_log_p=False), obs)
     np.testing.assert_allclose(d2.reward(st, B), want - np.log(K), rtol=1e-5, atol=1e-5)
 
 

@@ -2,8 +2,8 @@
 q(z|s) on every state, reward r = log q(z|s_{t+1}) − log p(z) (seed paper eq. 3).
 
 DIAYN is the preset (prior=uniform, duration=episode, disc_input=state) of the one configurable
-objective `jaxskills.objectives.options.OptionObjective` (`options.DIAYN`); this module holds its
-discriminator.
+objective `jaxskills.objectives.options.OptionObjective` (`OptionSpec`'s defaults); this module
+holds its discriminator.
 
 Differences from the original code (haarnoja/sac `diayn.py`, REFERENCES §1), on purpose:
 - the reward uses the true next state s_{t+1} (the original used s_t);

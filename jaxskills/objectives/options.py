@@ -113,10 +113,6 @@ class OptionObjState:
     ends: Any  # replay.ReplayState of EndRow, or () where unused
     new_ends: Any = ()  # [] float32 option ends since the last end-row step (--disc-passes), or ()
 
-    @property
-    def params(self):  # the discriminator's parameters (DIAYN's former state had them here)
-        return self.disc.params
-
 
 class OptionObjective(Objective):
     def __init__(self, spec: OptionSpec, obs_size: int):
@@ -414,22 +410,4 @@ def from_config(cfg, obs_size: int) -> OptionObjective:
         lstm_hidden=cfg.lstm_hidden, k_init=cfg.curriculum_k_init,
         k_threshold=cfg.curriculum_threshold, end_buffer_size=end_buffer_rows(cfg),
         batch_size=cfg.batch_size, disc_passes=cfg.disc_passes)
-    return OptionObjective(spec, obs_size)
-
-
-@dataclass(frozen=True)
-class DIAYNConfig:
-    num_skills: int = 50
-    hidden: Sequence[int] = (300, 300)
-    lr: float = 3e-4
-    add_log_p: bool = True  # False: r = log q(z|s) only (the original MountainCar setting)
-
-
-def DIAYN(cfg: DIAYNConfig, obs_size: int):
-    """The DIAYN preset of `OptionObjective` (kept as a constructor for direct use and tests)."""
-    if cfg.num_skills < 2:
-        raise ValueError(f"--num-skills must be >= 2, got {cfg.num_skills}")
-    spec = OptionSpec(num_options=cfg.num_skills, prior="uniform", duration="episode",
-                      disc_input="state", hidden=tuple(cfg.hidden), disc_lr=cfg.lr,
-                      add_log_p=cfg.add_log_p)
     return OptionObjective(spec, obs_size)
