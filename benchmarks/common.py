@@ -41,9 +41,6 @@ def add_update_args(p):
                    help="updates per trip of the update loop (default: the trainer's, 2 on a GPU, 1 on the CPU)")
     p.add_argument("--schedule", choices=SCHEDULES, default=None,
                    help="an iteration's order (Config.schedule; default: the config's)")
-    p.add_argument("--overlap", dest="schedule", action="store_const", const="overlap", help="--schedule overlap")
-    p.add_argument("--interleave", dest="schedule", action="store_const", const="interleave",
-                   help="--schedule interleave")
 
 
 def update_knobs(a) -> dict:

@@ -55,25 +55,19 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message):
         self.exit(2, f"error: {message} (see --help)\n")
 
+    def parse_known_args(self, args=None, namespace=None):
+        from jaxskills.train.migrate import retired_flag
+
+        for a in sys.argv[1:] if args is None else args:  # a retired flag names the one to use
+            if retired_flag(a):
+                self.error(retired_flag(a))
+        return super().parse_known_args(args, namespace)
+
 
 def _algo_help(text):
     from jaxskills.objectives.registry import algo_names
 
     return f"{text}: {' | '.join(algo_names())}"
-
-
-class _ScheduleAlias(argparse.Action):
-    """--overlap, --no-overlap, --interleave, --no-interleave: the flags from before --schedule."""
-
-    def __init__(self, option_strings, dest, **kw):
-        super().__init__(option_strings, dest, nargs=0, **kw)
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        cur = getattr(namespace, self.dest)
-        new = {"--overlap": "overlap" if cur == "serial" else cur, "--no-overlap": "serial",
-               "--interleave": "interleave",
-               "--no-interleave": "overlap" if cur in ("interleave", "auto") else cur}[option_string]
-        setattr(namespace, self.dest, new)
 
 
 def build_parser(defaults: Config, description: str, fixed=()) -> argparse.ArgumentParser:
@@ -119,10 +113,6 @@ def build_parser(defaults: Config, description: str, fixed=()) -> argparse.Argum
         else:
             kw.update(type=t if t in (int, float, str) else str)
         p.add_argument(_flag(f.name), **kw)
-    if "schedule" not in fixed:
-        p.add_argument("--overlap", "--no-overlap", "--interleave", "--no-interleave", dest="schedule",
-                       action=_ScheduleAlias, help="--schedule overlap / serial / interleave / "
-                       "overlap (from interleave or auto)")
     return p
 
 

@@ -24,7 +24,7 @@ RUNS = {
     "diayn_serial": dict(env="test_point_goal", utd=0.5, total_steps=128, log_every=8, min_replay=64),
     # updates beside the env step: ready one iteration later
     "diayn_overlap": dict(env="test_point_goal", utd=0.5, total_steps=128, log_every=8, min_replay=64,
-                          overlap=True),
+                          schedule="overlap"),
     # one update every 2nd iteration, 2 iterations a chunk, the buffer ready at iteration 9 (72 rows)
     "diayn_every_2nd": dict(env="test_point_goal", utd=0.0625, total_steps=192, log_every=16,
                             min_replay=72),
@@ -36,7 +36,7 @@ RUNS = {
                            sac_pass="one"),
     # the env's physics substeps inside the update loop (9 updates, 4 substeps)
     "diayn_interleave": dict(env="test_substep_point", utd=1.125, total_steps=128, log_every=8,
-                             min_replay=64, overlap=True, interleave=True),
+                             min_replay=64, schedule="interleave"),
     # the `demo` preset's sizes (32 envs, 256-wide nets, batch 256, 4 updates an iteration) on
     # MountainCar, 20 iterations a chunk, the buffer full after 2 chunks
     "demo_mountain_car": dict(preset="demo", env="mountain_car", total_steps=32 * 80, log_every=32 * 20,

@@ -130,7 +130,10 @@ CASES = [
     ("experiments.finetune", ["--from", "{RUN}", "--lr", "fast", "--run-dir", "{NEW}"], "invalid float value"),
     ("jaxskills.report", ["{RUN}", "--seed", "abc"], "invalid int value"),
     # conflicting flags
-    ("experiments.run", [*MAZE, "--interleave", "--run-dir", "{NEW}"], "--schedule interleave can't run here"),
+    ("experiments.run", [*MAZE, "--schedule", "interleave", "--run-dir", "{NEW}"], "--schedule interleave can't run here"),
+    # retired flags name the one to use
+    ("experiments.run", [*MAZE, "--overlap", "--run-dir", "{NEW}"], "--overlap is retired: use --schedule overlap"),
+    ("experiments.vic_maze", ["--resume", "{RUN}", "--no-interleave"], "--no-interleave is retired: use --schedule"),
     ("experiments.run", [*MAZE, "--algo", "valor", "--duration", "fixed", "--run-dir", "{NEW}"],
      "--disc-input trajectory needs --duration episode"),
     ("experiments.run", ["--resume", "{RUN}", "--overwrite"], "--resume and --overwrite exclude each other"),

@@ -12,7 +12,7 @@ def test_every_config_field_has_help_and_the_cli_shows_it():
     assert not missing, missing
     p = build_parser(Config(), "x")
     helps = {}
-    for a in p._actions:  # (the first: --overlap and --interleave are --schedule's aliases)
+    for a in p._actions:
         helps.setdefault(a.dest, a.help)
     for f in dataclasses.fields(Config):
         # (--algo's help also lists the registered algorithms after the field's own text)
@@ -26,8 +26,8 @@ def test_config_source_lines_fit_100_columns():
     assert not long, long
 
 
-def test_a_checkpoint_from_before_schedule_restores(tmp_path):
-    """A checkpoint whose config has --overlap / --interleave (before --schedule) restores under
+def test_a_checkpoint_with_retired_config_fields_restores(tmp_path):
+    """A checkpoint whose metadata holds the retired overlap / interleave fields restores under
     the config that names their schedule; another schedule is still refused."""
     import jax.numpy as jnp
 
@@ -35,7 +35,7 @@ def test_a_checkpoint_from_before_schedule_restores(tmp_path):
     from jaxskills.train.loop import config_dict
     from tests.conftest import tiny
 
-    new = config_dict(tiny(overlap=True))
+    new = config_dict(tiny(schedule="overlap"))
     old = {k: v for k, v in new.items() if k != "schedule"}
     old.update(overlap=True, interleave=False)
     ck = Checkpointer(str(tmp_path / "c"), log=lambda m: None)

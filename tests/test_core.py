@@ -269,7 +269,7 @@ def test_an_env_that_cannot_interleave_is_a_config_error_before_the_run_dir(tmp_
     from jaxskills.train.loop import ConfigError
 
     with pytest.raises(ConfigError, match="--schedule interleave can.t run here: test_point_goal"):
-        train(tiny(env="test_point_goal", overlap=True, interleave=True), str(tmp_path / "r"), quiet=True)
+        train(tiny(env="test_point_goal", schedule="interleave"), str(tmp_path / "r"), quiet=True)
     assert not (tmp_path / "r").exists()
 
 
@@ -427,7 +427,7 @@ def test_the_buffer_fills_in_its_own_program_and_training_has_no_readiness_cond(
     _, ts, rows, _ = train(cfg, quiet=True, trainer=tr, evaluate=False)
     assert [r["env_steps"] for r in rows] == [456, 856] and [r["updates"] for r in rows] == [250, 250]
     assert int(ts.iteration) == 107
-    assert Trainer(tiny(env="test_point_goal", overlap=True)).fill_iters == 8  # the buffer before the insert
+    assert Trainer(tiny(env="test_point_goal", schedule="overlap")).fill_iters == 8  # the buffer before the insert
     assert Trainer(tiny(env="test_point_goal", min_replay=65)).fill_iters == 8
 
 
@@ -479,7 +479,8 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
     The rows join one iteration later, so the fill-up is one iteration longer."""
     out = {}
     for overlap in (False, True):
-        tr = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, utd=0.5, option_length=10))
+        tr = Trainer(tiny(env="test_point_goal", algo=algo, schedule="overlap" if overlap else "serial", utd=0.5,
+                           option_length=10))
         assert tr.schedule == ("overlap" if overlap else "serial")
         it = jax.jit(tr._iteration)
         ts, _ = tr.fill(tr.init())
@@ -507,7 +508,7 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     env step first, also with fewer updates per substep (the rest after, in the usual loop). To
     float rounding, which training amplifies (a 1e-7 change of the env state grows to 7e-4 in the
     parameters over the next interval), so each check is short."""
-    cfg = tiny(env="test_substep_point", overlap=True, utd=1.125)  # U = 9 updates, 4 substeps: 2 per substep
+    cfg = tiny(env="test_substep_point", schedule="overlap", utd=1.125)  # U = 9 updates, 4 substeps: 2 per substep
     trs, out, loops = [], [], []
     for schedule in ("overlap", "interleave"):
         tr = Trainer(dataclasses.replace(cfg, schedule=schedule))
@@ -531,10 +532,10 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     close(out[0], ts)
     assert str(jax.make_jaxpr(capped._chunk)(ts)).count("length=4") >= 2
     with pytest.raises(ValueError, match="--schedule interleave can't run here: test_point_goal .* has 0 physics substeps"):
-        Trainer(tiny(env="test_point_goal", interleave=True))
+        Trainer(tiny(env="test_point_goal", schedule="interleave"))
     with pytest.raises(ValueError, match=r"4 physics substeps need >= 5 updates per iteration .*, here 2 \(num_envs x utd = 8 x 0.25\)$"):
-        Trainer(tiny(env="test_substep_point", utd=0.25, interleave=True))
-    assert Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25)).interleave_problems()  # 2 updates, 4 substeps
+        Trainer(tiny(env="test_substep_point", utd=0.25, schedule="interleave"))
+    assert Trainer(tiny(env="test_substep_point", schedule="overlap", utd=0.25)).interleave_problems()  # 2 updates, 4 substeps
     t = Trainer(tiny(env="test_substep_point", utd=1.125))  # 9 updates, 4 substeps
     assert t.interleave_problems() == []
     t = Trainer(tiny(env="test_substep_point", utd=1.125), Tuning(presample_floats=1))  # batches one by one
@@ -547,8 +548,8 @@ def test_interleave_trains_vic_like_the_env_step_first():
     too, checked by hand: 2e-6 apart after one interval; its decoder's compile is 65 s of CI.)"""
     out = []
     for inter in (False, True):
-        tr = Trainer(tiny(env="test_substep_point", algo="vic", overlap=True, utd=1.125, option_length=10,
-                          interleave=inter))
+        tr = Trainer(tiny(env="test_substep_point", algo="vic", utd=1.125, option_length=10,
+                          schedule="interleave" if inter else "overlap"))
         assert tr.schedule == ("interleave" if inter else "overlap")
         out.append(jax.device_get(tr.chunk(tr.fill(tr.init())[0])[0]))
     for a, b in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
@@ -571,21 +572,38 @@ def test_auto_schedule_interleaves_only_where_it_can_run_on_one_gpu(monkeypatch)
     assert auto(env="test_substep_point", utd=1.125, devices=2) == "overlap"
 
 
-def test_schedule_flags_and_old_configs_map_to_one_schedule():
-    """--overlap / --interleave (and their --no- forms), make_config's overlap= / interleave= and
-    an older run's config.json fields all name a --schedule."""
+def test_schedule_flag_and_old_configs_map_to_one_schedule():
+    """--schedule picks the order under every preset; a saved config's retired overlap /
+    interleave fields map to the schedule they meant; make_config refuses them as unknown fields."""
     from experiments.common import build_parser
-    from jaxskills.train.config import make_config, schedule_aliases
+    from jaxskills.train.config import make_config
+    from jaxskills.train.migrate import migrate_config
 
-    for preset, argv, want in (("demo", [], "serial"), ("demo", ["--overlap"], "overlap"),
-                               ("demo", ["--interleave"], "interleave"), ("demo", ["--no-interleave"], "serial"),
-                               ("fast", [], "auto"), ("fast", ["--no-interleave"], "overlap"),
-                               ("fast", ["--no-overlap"], "serial"), ("fast", ["--schedule", "overlap"], "overlap")):
+    for preset, argv, want in (("demo", [], "serial"), ("fast", [], "auto"),
+                               ("fast", ["--schedule", "overlap"], "overlap"),
+                               ("demo", ["--schedule", "interleave"], "interleave")):
         assert build_parser(make_config(preset), "").parse_args(argv).schedule == want, (preset, argv)
-    assert make_config(overlap=True).schedule == "overlap" and make_config(interleave=True).schedule == "interleave"
+    with pytest.raises(ValueError, match="unknown config field.*overlap"):
+        make_config(overlap=True)
     for old, want in (({"overlap": False, "interleave": False}, "serial"), ({"overlap": True, "interleave": False}, "overlap"),
-                      ({"overlap": True, "interleave": None}, "auto"), ({"overlap": True, "interleave": True}, "interleave")):
-        assert schedule_aliases(old) == {"schedule": want}
+                      ({"overlap": True, "interleave": None}, "auto"), ({"overlap": True, "interleave": True}, "interleave"),
+                      ({"overlap": True}, "overlap")):
+        new, notes = migrate_config({**old, "lr": 1.0})
+        assert new == {"schedule": want, "lr": 1.0} and len(notes) == 1, (old, new)
+    assert migrate_config({"schedule": "serial", "lr": 1.0}) == ({"schedule": "serial", "lr": 1.0}, [])
+
+
+def test_a_retired_flag_is_refused_in_one_line_naming_the_new_one(capsys):
+    from experiments.common import build_parser
+    from jaxskills.train.config import make_config
+
+    for argv, want in ((["--overlap"], "--overlap is retired: use --schedule overlap"),
+                       (["--num-envs", "4", "--interleave"], "--interleave is retired: use --schedule interleave"),
+                       (["--no-overlap=1"], "--no-overlap is retired: use --schedule serial")):
+        with pytest.raises(SystemExit) as e:
+            build_parser(make_config("demo"), "").parse_args(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and err == [f"error: {want} (see --help)"], err
 
 
 def test_ensemble_mlp_is_each_member_as_a_relu_mlp():

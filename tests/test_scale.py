@@ -62,7 +62,8 @@ def test_interleave_with_vmapped_seeds_trains_like_the_env_step_first():
 
     rows = {}
     for inter in (False, True):  # U = 9 updates, 4 substeps: 2 updates beside each
-        cfg = tiny(env="test_substep_point", overlap=True, utd=1.125, num_seeds=2, total_steps=400, interleave=inter)
+        cfg = tiny(env="test_substep_point", utd=1.125, num_seeds=2, total_steps=400,
+                   schedule="interleave" if inter else "overlap")
         tr = Trainer(cfg)
         assert tr.schedule == ("interleave" if inter else "overlap")
         _, _, rows[inter], _ = train(cfg, quiet=True, evaluate=False, trainer=tr)
@@ -231,7 +232,7 @@ def test_update_knobs_carry_every_update_flag_to_measure_and_the_trainer():
 
     p = argparse.ArgumentParser()
     add_update_args(p)
-    a = p.parse_args(["--sac-pass", "one", "--flat-params", "--unroll", "3", "--interleave"])
+    a = p.parse_args(["--sac-pass", "one", "--flat-params", "--unroll", "3", "--schedule", "interleave"])
     k = update_knobs(a)
     assert set(k) == set(vars(a))
     assert k == dict(sac_pass="one", flat_params=True, unroll=3, schedule="interleave")

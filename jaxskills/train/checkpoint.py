@@ -23,7 +23,8 @@ import zlib
 import jax
 import orbax.checkpoint as ocp
 
-from jaxskills.train.config import Config, schedule_aliases
+from jaxskills.train.config import Config
+from jaxskills.train.migrate import migrate_config
 
 
 MANIFEST = "jaxskills_files.json"
@@ -160,7 +161,7 @@ class Checkpointer:
     def _restore(self, step, template, want):
         verify_manifest(self.step_dir(step))
         meta = self.mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-        got = schedule_aliases(meta.get("config", {}))  # a run from before --schedule: the same
+        got = migrate_config(meta.get("config", {}))[0]  # retired fields as today's
         if want is None:  # each checkpoint against its own config
             want = got
         got = {**_added_defaults(got, want), **got}

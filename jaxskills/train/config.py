@@ -37,9 +37,9 @@ class Config:
         "second core, docs/PERFORMANCE.md)")
     schedule: str = _f("serial",
         "serial | overlap | interleave | auto: an iteration's order. serial: env step, insert, "
-        "updates (the original order). overlap (--overlap): the updates sample the buffer "
+        "updates (the original order). overlap: the updates sample the buffer "
         "before this step's rows, so a GPU runs them beside the env step (the freshest rows are"
-        " sampled one iteration later; +5-6 % on an H100). interleave (--interleave): overlap, "
+        " sampled one iteration later; +5-6 % on an H100). interleave: overlap, "
         "and the env's physics substeps inside the update loop (same numbers as overlap to "
         "float rounding; +11 % on an H200; brax envs that pass the action straight to the "
         "physics). auto (the `fast` preset): interleave where it can run on one GPU, else "
@@ -166,23 +166,9 @@ def _with_env(preset_fn):
 PRESETS = {"paper": _with_env(_paper), "fast": _with_env(_fast), "demo": _with_env(_demo)}
 
 
-def schedule_aliases(vals: dict) -> dict:
-    """vals with the flags that came before --schedule (overlap, interleave: a config.json of an
-    older run, or keyword arguments) replaced by the schedule they mean."""
-    vals = dict(vals)
-    overlap, interleave = vals.pop("overlap", None), vals.pop("interleave", False)
-    if interleave:
-        vals["schedule"] = "interleave"
-    elif overlap:
-        vals["schedule"] = "auto" if interleave is None else "overlap"
-    elif overlap is False and "schedule" not in vals:
-        vals["schedule"] = "serial"
-    return vals
-
-
 def make_config(preset: str = "demo", env: str = "halfcheetah", **overrides) -> Config:
     """The preset's values for env, the --algo's defaults, then `overrides` (None: the preset's)."""
-    overrides = schedule_aliases({k: v for k, v in overrides.items() if v is not None})
+    overrides = {k: v for k, v in overrides.items() if v is not None}
     if preset not in PRESETS:
         raise ValueError(f"--preset: unknown preset '{preset}'; "
                          f"choose one of: {', '.join(PRESETS)}")

@@ -30,7 +30,8 @@ import numpy as np
 from jaxskills.analysis.coverage import position_metrics
 from jaxskills.jsonio import write_json
 from jaxskills.train.checkpoint import Checkpointer
-from jaxskills.train.config import Config, resolve_auto, schedule_aliases, validate
+from jaxskills.train.config import Config, resolve_auto, validate
+from jaxskills.train.migrate import migrate_run_dir
 from jaxskills.train.logging import MetricsLogger, Progress
 
 # NaN by design in an interval where no episode (option) ended (and the objective's `nan_metrics`,
@@ -79,10 +80,8 @@ def config_dict(cfg: Config) -> dict:
 
 
 def load_config(run_dir: str) -> Config:
-    with open(os.path.join(run_dir, "config.json")) as f:
-        d = json.load(f)
+    d = migrate_run_dir(run_dir)  # retired fields: config.json rewritten once (train/migrate.py)
     names = {f.name for f in dataclasses.fields(Config)}
-    d = schedule_aliases(d)  # a run from before --schedule: its --overlap / --interleave
     d = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in names}
     d.setdefault("flat_params", False)  # runs from before the field: per-leaf parameters
     return Config(**d)
@@ -285,7 +284,10 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         info = {"config": cdict, "sessions": []}
         if resume and os.path.exists(info_path):
             with open(info_path) as f:
-                info["sessions"] = json.load(f).get("sessions", [])
+                old = json.load(f)
+            info["sessions"] = old.get("sessions", [])
+            if "config_migrated" in old:  # load_config's note of a retired field's migration
+                info["config_migrated"] = old["config_migrated"]
         write_json(os.path.join(run_dir, "config.json"), cdict)  # on resume: new total_steps
         info["sessions"].append({**session_info(), "schedule": tr.schedule,  # what --schedule auto and
                                  "end_buffer_rows": tr.objective.end_rows})  # 0 (auto) resolved to
