@@ -5,7 +5,7 @@ DIAYN is the preset (prior=uniform, duration=episode, disc_input=state) of the o
 objective `jaxskills.objectives.options.OptionObjective` (`OptionSpec`'s defaults); this module
 holds its discriminator.
 
-Differences from the original code (haarnoja/sac `diayn.py`, REFERENCES §1), on purpose:
+Differences from the original code (haarnoja/sac `diayn.py`, docs/REFERENCES.md §1), on purpose:
 - the reward uses the true next state s_{t+1} (the original used s_t);
 - z is resampled at every reset, also after early termination (the original sampled once per
   1000-step epoch, so an early-terminated episode kept its z and one stored transition spanned a reset).

@@ -13,7 +13,7 @@ ALGO_AXES = {
 }
 
 # Per-algorithm defaults beyond the switches (a flag given on the command line wins).
-# VALOR's reward is log P_D(c|τ) alone (Achiam et al. 2018; REFERENCES §1), without the −log p(c)
+# VALOR's reward is log P_D(c|τ) alone (Achiam et al. 2018; docs/REFERENCES.md §1), without the −log p(c)
 # of the MI form that the other presets pay.
 ALGO_DEFAULTS = {"valor": dict(add_log_p=False)}
 

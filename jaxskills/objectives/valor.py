@@ -21,9 +21,9 @@ disc_input=trajectory) of `jaxskills.objectives.options.OptionObjective`:
 The N+1 points s_0, s_k, …, s_Nk of the current episode are the option memory (`init_memory`,
 `update_memory`); every Transition stores the memory after its step, so the episode-end row
 carries the whole sampled trajectory. After an early termination at step t the points past t
-stay at s_t (their differences are 0). Deviation from the paper: SAC instead of VPG (REFERENCES
-§1); the critic sees obs ⊕ c ⊕ time-left but not the trajectory so far, so the episode-end reward
-is not Markov in its input (the VPG of the paper needed no critic).
+stay at s_t (their differences are 0). Deviation from the paper: SAC instead of VPG
+(docs/REFERENCES.md §1); the critic sees obs ⊕ c ⊕ time-left but not the trajectory so far, so
+the episode-end reward is not Markov in its input (the VPG of the paper needed no critic).
 """
 from __future__ import annotations
 

@@ -114,7 +114,8 @@ class Config:
 
 
 def _paper(env):
-    """The original DIAYN hyper-parameters (REFERENCES §1; seed paper §IV replicates them)."""
+    """The original DIAYN hyper-parameters (docs/REFERENCES.md §1; the seed paper's §IV uses
+    them too)."""
     big = env in ("halfcheetah",)
     steps = {"inverted_pendulum": 1_000_000, "mountain_car": 1_000_000, "humanoid": 20_000_000}
     return dict(num_envs=1, num_skills=50, batch_size=128, utd=1.0, lr=3e-4, disc_lr=3e-4,
