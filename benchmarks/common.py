@@ -31,10 +31,12 @@ def add_config_args(p, *, backend="spring", num_envs=256, num_skills=5, utd=0.25
 
 def add_update_args(p):
     """How the training program is laid out (the defaults are the trainer's)."""
-    from jaxskills.train.config import SAC_PASSES, SCHEDULES
+    from benchmarks.sac_one_pass import SAC_PASSES
+    from jaxskills.train.config import SCHEDULES
 
-    p.add_argument("--sac-pass", choices=SAC_PASSES, default="auto",
-                   help="SAC's losses one by one or in one forward/backward pass (auto: one by one, every backend)")
+    p.add_argument("--sac-pass", choices=SAC_PASSES, default="separate",
+                   help="SAC's losses one by one (the trainer's) or in one forward/backward pass "
+                        "(benchmarks/sac_one_pass.py)")
     p.add_argument("--flat-params", action="store_true",
                    help="each network's parameters as one vector (one Adam kernel per network)")
     p.add_argument("--unroll", type=int, default=None,
@@ -48,16 +50,17 @@ def update_knobs(a) -> dict:
     return dict(sac_pass=a.sac_pass, flat_params=a.flat_params or None, unroll=a.unroll, schedule=a.schedule)
 
 
-def trainer(cfg, sac_pass: str = "auto", flat_params=None, unroll=None, schedule=None):
-    """A Trainer for cfg with the layout knobs applied; None (and sac_pass auto) keeps cfg's."""
+def trainer(cfg, sac_pass: str = "separate", flat_params=None, unroll=None, schedule=None):
+    """A Trainer for cfg with the layout knobs applied (None keeps cfg's); sac_pass "one": SAC's
+    losses in one pass (benchmarks/sac_one_pass.py)."""
     import dataclasses
 
+    from benchmarks.sac_one_pass import use_one_pass
     from jaxskills.train.trainer import Trainer, Tuning
 
     kw = {k: v for k, v in dict(flat_params=flat_params, schedule=schedule).items() if v is not None}
-    if sac_pass != "auto":
-        kw["sac_pass"] = sac_pass
-    return Trainer(dataclasses.replace(cfg, **kw), Tuning(update_unroll=unroll))
+    tr = Trainer(dataclasses.replace(cfg, **kw), Tuning(update_unroll=unroll))
+    return use_one_pass(tr) if sac_pass == "one" else tr
 
 
 def hidden_of(a) -> tuple:

@@ -168,7 +168,7 @@ def main(argv=None):
             f.write(hlo)
     comps = computations(hlo)
     bodies = loop_bodies(comps)
-    out = {"device": f"read from {a.hlo}" if a.hlo else str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": tr.sac.one_pass,
+    out = {"device": f"read from {a.hlo}" if a.hlo else str(jax.devices()[0]), "algo": a.algo, "sac_one_pass": a.sac_pass == "one",
            "flat_params": tr.sac.flat, "schedule": tr.schedule, "loops": []}
     # the update loop: the scan over an iteration's updates after the first (U − 1 updates, in
     # (U − 1) // u trips of u updates each when unrolled ×u; the remainder runs outside the loop)

@@ -176,7 +176,7 @@ def parse_args(argv=None):
     p.add_argument("--peers", default="brax_sac")
     p.add_argument("--peer-steps", type=int, default=600_000, help="env steps of each peer run")
     p.add_argument("--peer-epochs", type=int, default=4)
-    add_field_args(p)  # ours: --sac-pass, --flat-params, --schedule, --set FIELD=VALUE (Config fields; defaults: the config's)
+    add_field_args(p)  # ours: --sac-pass, and Config fields --flat-params, --schedule, --set FIELD=VALUE (defaults: the config's)
     p.add_argument("--peer-flags", choices=("ours", "own"), default="ours",
                    help="XLA flags of the peers: ours (those jaxskills.cli_setup() sets, for all) or own (the XLA_FLAGS "
                         "this process started with, each peer in its own process: what its users get)")
@@ -200,7 +200,7 @@ def main(argv=None):
         return r
     cfg = bench_config(a.env, a.backend, "diayn", a.num_envs, a.num_skills, a.batch_size, a.utd, h,
                        a.episode_length, a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
-    ours = measure(with_fields(cfg, field_overrides(a)), chunks=3)
+    ours = measure(with_fields(cfg, field_overrides(a)), chunks=3, sac_pass=a.sac_pass)
     rows = {"jaxskills_diayn": ours["env_steps_per_sec"]}
     out = {"config": {k: v for k, v in vars(a).items() if k != "argv"}, "device": str(jax.devices()[0]), "ours": ours, "peers": {},
            "xla_flags": os.environ.get("XLA_FLAGS", "")}

@@ -30,7 +30,7 @@ def main(argv=None):
     for algo, utd in ((a.algo, a.utd), (a.algo, 1.0 / n), ("sac", a.utd)):
         cfg = bench_config(a.env, a.backend, algo, n, a.num_skills, a.batch_size, utd, h, a.episode_length,
                            a.iters_per_chunk, min_replay=max(a.batch_size, 8192))
-        r = measure(with_fields(cfg, fields), chunks=3)
+        r = measure(with_fields(cfg, fields), chunks=3, sac_pass=a.sac_pass)
         ms[algo, utd] = 1000 * n / r["env_steps_per_sec"]
         print(f"{algo} {round(utd * n)} updates/iter: {r['env_steps_per_sec']:,.0f} env steps/s, "
               f"{ms[algo, utd]:.2f} ms/iter", flush=True)

@@ -5,7 +5,7 @@
 
 The real `jaxskills.rl.sac.SAC` on a fixed random batch (no env, no discriminator), each part
 scanned `--steps` times in one compiled call: the whole `update`; the critic's loss and gradient
-alone; the actor's alone; both gradients (`_separate_grads`) with a plain step; Adam on both
+alone; the actor's alone; both gradients (`SAC.grads`) with a plain step; Adam on both
 networks. On the 2-core CPU the flat layout is slower only where both gradients share a program
 (docs/PERFORMANCE.md, "Session 6"): comparing a run on one core with one on two shows that
 it is lost parallelism.
@@ -41,7 +41,7 @@ def parts(sac: SAC, b: Batch, noise):
         return st.replace(policy=nudge(st.policy, g))
 
     def both(st):
-        _, (g_pi, g_q) = sac._separate_grads(st, b, noise)
+        _, (g_pi, g_q) = sac.grads(st, b, noise)
         return st.replace(policy=nudge(st.policy, g_pi), q=nudge(st.q, g_q))
 
     def adam(st):

@@ -23,11 +23,12 @@ from benchmarks.common import add_config_args, emit, hidden_of
 # how the updates are scheduled against the env step (`Config` fields, see schedule_fields)
 SCHEDULES = ("serial", "overlap", "interleave", "auto")
 
-# named Config overrides; "a+b" in --variants merges them
+# named Config overrides (and `sac_pass`, the one setting outside the Config); "a+b" in --variants
+# merges them
 VARIANTS = {
     "default": {},
-    "separate": dict(sac_pass="separate"),  # SAC's losses one by one (the default on every backend)
-    "one_pass": dict(sac_pass="one"),  # SAC's losses in one forward/backward pass
+    "separate": dict(sac_pass="separate"),  # SAC's losses one by one (the trainer's)
+    "one_pass": dict(sac_pass="one"),  # in one forward/backward pass (benchmarks/sac_one_pass.py)
     "flat": dict(flat_params=True),  # one parameter vector per network (the GPU default)
     "per_leaf": dict(flat_params=False),  # one array per layer (the CPU default)
     **{s: dict(schedule=s) for s in SCHEDULES},
@@ -62,10 +63,11 @@ def variant_fields(name: str) -> dict:
 
 def add_field_args(p):
     """The Config fields a benchmark usually sets (defaults: the config's own)."""
-    from jaxskills.train.config import SAC_PASSES
+    from benchmarks.sac_one_pass import SAC_PASSES
 
-    p.add_argument("--sac-pass", choices=SAC_PASSES, default=None,
-                   help="Config.sac_pass: SAC's losses one by one or in one forward/backward pass")
+    p.add_argument("--sac-pass", choices=SAC_PASSES, default="separate",
+                   help="SAC's losses one by one (the trainer's) or in one forward/backward pass "
+                        "(benchmarks/sac_one_pass.py; `measure`'s sac_pass)")
     p.add_argument("--flat-params", action=argparse.BooleanOptionalAction, default=None,
                    help="Config.flat_params: each network's parameters as one vector (default: on a GPU)")
     p.add_argument("--schedule", choices=SCHEDULES, default=None,
@@ -78,7 +80,7 @@ def add_field_args(p):
 
 def field_overrides(a) -> dict:
     """add_field_args' flags as Config overrides (None: left as the config has it)."""
-    out = {k: getattr(a, k) for k in ("sac_pass", "flat_params", "schedule", "disc_passes")
+    out = {k: getattr(a, k) for k in ("flat_params", "schedule", "disc_passes")
            if getattr(a, k) is not None}
     for item in a.set:
         k, sep, v = item.partition("=")
@@ -92,12 +94,16 @@ def field_overrides(a) -> dict:
     return out
 
 
-def measure(cfg, chunks: int = 3, num_seeds: int = 1):
-    """Build a Trainer for cfg, fill its buffer to min_replay (its own compiled scan, as a run
-    does), then time `chunks` compiled training intervals after one warm-up."""
+def measure(cfg, chunks: int = 3, num_seeds: int = 1, sac_pass: str = "separate"):
+    """Build a Trainer for cfg (sac_pass "one": SAC's losses in one pass), fill its buffer to
+    min_replay (its own compiled scan, as a run does), then time `chunks` compiled training
+    intervals after one warm-up."""
+    from benchmarks.sac_one_pass import use_one_pass
     from jaxskills.train.trainer import Trainer
 
     tr = Trainer(cfg)
+    if sac_pass == "one":
+        use_one_pass(tr)
     ts, _ = tr.fill(tr.init())
     t0 = time.time()
     chunk = tr.chunk.lower(ts).compile()
@@ -117,7 +123,7 @@ def measure(cfg, chunks: int = 3, num_seeds: int = 1):
            "iters_per_chunk": tr.iters_per_chunk, "compile_s": compile_s,
            "env_steps_per_sec": steps / dt, "updates_per_sec": ups / dt,
            "device": str(jax.devices()[0]), "card": jax.devices()[0].device_kind, "finite": bool(m["finite"]),
-           "config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
+           "sac_pass": sac_pass, "config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
            "xla_flags": os.environ.get("XLA_FLAGS", "")}
     if num_seeds > 1:
         tss, _ = tr.fill_seeds(tr.init_seeds(list(range(num_seeds))))
@@ -174,8 +180,10 @@ def main(argv=None):
     if variants:
         rows = {}
         for v, fields in variants:
+            fields = dict(fields)
+            sac_pass = fields.pop("sac_pass", a.sac_pass)
             try:
-                r = measure(with_fields(cfg, fields), a.chunks)
+                r = measure(with_fields(cfg, fields), a.chunks, sac_pass=sac_pass)
             except Exception as e:  # one variant failing to compile or run (e.g. on a GPU) keeps the others
                 print(f"{v:12s} failed: {type(e).__name__}: {str(e).splitlines()[0][:300]}")
                 rows[v] = {"error": f"{type(e).__name__}: {e}"[:2000]}
@@ -184,7 +192,7 @@ def main(argv=None):
                   f"(compile {r['compile_s']:.1f}s) on {r['device']}", flush=True)
             rows[v if v not in rows else f"{v}#{sum(k.split('#')[0] == v for k in rows) + 1}"] = r  # a repeat keeps both
         return emit({"variants": rows}, a.json)
-    r = measure(cfg, a.chunks, num_seeds=a.num_seeds)
+    r = measure(cfg, a.chunks, num_seeds=a.num_seeds, sac_pass=a.sac_pass)
     print(f"fused:   {r['env_steps_per_sec']:,.0f} env steps/s, {r['updates_per_sec']:,.0f} updates/s "
           f"(compile {r['compile_s']:.1f}s) on {r['device']}")
     if a.num_seeds > 1:

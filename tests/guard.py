@@ -31,9 +31,6 @@ RUNS = {
     # VIC: learned prior, options of 5 steps, the discriminator paid at option ends
     "vic": dict(env="test_point_goal", algo="vic", utd=0.5, option_length=5, total_steps=128,
                 log_every=8, min_replay=64),
-    # SAC's losses in one pass
-    "diayn_one_pass": dict(env="test_point_goal", utd=0.5, total_steps=128, log_every=8, min_replay=64,
-                           sac_pass="one"),
     # the env's physics substeps inside the update loop (9 updates, 4 substeps)
     "diayn_interleave": dict(env="test_substep_point", utd=1.125, total_steps=128, log_every=8,
                              min_replay=64, schedule="interleave"),

@@ -85,13 +85,11 @@ def test_critic_target_cuts_bootstrap_only_where_masked():
     assert abs(float(l2) - float(l1)) > 1e-6  # bootstrapping changes the target
 
 
-@pytest.mark.parametrize("one_pass", [True, False])
-def test_sac_update_equals_an_adam_step_on_each_loss(one_pass):
-    """`update` (GPU: one forward/backward pass with a 6-member critic ensemble; CPU: the losses
-    one by one) = an Adam step on each of critic_loss, actor_loss and alpha_loss at the pre-step
+def test_sac_update_equals_an_adam_step_on_each_loss():
+    """`update` = an Adam step on each of critic_loss, actor_loss and alpha_loss at the pre-step
     parameters, then Polyak."""
     B, obs, act = 16, 5, 2
-    sac = SAC(SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1), obs, act, one_pass=one_pass)
+    sac = SAC(SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1), obs, act)
     st = sac.init(jax.random.PRNGKey(0))
     st = st.replace(q_target=jax.tree.map(lambda x: 0.5 * x + 0.01, st.q))  # target ≠ online
     k = jax.random.split(jax.random.PRNGKey(1), 5)
@@ -273,23 +271,6 @@ def test_an_env_that_cannot_interleave_is_a_config_error_before_the_run_dir(tmp_
     assert not (tmp_path / "r").exists()
 
 
-def test_trainer_one_pass_sac_equals_separate_losses_over_a_chunk():
-    """The GPU's one-pass SAC update inside the fused trainer step (with 2 vmapped seeds) follows
-    the CPU's loss-by-loss path: same parameters after a chunk, to float tolerance."""
-    cfg = tiny(env="test_point_goal", num_seeds=2)
-    out = {}
-    for one in (True, False):
-        tr = Trainer(dataclasses.replace(cfg, sac_pass="one" if one else "separate"))
-        assert tr.sac.one_pass == one
-        ts, _ = tr.train_fill(tr.init_state())
-        ts, m = tr.train_chunk(ts)
-        assert bool(jnp.all(m["finite"]))
-        out[one] = ts.sac
-    for a, c in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False])):
-        np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
-    assert not np.allclose(jax.tree.leaves(out[True].q)[0][0], jax.tree.leaves(out[True].q)[0][1])  # seeds differ
-
-
 def test_updates_presample_in_blocks_where_all_would_not_fit():
     """Past `Tuning.presample_floats`, an iteration's U = 4 updates draw their batches in blocks
     (the largest divisor of U that fits: 2 here; 1 where not even two fit), in a loop over
@@ -330,24 +311,17 @@ def test_update_loop_unrolls_by_default_only_off_the_cpu(monkeypatch):
     assert Trainer(cfg).update_unroll == 1
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     tr = Trainer(cfg)
-    assert tr.update_unroll == 2 and not tr.sac.one_pass and tr.sac.flat
-    # --sac-pass picks SAC's path whatever the backend
-    assert Trainer(dataclasses.replace(cfg, sac_pass="one")).sac.one_pass
-    monkeypatch.undo()
-    assert Trainer(dataclasses.replace(cfg, sac_pass="one")).sac.one_pass and not Trainer(cfg).sac.one_pass
-    assert not Trainer(dataclasses.replace(cfg, sac_pass="separate")).sac.one_pass
-    with pytest.raises(ValueError, match="--sac-pass: unknown 'both'"):
-        Trainer(dataclasses.replace(cfg, sac_pass="both"))
+    assert tr.update_unroll == 2 and tr.sac.flat
 
 
 def test_flat_parameters_train_like_the_per_leaf_layout():
     """--flat-params stores the policy, the twin critic (and its target) and the discriminator
     as one vector each: the state holds vectors, and a chunk (2 vmapped seeds) ends with the
-    same networks as the per-leaf layout, unravelled; also with SAC's one pass."""
+    same networks as the per-leaf layout, unravelled."""
     cfg = tiny(env="test_point_goal", num_seeds=2)
     out = {}
-    for flat, sac_pass in ((True, "separate"), (False, "separate"), (True, "one")):
-        tr = Trainer(dataclasses.replace(cfg, flat_params=flat, sac_pass=sac_pass))
+    for flat in (True, False):
+        tr = Trainer(dataclasses.replace(cfg, flat_params=flat))
         ts = tr.init_state()
         assert (ts.sac.policy.__class__.__name__ != "dict") == flat
         ts, _ = tr.train_fill(ts)
@@ -356,13 +330,11 @@ def test_flat_parameters_train_like_the_per_leaf_layout():
         if flat:
             assert ts.sac.q.ndim == ts.obj.disc.params.ndim == 2  # [seeds, size]
         d = tr.objective.disc
-        out[flat, sac_pass] = (jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
-                               jax.vmap(tr.sac.qp)(ts.sac.q_target), jax.vmap(d.tree)(ts.obj.disc.params))
-    ref = out[False, "separate"]
-    for key in ((True, "separate"), (True, "one")):
-        assert jax.tree.structure(out[key]) == jax.tree.structure(ref)
-        for a, c in zip(jax.tree.leaves(out[key]), jax.tree.leaves(ref)):
-            np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
+        out[flat] = (jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
+                     jax.vmap(tr.sac.qp)(ts.sac.q_target), jax.vmap(d.tree)(ts.obj.disc.params))
+    assert jax.tree.structure(out[True]) == jax.tree.structure(out[False])
+    for a, c in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False])):
+        np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
 
 
 def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
@@ -396,14 +368,13 @@ def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
 
 @pytest.mark.parametrize("algo", ["vic", "valor"])
 def test_flat_parameters_with_the_gpu_path_for_every_objective(tmp_path, algo):
-    """SAC's one pass with flat parameters for the end-paid objectives: a run trains finite,
+    """Flat parameters (the GPU's layout) for the end-paid objectives: a run trains finite,
     checkpoints and reads back (report's loader) in its flat layout on this CPU."""
     from jaxskills.analysis.report import load_run
 
     kw = {} if algo == "valor" else dict(option_length=10)
-    cfg = tiny(algo=algo, env="test_point_goal", flat_params=True, sac_pass="one", total_steps=400, **kw)
+    cfg = tiny(algo=algo, env="test_point_goal", flat_params=True, total_steps=400, **kw)
     tr = Trainer(cfg)
-    assert tr.sac.one_pass
     _, ts, rows, _ = train(cfg, run_dir=str(tmp_path / "r"), quiet=True, evaluate=False, trainer=tr)
     assert rows[-1]["finite"] and ts.sac.policy.ndim == 1 and ts.obj.disc.params.ndim == 1
     _, tr2, step, ts2, _ = load_run(str(tmp_path / "r"), log=lambda m: None)
@@ -607,7 +578,7 @@ def test_a_retired_flag_is_refused_in_one_line_naming_the_new_one(capsys):
 
 
 def test_ensemble_mlp_is_each_member_as_a_relu_mlp():
-    """EnsembleMLP (the twin critic's and the one pass's batched members): member m's output is
+    """EnsembleMLP (the twin critic's batched members, and benchmarks/sac_one_pass.py's): member m's output is
     the plain ReLU MLP of its own layers (no ReLU after the last); also a one-layer net."""
     from jaxskills.rl.networks import EnsembleMLP
 

@@ -91,9 +91,9 @@ SPMD = textwrap.dedent('''
     from conftest import tiny
     from jaxskills.train.trainer import Trainer
     out = {"devices": jax.local_device_count()}
-    for name, d, one in (("1", 1, False), ("2", 2, False), ("2j", 2, True)):
+    for name, d in (("1", 1), ("2", 2)):
         tr = Trainer(tiny(devices=d, num_envs=8, num_skills=4, total_steps=1200, log_every=400,
-                          batch_size=32, utd=0.25, sac_pass="one" if one else "separate"))
+                          batch_size=32, utd=0.25))
         ts, _ = tr.train_fill(tr.init_state())
         f = tr.train_chunk
         hlo = f.lower(ts).compile().as_text()
@@ -109,8 +109,7 @@ SPMD = textwrap.dedent('''
 
 
 def test_spmd_two_devices_matches_one():
-    """--devices 2 on 2 host CPU devices: envs split, gradients all-reduced, same learning
-    (loss by loss, and SAC's one pass)."""
+    """--devices 2 on 2 host CPU devices: envs split, gradients all-reduced, same learning."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
     r = subprocess.run([sys.executable, "-c", SPMD], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
@@ -120,12 +119,10 @@ def test_spmd_two_devices_matches_one():
     one, two = out["1"], out["2"]
     assert two["env_devices"] == 2 and two["param_devices"] == 2 and one["env_devices"] == 1
     assert two["all_reduce"]  # the gradients of the split batch are summed across devices
-    assert out["2j"]["all_reduce"] and out["2j"]["env_devices"] == 2
-    for a, b, c in zip(one["rows"], two["rows"], out["2j"]["rows"]):
-        assert b["finite"] == c["finite"] == 1.0
+    for a, b in zip(one["rows"], two["rows"]):
+        assert b["finite"] == 1.0
         for key in ("disc_loss", "q_loss", "pi_loss"):
             np.testing.assert_allclose(b[key], a[key], rtol=2e-3, atol=1e-4, err_msg=key)
-            np.testing.assert_allclose(c[key], a[key], rtol=2e-3, atol=1e-4, err_msg=key)
 
 
 def test_benchmark_sweep_writes_json_and_plot(tmp_path):
@@ -237,8 +234,9 @@ def test_update_knobs_carry_every_update_flag_to_measure_and_the_trainer():
     assert set(k) == set(vars(a))
     assert k == dict(sac_pass="one", flat_params=True, unroll=3, schedule="interleave")
     tr = trainer(tiny(env="test_substep_point", utd=1.125), **k)
-    assert tr.sac.flat and tr.sac.one_pass and tr.update_unroll == 3 and tr.schedule == "interleave"
-    assert p.parse_args(["--overlap"]).schedule == "overlap" and p.parse_args([]).schedule is None
+    assert tr.sac.flat and tr.update_unroll == 3 and tr.schedule == "interleave"
+    assert type(tr.sac).__name__ == "OnePassSAC" and type(trainer(tiny(env="test_substep_point")).sac).__name__ == "SAC"
+    assert p.parse_args([]).schedule is None and p.parse_args([]).sac_pass == "separate"
 
 
 def test_adam_layouts_benchmark_counts_both_layouts():
@@ -383,5 +381,5 @@ def test_benchmark_steps_per_sec_times_the_program_past_the_fill_and_its_variant
     assert r["env_steps_per_sec"] > 0 and r["updates_per_sec"] > 0 and r["finite"]
     assert r["config"]["schedule"] == "overlap"
     rows = main(args + ["--variants", "separate,one_pass+flat"])["variants"]
-    assert rows["separate"]["config"]["sac_pass"] == "separate"
-    assert rows["one_pass+flat"]["config"]["sac_pass"] == "one" and rows["one_pass+flat"]["config"]["flat_params"]
+    assert rows["separate"]["sac_pass"] == "separate"
+    assert rows["one_pass+flat"]["sac_pass"] == "one" and rows["one_pass+flat"]["config"]["flat_params"]

@@ -52,20 +52,11 @@ class Batch:
 class SAC:
     """Static description (networks, optimisers); all state lives in `SACState`."""
 
-    def __init__(self, cfg: SACConfig, obs_size: int, action_size: int, one_pass: bool | None = None,
-                 flat: bool = False):
+    def __init__(self, cfg: SACConfig, obs_size: int, action_size: int, flat: bool = False):
         self.cfg = cfg
         # flat: `init` stores each network's parameters as one vector (`FlatLayout`), so Adam and
         # the Polyak average are one kernel per network; every method reads either layout.
         self.flat = flat
-        # Default (None): the losses one by one, on every backend. CPU: FLOP-bound, and the one
-        # pass's batched backward also runs the frozen and target members' zero cotangents. GPU:
-        # under CONCURRENT command buffers the separate gradients are independent chains of
-        # kernels that run side by side: +9 % at 5 skills, +28 % at 50 against the one pass
-        # (H100, docs/PERFORMANCE.md). one_pass=True: one forward/backward pass for all losses
-        # (fewer kernels; faster under XLA's default serial scheduling).
-        # Same numbers either way (tests/test_core.py).
-        self.one_pass = False if one_pass is None else one_pass
         self.obs_size, self.action_size = obs_size, action_size
         self.policy_net = Policy(tuple(cfg.hidden), action_size)
         self.q_net = TwinQ(tuple(cfg.hidden))
@@ -116,7 +107,7 @@ class SAC:
             return jnp.tanh(mean)
         return tanh_gaussian_sample(key, mean, log_std)[0]
 
-    # --- losses (pure): the definitions; `update` computes all of them in one pass -------------
+    # --- losses (pure): the definitions; `update` steps on each -------------------------------
     def critic_loss(self, q_params, st: SACState, b: Batch, noise2):
         """½ Σ_i E (Q_i(s,a) − y)², y = r + γ m (min_j Q̄_j(s',a') − α log π(a'|s')), a' ~ π(·|s')
         (noise2: its standard-normal draw [B, act])."""
@@ -140,31 +131,12 @@ class SAC:
     def alpha_loss(self, log_alpha, mean_logp):
         return -log_alpha * jax.lax.stop_gradient(mean_logp + self.target_entropy)
 
-    def _joint_loss(self, params, st: SACState, b: Batch, noise):
-        """critic_loss + actor_loss at the pre-step parameters, in one forward pass:
-        the policy runs once on [s; s'] (a ~ π(·|s) for the actor, a' ~ π(·|s') for the target),
-        and the twin critic (critic loss), its gradient-stopped copy (actor loss: moves only π)
-        and the target twin run as one 6-member ensemble, one batched matmul per layer."""
-        pol, q = self.pi(params[0]), self.qp(params[1])
-        B = b.obs.shape[0]
-        alpha = jnp.exp(st.log_alpha)
-        a_all, logp_all = tanh_gaussian(noise, *self.policy_net.apply(pol, jnp.concatenate([b.obs, b.next_obs])))
-        a_pi, a2, logp_pi, logp2 = a_all[:B], a_all[B:], logp_all[:B], logp_all[B:]
-        sg = jax.lax.stop_gradient
-        members = jax.tree.map(lambda c, t: jnp.concatenate([c, sg(c), t]), q, self.qp(st.q_target))
-        x_sa = jnp.concatenate([b.obs, b.action], -1)
-        x_pi = jnp.concatenate([b.obs, a_pi], -1)
-        x_t = jnp.concatenate([b.next_obs, a2], -1)
-        out = self.q_net.net.apply(members, jnp.stack([x_sa, x_sa, x_pi, x_pi, x_t, x_t]))[..., 0]
-        v2 = jnp.minimum(out[4], out[5]) - alpha * logp2
-        target = sg(b.reward + self.cfg.gamma * b.mask * v2)
-        q_loss = 0.5 * (jnp.mean((out[0] - target) ** 2) + jnp.mean((out[1] - target) ** 2))
-        pi_loss = jnp.mean(alpha * logp_pi - jnp.minimum(out[2], out[3]))
-        aux = {"q_loss": q_loss, "q_mean": jnp.mean(out[0]), "pi_loss": pi_loss,
-               "entropy": -jnp.mean(logp_pi), "logp": jnp.mean(logp_pi)}
-        return q_loss + pi_loss, aux
-
-    def _separate_grads(self, st: SACState, b: Batch, noise):
+    def grads(self, st: SACState, b: Batch, noise):
+        """((loss, metrics), (policy gradient, critic gradient)) at the pre-step parameters, the
+        losses taken one by one. On the CPU (FLOP-bound) and on a GPU, where the two gradients
+        are independent chains of kernels that CONCURRENT command buffers run side by side, this
+        is faster than one forward/backward pass over all losses: +9 % at 5 skills, +28 % at 50
+        on an H100 (docs/PERFORMANCE.md; benchmarks/sac_one_pass.py holds that pass)."""
         B = b.obs.shape[0]
         (lq, qm), g_q = jax.value_and_grad(self.critic_loss, has_aux=True)(st.q, st, b, noise[B:])
         (lp, pm), g_pi = jax.value_and_grad(self.actor_loss, has_aux=True)(st.policy, st, b, noise[:B])
@@ -178,11 +150,7 @@ class SAC:
         B = b.obs.shape[0]
         if noise is None:  # [for a ~ π(s); for a' ~ π(s')] (the trainer draws a whole iteration's)
             noise = jax.random.normal(key, (2 * B, self.action_size))
-        if self.one_pass:
-            (_, m), (g_pi, g_q) = jax.value_and_grad(self._joint_loss, has_aux=True)(
-                (st.policy, st.q), st, b, noise)
-        else:
-            (_, m), (g_pi, g_q) = self._separate_grads(st, b, noise)
+        (_, m), (g_pi, g_q) = self.grads(st, b, noise)
         upd, q_opt = self.opt.update(g_q, st.q_opt, st.q)
         q = optax.apply_updates(st.q, upd)
         upd, p_opt = self.opt.update(g_pi, st.policy_opt, st.policy)

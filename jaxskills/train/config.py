@@ -11,7 +11,6 @@ from typing import Optional, Tuple
 from jaxskills.objectives.presets import (  # noqa: F401 (the config's names for them)
     ALGO_AXES, ALGO_DEFAULTS, AXES, end_buffer_rows, resolve_axes)
 
-SAC_PASSES = ("auto", "one", "separate")
 SCHEDULES = ("serial", "overlap", "interleave", "auto")
 
 
@@ -44,9 +43,6 @@ class Config:
         "float rounding; +11 % on an H200; brax envs that pass the action straight to the "
         "physics). auto (the `fast` preset): interleave where it can run on one GPU, else "
         "overlap")
-    sac_pass: str = _f("auto",
-        "auto | one | separate: SAC's losses one by one (auto: on every backend, the faster on "
-        "a GPU and a CPU; docs/PERFORMANCE.md) or in one forward/backward pass; same numbers")
     # sizes
     num_envs: int = _f(1, "parallel environments")
     num_skills: int = _f(50, "number of skills (options)")
@@ -218,8 +214,6 @@ def validate(cfg: Config) -> None:
              f"--devices {cfg.devices} with --num-seeds {cfg.num_seeds}: use one of them")
     need(cfg.schedule in SCHEDULES,
          f"--schedule: unknown '{cfg.schedule}'; choose one of: {', '.join(SCHEDULES)}")
-    need(cfg.sac_pass in SAC_PASSES,
-         f"--sac-pass: unknown '{cfg.sac_pass}'; choose one of: {', '.join(SAC_PASSES)}")
     need(cfg.num_seeds == 1 or not cfg.skills_from,
          f"--num-seeds {cfg.num_seeds}: finetune / controller runs start from one skill "
          "run's networks; use --num-seeds 1")

@@ -6,6 +6,9 @@ written. The fields retired since, and what they map to:
 - `overlap` / `interleave` (booleans) → `schedule`: overlap false: serial; overlap true: overlap,
   or auto where interleave was null (the `fast` preset's "where it can run"); interleave true:
   interleave.
+- `sac_pass` → dropped: SAC's losses are taken one by one. Its other value, `one` (all losses in
+  one forward/backward pass), trains the same to float rounding and is slower on a GPU
+  (docs/PERFORMANCE.md); `benchmarks/sac_one_pass.py` keeps it for measurements.
 
 `load_config` migrates a run's config.json once (rewritten atomically, the change recorded in
 run_info.json under "config_migrated"); the checkpoint reader applies the same mapping to the
@@ -23,6 +26,7 @@ RETIRED_FLAGS = {
     "--no-overlap": "use --schedule serial",
     "--interleave": "use --schedule interleave",
     "--no-interleave": "use --schedule overlap (or serial)",
+    "--sac-pass": "SAC's losses are always taken one by one; drop the flag",
 }
 
 
@@ -44,6 +48,8 @@ def migrate_config(d: dict) -> tuple[dict, list]:
                              "serial" if not overlap else "auto" if interleave is None else "overlap")
         notes.append(f"overlap={json.dumps(overlap)} interleave={json.dumps(interleave)} -> "
                      f"schedule={d['schedule']}")
+    if "sac_pass" in d:
+        notes.append(f"sac_pass={d.pop('sac_pass')} dropped (SAC's losses are taken one by one)")
     return d, notes
 
 

@@ -87,7 +87,7 @@ class Trainer:
         sc = SACConfig(tuple(cfg.hidden), cfg.lr, cfg.gamma, cfg.tau, cfg.alpha, cfg.auto_alpha)
         # the policy may output more than the env's actions (a learned stop decision)
         self.sac = SAC(sc, self.objective.policy_input_size, self.act_size + self.objective.extra_action_size,
-                       one_pass=cfg.sac_pass == "one", flat=cfg.flat_params)
+                       flat=cfg.flat_params)
         disc = getattr(self.objective, "disc", None)
         if disc is not None:  # one parameter vector per network (one Adam kernel each)
             disc.flat = cfg.flat_params
