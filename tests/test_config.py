@@ -74,3 +74,41 @@ def test_a_read_only_checkpointer_falls_back_without_touching_the_run(tmp_path):
     ck.close()
     assert step == 1 and float(st["w"][0]) == 1.0 and any("unusable" in m for m in logs), logs
     assert sorted(os.listdir(d)) == before and not os.path.exists(d + "_unusable")
+
+
+def test_a_config_json_with_retired_fields_is_migrated_once(tmp_path, monkeypatch):
+    """load_config on a run dir whose config.json names retired fields (overlap / interleave,
+    sac_pass) reads today's Config, rewrites config.json in today's fields and notes the change
+    in run_info.json (its sessions kept); a second load changes nothing. A run dir it can't
+    write (a read-only copy) is read the same, in memory."""
+    import json
+
+    from jaxskills.train.loop import config_dict, load_config
+    from tests.conftest import tiny
+
+    want = config_dict(tiny(schedule="auto"))
+    old = {k: v for k, v in want.items() if k != "schedule"}
+    old.update(overlap=True, interleave=None, sac_pass="one")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps(old))
+    (run / "run_info.json").write_text(json.dumps({"config": old, "sessions": [{"status": "finished"}]}))
+    assert config_dict(load_config(str(run))) == want
+    assert json.loads((run / "config.json").read_text()) == want
+    info = json.loads((run / "run_info.json").read_text())
+    assert info["config"] == want and info["sessions"] == [{"status": "finished"}]
+    assert info["config_migrated"]["changes"] == [
+        "overlap=true interleave=null -> schedule=auto", "sac_pass=one dropped (SAC's losses are taken one by one)"]
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    assert config_dict(load_config(str(run))) == want
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    (ro / "config.json").write_text(json.dumps(old))
+
+    def read_only(path, *a, **k):
+        raise PermissionError(13, "Read-only file system", path)
+
+    monkeypatch.setattr("jaxskills.jsonio.write_json", read_only)
+    assert config_dict(load_config(str(ro))) == want
+    assert json.loads((ro / "config.json").read_text()) == old and not (ro / "run_info.json").exists()

@@ -158,6 +158,38 @@ def test_truncated_newest_checkpoint_falls_back_to_previous(env, reference, tmp_
     assert results(d) == results(reference)  # the last interval was redone, identically
 
 
+def test_a_run_written_with_retired_fields_resumes_after_a_one_time_migration(env, reference, tmp_path):
+    """A run whose config.json and checkpoint metadata hold the retired overlap / interleave and
+    sac_pass fields: --resume migrates config.json (noted in run_info.json), restores the
+    checkpoint through the same mapping and trains the numbers of the uninterrupted run."""
+    from jaxskills.train.checkpoint import write_manifest
+
+    def old_style(cfg):
+        cfg = {k: v for k, v in cfg.items() if k != "schedule"}
+        return {**cfg, "overlap": False, "interleave": False, "sac_pass": "auto"}
+
+    d = str(tmp_path / "run")
+    shutil.copytree(reference, d)
+    os.remove(os.path.join(d, "eval.json"))
+    shutil.rmtree(os.path.join(d, "checkpoints", str(STEPS[-1])))  # resume from the one before
+    cfg_path = os.path.join(d, "config.json")
+    new = json.load(open(cfg_path))
+    json.dump(old_style(new), open(cfg_path, "w"))
+    for step in os.listdir(os.path.join(d, "checkpoints")):
+        meta_path = os.path.join(d, "checkpoints", step, "meta", "metadata")
+        meta = json.load(open(meta_path))
+        json.dump({**meta, "config": old_style(meta["config"])}, open(meta_path, "w"))
+        write_manifest(os.path.join(d, "checkpoints", step))
+    r = cli(env, "--resume", d, "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert json.load(open(cfg_path)) == new
+    info = json.load(open(os.path.join(d, "run_info.json")))
+    assert len(info["config_migrated"]["changes"]) == 2
+    assert info["sessions"][-1]["start_step"] == STEPS[-2] and info["sessions"][-1]["status"] == "finished"
+    assert not os.path.exists(os.path.join(d, "checkpoints_unusable"))  # every checkpoint matched
+    assert results(d) == results(reference)
+
+
 def test_nan_stops_with_message_before_logging_or_checkpointing(env, tmp_path):
     d = str(tmp_path / "run")
     args = [a if a != "2400" else "1440" for a in TINY]
