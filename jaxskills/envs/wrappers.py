@@ -59,7 +59,8 @@ class VecEnv:
 
     # the same step in parts, for envs that step their physics in substeps (`Env.n_substeps`):
     # step_end(vs, a, substep^n(step_begin(vs, a)), key) == step(vs, a, key); the trainer runs the
-    # substeps inside its update loop (--interleave), where a GPU may run them beside the updates
+    # substeps inside its update loop (--schedule interleave), where a GPU may run them beside the
+    # updates
     @property
     def n_substeps(self) -> int:
         return int(getattr(self.env, "n_substeps", 0))
