@@ -10,7 +10,7 @@ import optax
 import pytest
 
 from jaxskills.envs import make_env
-from jaxskills.objectives.options import DIAYN, DIAYNConfig
+from jaxskills.objectives.options import OptionObjective, OptionSpec
 from jaxskills.rl import replay
 from jaxskills.rl.networks import tanh_gaussian
 from jaxskills.rl.sac import SAC, Batch, SACConfig
@@ -23,12 +23,12 @@ from tests.conftest import tiny
 # --- formulas -----------------------------------------------------------------------------
 def test_diayn_reward_is_log_q_minus_log_p():
     K, obs = 5, 3
-    d = DIAYN(DIAYNConfig(num_skills=K, hidden=(8,)), obs)
+    d = OptionObjective(OptionSpec(num_options=K, hidden=(8,)), obs)  # DIAYN: the spec's defaults
     st = d.init(jax.random.PRNGKey(0))
     x = jax.random.normal(jax.random.PRNGKey(1), (6, obs))
     z = jnp.array([0, 1, 2, 3, 4, 0])
     # by hand: relu MLP then log-softmax, in numpy float64
-    p = jax.tree.map(np.asarray, st.params)["params"]
+    p = jax.tree.map(np.asarray, st.disc.params)["params"]
     h = np.maximum(np.asarray(x, np.float64) @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"], 0)
     logits = h @ p["Dense_1"]["kernel"] + p["Dense_1"]["bias"]
     logq = logits - np.log(np.exp(logits).sum(-1, keepdims=True))
@@ -39,7 +39,7 @@ def test_diayn_reward_is_log_q_minus_log_p():
 
     B.z = z
     np.testing.assert_allclose(d.reward(st, B), want, rtol=1e-5, atol=1e-5)
-    d2 = DIAYN(DIAYNConfig(num_skills=K, hidden=(8,), add_log_p=False), obs)
+    d2 = OptionObjective(OptionSpec(num_options=K, hidden=(8,), add_log_p=False), obs)
     np.testing.assert_allclose(d2.reward(st, B), want - np.log(K), rtol=1e-5, atol=1e-5)
 
 
@@ -85,13 +85,11 @@ def test_critic_target_cuts_bootstrap_only_where_masked():
     assert abs(float(l2) - float(l1)) > 1e-6  # bootstrapping changes the target
 
 
-@pytest.mark.parametrize("one_pass", [True, False])
-def test_sac_update_equals_an_adam_step_on_each_loss(one_pass):
-    """`update` (GPU: one forward/backward pass with a 6-member critic ensemble; CPU: the losses
-    one by one) = an Adam step on each of critic_loss, actor_loss and alpha_loss at the pre-step
+def test_sac_update_equals_an_adam_step_on_each_loss():
+    """`update` = an Adam step on each of critic_loss, actor_loss and alpha_loss at the pre-step
     parameters, then Polyak."""
     B, obs, act = 16, 5, 2
-    sac = SAC(SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1), obs, act, one_pass=one_pass)
+    sac = SAC(SACConfig(hidden=(16, 16), auto_alpha=True, tau=0.1), obs, act)
     st = sac.init(jax.random.PRNGKey(0))
     st = st.replace(q_target=jax.tree.map(lambda x: 0.5 * x + 0.01, st.q))  # target ≠ online
     k = jax.random.split(jax.random.PRNGKey(1), 5)
@@ -269,25 +267,8 @@ def test_an_env_that_cannot_interleave_is_a_config_error_before_the_run_dir(tmp_
     from jaxskills.train.loop import ConfigError
 
     with pytest.raises(ConfigError, match="--schedule interleave can.t run here: test_point_goal"):
-        train(tiny(env="test_point_goal", overlap=True, interleave=True), str(tmp_path / "r"), quiet=True)
+        train(tiny(env="test_point_goal", schedule="interleave"), str(tmp_path / "r"), quiet=True)
     assert not (tmp_path / "r").exists()
-
-
-def test_trainer_one_pass_sac_equals_separate_losses_over_a_chunk():
-    """The GPU's one-pass SAC update inside the fused trainer step (with 2 vmapped seeds) follows
-    the CPU's loss-by-loss path: same parameters after a chunk, to float tolerance."""
-    cfg = tiny(env="test_point_goal", num_seeds=2)
-    out = {}
-    for one in (True, False):
-        tr = Trainer(dataclasses.replace(cfg, sac_pass="one" if one else "separate"))
-        assert tr.sac.one_pass == one
-        ts, _ = tr.train_fill(tr.init_state())
-        ts, m = tr.train_chunk(ts)
-        assert bool(jnp.all(m["finite"]))
-        out[one] = ts.sac
-    for a, c in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False])):
-        np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
-    assert not np.allclose(jax.tree.leaves(out[True].q)[0][0], jax.tree.leaves(out[True].q)[0][1])  # seeds differ
 
 
 def test_updates_presample_in_blocks_where_all_would_not_fit():
@@ -330,24 +311,17 @@ def test_update_loop_unrolls_by_default_only_off_the_cpu(monkeypatch):
     assert Trainer(cfg).update_unroll == 1
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     tr = Trainer(cfg)
-    assert tr.update_unroll == 2 and not tr.sac.one_pass and tr.sac.flat
-    # --sac-pass picks SAC's path whatever the backend
-    assert Trainer(dataclasses.replace(cfg, sac_pass="one")).sac.one_pass
-    monkeypatch.undo()
-    assert Trainer(dataclasses.replace(cfg, sac_pass="one")).sac.one_pass and not Trainer(cfg).sac.one_pass
-    assert not Trainer(dataclasses.replace(cfg, sac_pass="separate")).sac.one_pass
-    with pytest.raises(ValueError, match="--sac-pass: unknown 'both'"):
-        Trainer(dataclasses.replace(cfg, sac_pass="both"))
+    assert tr.update_unroll == 2 and tr.sac.flat
 
 
 def test_flat_parameters_train_like_the_per_leaf_layout():
     """--flat-params stores the policy, the twin critic (and its target) and the discriminator
     as one vector each: the state holds vectors, and a chunk (2 vmapped seeds) ends with the
-    same networks as the per-leaf layout, unravelled; also with SAC's one pass."""
+    same networks as the per-leaf layout, unravelled."""
     cfg = tiny(env="test_point_goal", num_seeds=2)
     out = {}
-    for flat, sac_pass in ((True, "separate"), (False, "separate"), (True, "one")):
-        tr = Trainer(dataclasses.replace(cfg, flat_params=flat, sac_pass=sac_pass))
+    for flat in (True, False):
+        tr = Trainer(dataclasses.replace(cfg, flat_params=flat))
         ts = tr.init_state()
         assert (ts.sac.policy.__class__.__name__ != "dict") == flat
         ts, _ = tr.train_fill(ts)
@@ -356,13 +330,11 @@ def test_flat_parameters_train_like_the_per_leaf_layout():
         if flat:
             assert ts.sac.q.ndim == ts.obj.disc.params.ndim == 2  # [seeds, size]
         d = tr.objective.disc
-        out[flat, sac_pass] = (jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
-                               jax.vmap(tr.sac.qp)(ts.sac.q_target), jax.vmap(d.tree)(ts.obj.disc.params))
-    ref = out[False, "separate"]
-    for key in ((True, "separate"), (True, "one")):
-        assert jax.tree.structure(out[key]) == jax.tree.structure(ref)
-        for a, c in zip(jax.tree.leaves(out[key]), jax.tree.leaves(ref)):
-            np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
+        out[flat] = (jax.vmap(tr.sac.pi)(ts.sac.policy), jax.vmap(tr.sac.qp)(ts.sac.q),
+                     jax.vmap(tr.sac.qp)(ts.sac.q_target), jax.vmap(d.tree)(ts.obj.disc.params))
+    assert jax.tree.structure(out[True]) == jax.tree.structure(out[False])
+    for a, c in zip(jax.tree.leaves(out[True]), jax.tree.leaves(out[False])):
+        np.testing.assert_allclose(a, c, rtol=1e-3, atol=1e-4)
 
 
 def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
@@ -396,14 +368,13 @@ def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
 
 @pytest.mark.parametrize("algo", ["vic", "valor"])
 def test_flat_parameters_with_the_gpu_path_for_every_objective(tmp_path, algo):
-    """SAC's one pass with flat parameters for the end-paid objectives: a run trains finite,
+    """Flat parameters (the GPU's layout) for the end-paid objectives: a run trains finite,
     checkpoints and reads back (report's loader) in its flat layout on this CPU."""
     from jaxskills.analysis.report import load_run
 
     kw = {} if algo == "valor" else dict(option_length=10)
-    cfg = tiny(algo=algo, env="test_point_goal", flat_params=True, sac_pass="one", total_steps=400, **kw)
+    cfg = tiny(algo=algo, env="test_point_goal", flat_params=True, total_steps=400, **kw)
     tr = Trainer(cfg)
-    assert tr.sac.one_pass
     _, ts, rows, _ = train(cfg, run_dir=str(tmp_path / "r"), quiet=True, evaluate=False, trainer=tr)
     assert rows[-1]["finite"] and ts.sac.policy.ndim == 1 and ts.obj.disc.params.ndim == 1
     _, tr2, step, ts2, _ = load_run(str(tmp_path / "r"), log=lambda m: None)
@@ -427,7 +398,7 @@ def test_the_buffer_fills_in_its_own_program_and_training_has_no_readiness_cond(
     _, ts, rows, _ = train(cfg, quiet=True, trainer=tr, evaluate=False)
     assert [r["env_steps"] for r in rows] == [456, 856] and [r["updates"] for r in rows] == [250, 250]
     assert int(ts.iteration) == 107
-    assert Trainer(tiny(env="test_point_goal", overlap=True)).fill_iters == 8  # the buffer before the insert
+    assert Trainer(tiny(env="test_point_goal", schedule="overlap")).fill_iters == 8  # the buffer before the insert
     assert Trainer(tiny(env="test_point_goal", min_replay=65)).fill_iters == 8
 
 
@@ -479,7 +450,8 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
     The rows join one iteration later, so the fill-up is one iteration longer."""
     out = {}
     for overlap in (False, True):
-        tr = Trainer(tiny(env="test_point_goal", algo=algo, overlap=overlap, utd=0.5, option_length=10))
+        tr = Trainer(tiny(env="test_point_goal", algo=algo, schedule="overlap" if overlap else "serial", utd=0.5,
+                           option_length=10))
         assert tr.schedule == ("overlap" if overlap else "serial")
         it = jax.jit(tr._iteration)
         ts, _ = tr.fill(tr.init())
@@ -507,7 +479,7 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     env step first, also with fewer updates per substep (the rest after, in the usual loop). To
     float rounding, which training amplifies (a 1e-7 change of the env state grows to 7e-4 in the
     parameters over the next interval), so each check is short."""
-    cfg = tiny(env="test_substep_point", overlap=True, utd=1.125)  # U = 9 updates, 4 substeps: 2 per substep
+    cfg = tiny(env="test_substep_point", schedule="overlap", utd=1.125)  # U = 9 updates, 4 substeps: 2 per substep
     trs, out, loops = [], [], []
     for schedule in ("overlap", "interleave"):
         tr = Trainer(dataclasses.replace(cfg, schedule=schedule))
@@ -531,10 +503,10 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     close(out[0], ts)
     assert str(jax.make_jaxpr(capped._chunk)(ts)).count("length=4") >= 2
     with pytest.raises(ValueError, match="--schedule interleave can't run here: test_point_goal .* has 0 physics substeps"):
-        Trainer(tiny(env="test_point_goal", interleave=True))
+        Trainer(tiny(env="test_point_goal", schedule="interleave"))
     with pytest.raises(ValueError, match=r"4 physics substeps need >= 5 updates per iteration .*, here 2 \(num_envs x utd = 8 x 0.25\)$"):
-        Trainer(tiny(env="test_substep_point", utd=0.25, interleave=True))
-    assert Trainer(tiny(env="test_substep_point", overlap=True, utd=0.25)).interleave_problems()  # 2 updates, 4 substeps
+        Trainer(tiny(env="test_substep_point", utd=0.25, schedule="interleave"))
+    assert Trainer(tiny(env="test_substep_point", schedule="overlap", utd=0.25)).interleave_problems()  # 2 updates, 4 substeps
     t = Trainer(tiny(env="test_substep_point", utd=1.125))  # 9 updates, 4 substeps
     assert t.interleave_problems() == []
     t = Trainer(tiny(env="test_substep_point", utd=1.125), Tuning(presample_floats=1))  # batches one by one
@@ -547,8 +519,8 @@ def test_interleave_trains_vic_like_the_env_step_first():
     too, checked by hand: 2e-6 apart after one interval; its decoder's compile is 65 s of CI.)"""
     out = []
     for inter in (False, True):
-        tr = Trainer(tiny(env="test_substep_point", algo="vic", overlap=True, utd=1.125, option_length=10,
-                          interleave=inter))
+        tr = Trainer(tiny(env="test_substep_point", algo="vic", utd=1.125, option_length=10,
+                          schedule="interleave" if inter else "overlap"))
         assert tr.schedule == ("interleave" if inter else "overlap")
         out.append(jax.device_get(tr.chunk(tr.fill(tr.init())[0])[0]))
     for a, b in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
@@ -571,25 +543,42 @@ def test_auto_schedule_interleaves_only_where_it_can_run_on_one_gpu(monkeypatch)
     assert auto(env="test_substep_point", utd=1.125, devices=2) == "overlap"
 
 
-def test_schedule_flags_and_old_configs_map_to_one_schedule():
-    """--overlap / --interleave (and their --no- forms), make_config's overlap= / interleave= and
-    an older run's config.json fields all name a --schedule."""
+def test_schedule_flag_and_old_configs_map_to_one_schedule():
+    """--schedule picks the order under every preset; a saved config's retired overlap /
+    interleave fields map to the schedule they meant; make_config refuses them as unknown fields."""
     from experiments.common import build_parser
-    from jaxskills.train.config import make_config, schedule_aliases
+    from jaxskills.train.config import make_config
+    from jaxskills.train.migrate import migrate_config
 
-    for preset, argv, want in (("demo", [], "serial"), ("demo", ["--overlap"], "overlap"),
-                               ("demo", ["--interleave"], "interleave"), ("demo", ["--no-interleave"], "serial"),
-                               ("fast", [], "auto"), ("fast", ["--no-interleave"], "overlap"),
-                               ("fast", ["--no-overlap"], "serial"), ("fast", ["--schedule", "overlap"], "overlap")):
+    for preset, argv, want in (("demo", [], "serial"), ("fast", [], "auto"),
+                               ("fast", ["--schedule", "overlap"], "overlap"),
+                               ("demo", ["--schedule", "interleave"], "interleave")):
         assert build_parser(make_config(preset), "").parse_args(argv).schedule == want, (preset, argv)
-    assert make_config(overlap=True).schedule == "overlap" and make_config(interleave=True).schedule == "interleave"
+    with pytest.raises(ValueError, match="unknown config field.*overlap"):
+        make_config(overlap=True)
     for old, want in (({"overlap": False, "interleave": False}, "serial"), ({"overlap": True, "interleave": False}, "overlap"),
-                      ({"overlap": True, "interleave": None}, "auto"), ({"overlap": True, "interleave": True}, "interleave")):
-        assert schedule_aliases(old) == {"schedule": want}
+                      ({"overlap": True, "interleave": None}, "auto"), ({"overlap": True, "interleave": True}, "interleave"),
+                      ({"overlap": True}, "overlap")):
+        new, notes = migrate_config({**old, "lr": 1.0})
+        assert new == {"schedule": want, "lr": 1.0} and len(notes) == 1, (old, new)
+    assert migrate_config({"schedule": "serial", "lr": 1.0}) == ({"schedule": "serial", "lr": 1.0}, [])
+
+
+def test_a_retired_flag_is_refused_in_one_line_naming_the_new_one(capsys):
+    from experiments.common import build_parser
+    from jaxskills.train.config import make_config
+
+    for argv, want in ((["--overlap"], "--overlap is retired: use --schedule overlap"),
+                       (["--num-envs", "4", "--interleave"], "--interleave is retired: use --schedule interleave"),
+                       (["--no-overlap=1"], "--no-overlap is retired: use --schedule serial")):
+        with pytest.raises(SystemExit) as e:
+            build_parser(make_config("demo"), "").parse_args(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and err == [f"error: {want} (see --help)"], err
 
 
 def test_ensemble_mlp_is_each_member_as_a_relu_mlp():
-    """EnsembleMLP (the twin critic's and the one pass's batched members): member m's output is
+    """EnsembleMLP (the twin critic's batched members, and benchmarks/sac_one_pass.py's): member m's output is
     the plain ReLU MLP of its own layers (no ReLU after the last); also a one-layer net."""
     from jaxskills.rl.networks import EnsembleMLP
 

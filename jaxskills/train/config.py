@@ -11,7 +11,6 @@ from typing import Optional, Tuple
 from jaxskills.objectives.presets import (  # noqa: F401 (the config's names for them)
     ALGO_AXES, ALGO_DEFAULTS, AXES, end_buffer_rows, resolve_axes)
 
-SAC_PASSES = ("auto", "one", "separate")
 SCHEDULES = ("serial", "overlap", "interleave", "auto")
 
 
@@ -37,16 +36,13 @@ class Config:
         "second core, docs/PERFORMANCE.md)")
     schedule: str = _f("serial",
         "serial | overlap | interleave | auto: an iteration's order. serial: env step, insert, "
-        "updates (the original order). overlap (--overlap): the updates sample the buffer "
+        "updates (the original order). overlap: the updates sample the buffer "
         "before this step's rows, so a GPU runs them beside the env step (the freshest rows are"
-        " sampled one iteration later; +5-6 % on an H100). interleave (--interleave): overlap, "
+        " sampled one iteration later; +5-6 % on an H100). interleave: overlap, "
         "and the env's physics substeps inside the update loop (same numbers as overlap to "
         "float rounding; +11 % on an H200; brax envs that pass the action straight to the "
         "physics). auto (the `fast` preset): interleave where it can run on one GPU, else "
         "overlap")
-    sac_pass: str = _f("auto",
-        "auto | one | separate: SAC's losses one by one (auto: on every backend, the faster on "
-        "a GPU and a CPU; docs/PERFORMANCE.md) or in one forward/backward pass; same numbers")
     # sizes
     num_envs: int = _f(1, "parallel environments")
     num_skills: int = _f(50, "number of skills (options)")
@@ -114,7 +110,8 @@ class Config:
 
 
 def _paper(env):
-    """The original DIAYN hyper-parameters (REFERENCES §1; seed paper §IV replicates them)."""
+    """The original DIAYN hyper-parameters (docs/REFERENCES.md §1; the seed paper's §IV uses
+    them too)."""
     big = env in ("halfcheetah",)
     steps = {"inverted_pendulum": 1_000_000, "mountain_car": 1_000_000, "humanoid": 20_000_000}
     return dict(num_envs=1, num_skills=50, batch_size=128, utd=1.0, lr=3e-4, disc_lr=3e-4,
@@ -166,23 +163,9 @@ def _with_env(preset_fn):
 PRESETS = {"paper": _with_env(_paper), "fast": _with_env(_fast), "demo": _with_env(_demo)}
 
 
-def schedule_aliases(vals: dict) -> dict:
-    """vals with the flags that came before --schedule (overlap, interleave: a config.json of an
-    older run, or keyword arguments) replaced by the schedule they mean."""
-    vals = dict(vals)
-    overlap, interleave = vals.pop("overlap", None), vals.pop("interleave", False)
-    if interleave:
-        vals["schedule"] = "interleave"
-    elif overlap:
-        vals["schedule"] = "auto" if interleave is None else "overlap"
-    elif overlap is False and "schedule" not in vals:
-        vals["schedule"] = "serial"
-    return vals
-
-
 def make_config(preset: str = "demo", env: str = "halfcheetah", **overrides) -> Config:
     """The preset's values for env, the --algo's defaults, then `overrides` (None: the preset's)."""
-    overrides = schedule_aliases({k: v for k, v in overrides.items() if v is not None})
+    overrides = {k: v for k, v in overrides.items() if v is not None}
     if preset not in PRESETS:
         raise ValueError(f"--preset: unknown preset '{preset}'; "
                          f"choose one of: {', '.join(PRESETS)}")
@@ -231,8 +214,6 @@ def validate(cfg: Config) -> None:
              f"--devices {cfg.devices} with --num-seeds {cfg.num_seeds}: use one of them")
     need(cfg.schedule in SCHEDULES,
          f"--schedule: unknown '{cfg.schedule}'; choose one of: {', '.join(SCHEDULES)}")
-    need(cfg.sac_pass in SAC_PASSES,
-         f"--sac-pass: unknown '{cfg.sac_pass}'; choose one of: {', '.join(SAC_PASSES)}")
     need(cfg.num_seeds == 1 or not cfg.skills_from,
          f"--num-seeds {cfg.num_seeds}: finetune / controller runs start from one skill "
          "run's networks; use --num-seeds 1")
