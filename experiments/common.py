@@ -20,11 +20,17 @@ import sys
 import time
 import typing
 
-from jaxskills.train.config import PRESETS, Config, make_config
+from jaxskills.train.config import PRESETS, Config, count, make_config
 
 # flags that may be given with --resume (everything else comes from the run's config.json)
 RESUME_FLAGS = ("total_steps", "eval_episodes", "quiet", "checkpoint_every", "checkpoint_minutes",
                 "keep_checkpoints", "checkpoint_buffer", "resume")
+
+# algorithms that only make sense over a skill run's networks (--skills-from), and those that
+# maximise the env's own reward (refused on an env whose reward is always 0: the mazes, the grids)
+SKILL_ALGOS = ("controller",)
+TASK_REWARD_ALGOS = ("sac", "controller")
+
 
 def _field_help():
     """Help per Config field: its metadata's "help" (`jaxskills.train.config._f`)."""
@@ -87,14 +93,14 @@ def build_parser(defaults: Config, description: str, fixed=()) -> argparse.Argum
                         f"(only {', '.join(_flag(f) for f in RESUME_FLAGS[:-1])} may be given too)")
     p.add_argument("--overwrite", action="store_true", help="delete an existing --run-dir and start again")
     p.add_argument("--quiet", action="store_true", help="no progress line (logs, CI)")
-    p.add_argument("--checkpoint-every", type=int, default=None,
+    p.add_argument("--checkpoint-every", type=count, default=None,
                    help="env steps between checkpoints, rounded up to whole logging intervals; 0: only at "
                         "the end (default: None = every --log-every interval while the training state is "
                         "<= 256 MB, else every 5 minutes)")
     p.add_argument("--checkpoint-minutes", type=float, default=0.0,
                    help="also checkpoint after the first interval ending this many minutes after the "
                         "previous checkpoint (default: %(default)s = only as --checkpoint-every says)")
-    p.add_argument("--keep-checkpoints", type=int, default=3, help="how many recent checkpoints to keep")
+    p.add_argument("--keep-checkpoints", type=count, default=3, help="how many recent checkpoints to keep")
     p.add_argument("--checkpoint-buffer", action=argparse.BooleanOptionalAction, default=True,
                    help="include the replay buffer in checkpoints (without it, resume is not exact)")
     hints = typing.get_type_hints(Config)
@@ -117,7 +123,7 @@ def build_parser(defaults: Config, description: str, fixed=()) -> argparse.Argum
             kw.update(type=_tuple, metavar="W,W")
             kw["default"] = ",".join(map(str, d))  # shown as 256,256; parsed by type
         else:
-            kw.update(type=t if t in (int, float, str) else str)
+            kw.update(type=count if t is int else t if t in (float, str) else str)
         p.add_argument(_flag(f.name), **kw)
     if "schedule" not in fixed:
         p.add_argument("--overlap", "--no-overlap", "--interleave", "--no-interleave", dest="schedule",
@@ -166,12 +172,18 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
         print(f"error: --env: python -m {_module()} trains {env}; for another env use "
               f"python -m experiments.run --algo {algo or 'diayn'} --env {given_env[0]}", file=sys.stderr)
         return 2
+    given_algo = [argv[i + 1] if a == "--algo" and i + 1 < len(argv) else a[7:] for i, a in enumerate(argv)
+                  if a == "--algo" or a.startswith("--algo=")]
+    if algo is not None and given_algo:  # a per-algorithm module, as a per-env module refuses --env
+        print(f"error: --algo: python -m {_module()} trains {algo}; for another algorithm use "
+              f"python -m experiments.run --algo {given_algo[0]} --env {env or 'ENV'}", file=sys.stderr)
+        return 2
     pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     pre.add_argument("--preset", default="demo")
     pre.add_argument("--env", default=env or "halfcheetah")
     pre.add_argument("--algo", default=algo or "diayn")
     known, _ = pre.parse_known_args(argv)
-    fixed = tuple(k for k in ("env",) if env is not None)
+    fixed = tuple(k for k, v in (("env", env), ("algo", algo)) if v is not None)
     try:
         defaults = make_config(known.preset, known.env, algo=known.algo, **fixed_overrides)
     except ValueError as e:
@@ -186,6 +198,8 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
             for k, v in vals.items()}
     if env is not None:
         vals["env"] = env
+    if algo is not None:
+        vals["algo"] = algo
     state = {"run_dir": args.resume or args.run_dir}
 
     def body():
@@ -212,6 +226,15 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
             check_resume(args.resume, cfg)
         else:
             cfg = Config(**vals)
+            if cfg.algo in SKILL_ALGOS and not cfg.skills_from:
+                raise ConfigError(f"--algo {cfg.algo} needs --skills-from RUN_DIR (the skill run whose skills it "
+                                  f"switches between; or python -m experiments.controller --from RUN_DIR)")
+            if cfg.algo in TASK_REWARD_ALGOS:  # as experiments.finetune / controller refuse it
+                from jaxskills.train.transfer import require_task_reward
+
+                if cfg.skills_from:
+                    require_run_dir(cfg.skills_from, "--skills-from")
+                require_task_reward(cfg, "SAC run" if cfg.algo == "sac" else cfg.algo)
         if run_dir is None:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = os.path.join("runs", f"{cfg.algo}_{cfg.env}_{cfg.preset}_s{cfg.seed}_{stamp}")
@@ -222,11 +245,9 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
     def run(cfg, run_dir):
         trainer = None
         if cfg.skills_from:  # start from that skill run's SAC networks (as experiments.finetune does)
-            from jaxskills.train.transfer import require_task_reward, warm_trainer
+            from jaxskills.train.transfer import warm_trainer
 
             require_run_dir(cfg.skills_from, "--skills-from")
-            if cfg.algo in ("sac", "controller") and not args.resume:
-                require_task_reward(cfg, "finetuning" if cfg.algo == "sac" else "controller")
             trainer = warm_trainer(cfg, run_dir, bool(args.resume))
         train(cfg, run_dir, resume=bool(args.resume), overwrite=args.overwrite, quiet=args.quiet,
               checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes,
@@ -251,6 +272,11 @@ def guarded(body, state, resume_command):
     except RunError as e:  # non-finite values, no usable checkpoint
         print(f"error: {e}", file=sys.stderr)
         return 3
+    except OSError as e:  # a path that cannot be written (read-only, full disk) or read
+        if not e.filename:
+            raise
+        print(f"error: {e.filename}: {e.strerror or e}", file=sys.stderr)
+        return 2
     except Interrupted as e:
         print(f"{e.where}; resume with: {resume_command(e.run_dir)}", file=sys.stderr)
         return 128 + e.signum

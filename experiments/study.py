@@ -500,6 +500,7 @@ PAPER_FIGURE = {  # what the paper shows beside each env (Fig. 1 and the supplem
 
 def build_tables(budget, cell_cfgs, out, seeds, commit):
     from jaxskills.analysis import claims
+    from jaxskills.analysis.report import report_staleness
 
     by_cell, cells_out = {}, []
     for cell, cfg in cell_cfgs:
@@ -512,7 +513,8 @@ def build_tables(budget, cell_cfgs, out, seeds, commit):
                           "env_steps": _last_step(cell.run_dir), "total_steps": cfg.total_steps,
                           "seeds": cfg.num_seeds, "reason": (failed or {}).get("reason") or cell.skip_reason,
                           "report": os.path.relpath(os.path.join(cell.run_dir, "report.html"), out)
-                          if os.path.exists(os.path.join(cell.run_dir, "report.html")) else None})
+                          if os.path.exists(os.path.join(cell.run_dir, "report.html")) else None,
+                          "report_stale": report_staleness(cell.run_dir)})  # None: of the newest checkpoint
     rows = claims.evaluate_claims(by_cell)
     trained_on = sorted({(s.get("git_commit") or "?")[:7] for c, _ in cell_cfgs
                          for s in (_read(os.path.join(c.run_dir, "run_info.json")) or {}).get("sessions", [])})
@@ -547,7 +549,7 @@ def write_markdown(study, path):
     lines += [f"- {d}" for d in b["deviations"]]
     lines += ["", "## Cells", "", "| cell | state | env steps | seeds | report | note |", "|---|---|---|---|---|---|"]
     for c in study["cells"]:
-        rep = f"[report]({c['report']})" if c["report"] else ""
+        rep = (f"[report]({c['report']})" + (" (stale)" if c.get("report_stale") else "")) if c["report"] else ""
         lines.append(f"| {c['cell']} | {c['state']} | {c['env_steps']:,} / {c['total_steps']:,} | {c['seeds']} | "
                      f"{rep} | {_md_escape(c['reason'] or '')} |")
     figs = study.get("figures", {})

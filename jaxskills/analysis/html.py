@@ -84,8 +84,9 @@ def write_report(run_dir, sections, title=None, filename="report.html") -> str:
             + "\n".join(_section(s) for s in sections) + "\n</body></html>\n")
     os.makedirs(run_dir, exist_ok=True)
     path = os.path.join(run_dir, filename)
-    with open(path, "w", encoding="utf-8") as f:
+    with open(path + ".tmp", "w", encoding="utf-8") as f:  # atomic, as the JSON files: no torn page
         f.write(page)
+    os.replace(path + ".tmp", path)
     return path
 
 

@@ -40,7 +40,6 @@ The per-skill classification (the paper's supplementary text, automated):
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -50,6 +49,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from jaxskills.jsonio import read_json  # noqa: E402
+from jaxskills.train.config import count  # noqa: E402 (integer options, also as 1e3)
 
 DEFAULTS = dict(
     seed=0, seed_index=0, steps=None, out=None, frame_height=240, frame_width=320, row_frames=8, row_skills=0,
@@ -100,19 +100,35 @@ def load_run(run_dir, log=print):
     return cfg, tr, step, st, notes
 
 
-def read_metrics(run_dir):
-    rows = []
-    path = os.path.join(run_dir, "metrics.jsonl")
-    if os.path.exists(path):
-        with open(path) as f:
-            for line in f:
-                line = line.strip()
-                if line:
-                    try:
-                        rows.append(json.loads(line))
-                    except json.JSONDecodeError:
-                        pass  # a line cut by a kill
+def read_metrics(run_dir, bad=None):
+    """The rows of run_dir/metrics.jsonl; lines that are not rows (one cut by a kill, a hand
+    edit) are left out, and their numbers appended to `bad` where given."""
+    from jaxskills.train.logging import parse_metrics
+
+    rows, torn, lines = parse_metrics(os.path.join(run_dir, "metrics.jsonl"), strict=False)
+    if bad is not None:
+        bad += lines + ([torn] if torn else [])
     return rows
+
+
+def report_staleness(run_dir, page_dir=None) -> str | None:
+    """One line where the report of `run_dir` (summary.json in `page_dir`, default the run dir)
+    describes another checkpoint than the run's newest (the run went on, or was extended, after
+    it was written) or cannot be read; None where it describes the newest (or there is none).
+    The report and experiments.study call it wherever they read a report."""
+    from jaxskills.train.loop import newest_checkpoint_step
+
+    path = os.path.join(page_dir or run_dir, "summary.json")
+    if not os.path.exists(path):
+        return None
+    s = read_json(path)
+    newest = newest_checkpoint_step(run_dir)
+    if not isinstance(s, dict) or not isinstance(s.get("checkpoint_step"), int):
+        return f"{path}: unreadable; run python -m jaxskills.report {run_dir} again"
+    if newest is not None and s["checkpoint_step"] != newest:
+        return (f"{path}: stale: the report describes the checkpoint at env step {s['checkpoint_step']:,}, "
+                f"the run's newest is at {newest:,}; run python -m jaxskills.report {run_dir} again")
+    return None
 
 
 def start_room_fn(env):
@@ -425,8 +441,18 @@ def make_report(run_dir, **opts):
         log(f"  {name}: {timings[name]:.1f}s")
 
     out_dir = o["out"] or os.path.join(run_dir, "report")
+    page_dir = o["out"] or run_dir  # report.html and summary.json: beside the figures with --out
+    from jaxskills.train.loop import _not_writable, eval_step
+
+    if os.path.exists(os.path.join(run_dir, "config.json")) and _not_writable(out_dir):
+        raise ReportError(f"{_not_writable(out_dir)} is not writable (read-only or no permission)"
+                          + ("" if o["out"] else f"; give --out ELSEWHERE to write the report there"))
     t0 = time.time()
     cfg, tr, step, ts, notes = load_run(run_dir, log)
+    ev_step = eval_step(run_dir)
+    if ev_step is not None and ev_step != step:
+        notes.append(f"eval.json evaluates the checkpoint at env step {ev_step:,}; this report the one at "
+                     f"{step:,}")
     if cfg.num_seeds > 1:  # a --num-seeds run: report one of its seeds
         if not 0 <= int(o["seed_index"]) < cfg.num_seeds:
             raise ReportError(f"--seed-index {o['seed_index']}: must be in [0, --num-seeds ({cfg.num_seeds}))")
@@ -499,7 +525,10 @@ def make_report(run_dir, **opts):
     # 5. figures
     t0 = time.time()
     P = lambda name: os.path.join(out_dir, name)  # noqa: E731
-    rows = read_metrics(run_dir)
+    bad = []
+    rows = read_metrics(run_dir, bad)
+    if bad:
+        notes.append(f"metrics.jsonl line(s) {', '.join(map(str, bad))}: not rows, left out of the curves")
     imgs = _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P)
     tick("plots", t0)
 
@@ -526,20 +555,21 @@ def make_report(run_dir, **opts):
         "coverage": coverage, "per_skill": per_skill, "frames": summary_frames,
         "eval_json": read_json(os.path.join(run_dir, "eval.json")),
         "comparison": read_json(os.path.join(run_dir, "comparison.json")),  # finetune runs
-        "files": {k: os.path.relpath(v, run_dir) for k, v in imgs.items()}
-        | {f"gif_{k}": os.path.relpath(v, run_dir) for k, v in frame_files.items()},
+        "files": {k: os.path.relpath(v, page_dir) for k, v in imgs.items()}
+        | {f"gif_{k}": os.path.relpath(v, page_dir) for k, v in frame_files.items()},
         "timings_s": timings,
     }
     sections = _sections(summary, imgs, frame_files, cfg, rows)
     t0 = time.time()
-    html.write_summary(run_dir, summary)
-    page = html.write_report(run_dir, sections,
+    html.write_summary(page_dir, summary)
+    page = html.write_report(page_dir, sections,
                              title=f"jaxskills report: {cfg.algo} on {cfg.env} "
                                    f"({os.path.basename(os.path.abspath(run_dir))})")
     tick("write", t0)
     timings["total"] = round(time.time() - t_all, 2)
-    html.write_summary(run_dir, summary)  # with the total
-    log(f"wrote {page}, {os.path.join(run_dir, 'summary.json')} and {out_dir}/ "
+    html.write_summary(page_dir, summary)  # with the total
+    summary["page"] = page
+    log(f"wrote {page}, {os.path.join(page_dir, 'summary.json')} and {out_dir}/ "
         f"({timings['total']:.0f}s)")
     log(text)
     return summary
@@ -656,7 +686,7 @@ def _sections(s, imgs, gifs, cfg, rows):
 def _defaulted(group, defaults, specs):
     """Options (flag, type, help) whose default is defaults[flag's name], shown in the help."""
     for flag, typ, help in specs:
-        group.add_argument(flag, type=typ, default=defaults[flag[2:].replace("-", "_")],
+        group.add_argument(flag, type=count if typ is int else typ, default=defaults[flag[2:].replace("-", "_")],
                            help=f"{help} (default: %(default)s)".lstrip())
 
 
@@ -690,10 +720,10 @@ def build_parser():
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", help="a run dir (config.json, checkpoints/, metrics.jsonl)")
     a = p.add_argument
-    a("--seed", type=int, default=d["seed"], help="PRNG seed of the rollouts (default: %(default)s)")
-    a("--steps", type=int, default=None, help="rollout length (default: the run's --episode-length)")
+    a("--seed", type=count, default=d["seed"], help="PRNG seed of the rollouts (default: %(default)s)")
+    a("--steps", type=count, default=None, help="rollout length (default: the run's --episode-length)")
     a("--out", default=None, help="figure folder (default: RUN_DIR/report)")
-    a("--seed-index", type=int, default=d["seed_index"],
+    a("--seed-index", type=count, default=d["seed_index"],
       help="which seed of a --num-seeds run to report (default: %(default)s)")
     g = p.add_argument_group("frames")
     _defaulted(g, d, [("--frame-height", int, ""), ("--frame-width", int, ""),
@@ -715,7 +745,7 @@ def build_parser():
                       ("--untrained-quantile", float, "threshold = this quantile of the reference's own NN distances")])
     g.add_argument("--untrained-threshold", type=float, default=None,
                    help="fixed NN distance threshold in std units (default: from the quantile)")
-    g.add_argument("--escape-steps", type=int, default=None,
+    g.add_argument("--escape-steps", type=count, default=None,
                    help="T: steps each escape attempt runs from the settled state "
                         "(default: 100, or the run's --episode-length if shorter)")
     _defaulted(g, d, [("--escape-random", int, "random policies per settled state")])
@@ -742,12 +772,18 @@ def main(argv=None):
         for e in errs:
             print(f"error: {e}", file=sys.stderr)
         return 2
+    from jaxskills.train.loop import ConfigError
+
     try:
-        make_report(run_dir, **args)
-    except (FileNotFoundError, RuntimeError) as e:
+        summary = make_report(run_dir, **args)
+    except OSError as e:  # a path that cannot be written (read-only, full disk) or read
+        msg = f"{e.filename}: {e.strerror}" if e.filename else str(e).splitlines()[0]
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
+    except (RuntimeError, ConfigError) as e:
         print(f"error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
-    print(os.path.join(run_dir, "report.html"), flush=True)  # alone on stdout, as the training commands' run dir
+    print(summary["page"], flush=True)  # alone on stdout, as the training commands' run dir
     return 0
 
 

@@ -15,6 +15,25 @@ SAC_PASSES = ("auto", "one", "separate")
 SCHEDULES = ("serial", "overlap", "interleave", "auto")
 
 
+def count(s: str) -> int:
+    """A count from the command line: an integer, also in scientific notation (`1e5`, `2.5e6`);
+    a value that is not a whole number (`1.5`, `1e-3`, `nan`) is refused (argparse's one line)."""
+    import argparse
+    from decimal import Decimal, InvalidOperation
+
+    try:
+        return int(s)
+    except ValueError:
+        pass
+    try:
+        d = Decimal(s.strip().replace("_", ""))
+    except InvalidOperation:
+        d = None
+    if d is None or not d.is_finite() or d != d.to_integral_value():
+        raise argparse.ArgumentTypeError(f"invalid int value: '{s}' (a whole number, e.g. 100000 or 1e5)")
+    return int(d)
+
+
 def _f(default, help: str):
     """A Config field with its --help text (`experiments.common` builds the flags from these)."""
     return field(default=default, metadata={"help": help})

@@ -29,15 +29,54 @@ def _clean(v):
     return None if math.isnan(v) or math.isinf(v) else v
 
 
+class MetricsFileError(ValueError):
+    """A line of metrics.jsonl that is not a row, other than a torn last line (one line)."""
+
+
+def parse_metrics(path: str, strict: bool = True):
+    """(rows, torn, bad) of a metrics.jsonl. torn: the line number of a last line that a kill cut
+    short (no newline at its end, not JSON): left out. Any other line that is not a JSON object
+    with env_steps (a hand edit, a disk fault) raises MetricsFileError naming the file and the
+    line; strict=False leaves it out instead and lists its number in `bad`. Blank lines are
+    skipped. A missing file: no rows."""
+    rows, torn, bad = [], None, []
+    if not os.path.exists(path):
+        return rows, torn, bad
+    with open(path, encoding="utf-8", errors="replace") as f:
+        lines = f.read().split("\n")
+    last = len(lines) - 1  # lines[last] is "" when the file ends with a newline
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            ok = isinstance(row, dict) and isinstance(row.get("env_steps"), int)
+        except ValueError:
+            row, ok = None, False
+        if ok:
+            rows.append(row)
+        elif i == last and row is None:  # cut short by a kill: the row after the newest checkpoint
+            torn = i + 1
+        elif strict:
+            raise MetricsFileError(f"{path} line {i + 1}: not a metrics row ({line[:40]!r}); rows "
+                                   f"follow it, so nothing was changed: repair or remove that line")
+        else:
+            bad.append(i + 1)
+    return rows, torn, bad
+
+
 class MetricsLogger:
     """Appends one JSON object per logging interval; mirrors scalars to TensorBoard.
 
     resume_step: None for a new run; else keep only rows with env_steps <= resume_step (a torn
-    last line from a kill is dropped too) and rebuild tb/ from them."""
+    last line from a kill is dropped too) and rebuild tb/ from them. A line that is not a row
+    anywhere else raises MetricsFileError before anything is rewritten (`parse_metrics`).
+    `notes`: what was dropped, for the caller to print."""
 
     def __init__(self, run_dir: str, resume_step: int | None = None, tensorboard: bool = True):
         self.path = os.path.join(run_dir, "metrics.jsonl")
         self.tb_dir = os.path.join(run_dir, "tb")
+        self.notes = []
         kept = self._truncate(resume_step) if resume_step is not None else []
         self.tb = None
         if tensorboard:
@@ -50,17 +89,13 @@ class MetricsLogger:
             self.tb.flush()
 
     def _truncate(self, env_steps: int):
-        keep = []
-        if os.path.exists(self.path):
-            with open(self.path) as f:
-                for line in f:
-                    try:
-                        row = json.loads(line)
-                    except ValueError:
-                        break  # a torn last line from a kill
-                    if row["env_steps"] > env_steps:
-                        break
-                    keep.append(row)
+        rows, torn, _ = parse_metrics(self.path)
+        keep = [r for r in rows if r["env_steps"] <= env_steps]
+        if torn:
+            self.notes.append(f"{self.path} line {torn}: a row cut short by a kill; dropped")
+        if len(keep) < len(rows):
+            self.notes.append(f"{self.path}: dropped {len(rows) - len(keep)} row(s) after env step "
+                              f"{env_steps:,}, the checkpoint resumed from (training repeats them)")
         tmp = self.path + ".tmp"
         with open(tmp, "w") as f:
             f.writelines(json.dumps(r) + "\n" for r in keep)

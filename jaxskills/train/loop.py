@@ -28,10 +28,10 @@ import jax
 import numpy as np
 
 from jaxskills.analysis.coverage import position_metrics
-from jaxskills.jsonio import write_json
+from jaxskills.jsonio import read_json, write_json
 from jaxskills.train.checkpoint import Checkpointer
-from jaxskills.train.config import Config, resolve_auto, schedule_aliases, validate
-from jaxskills.train.logging import MetricsLogger, Progress
+from jaxskills.train.config import Config, _validate_types, resolve_auto, schedule_aliases, validate
+from jaxskills.train.logging import MetricsFileError, MetricsLogger, Progress, parse_metrics
 
 # NaN by design in an interval where no episode (option) ended (and the objective's `nan_metrics`,
 # e.g. fresh_*, where no option ended)
@@ -79,13 +79,89 @@ def config_dict(cfg: Config) -> dict:
 
 
 def load_config(run_dir: str) -> Config:
-    with open(os.path.join(run_dir, "config.json")) as f:
-        d = json.load(f)
+    """The Config in run_dir/config.json; a file that is not one (unreadable, not JSON, a value of
+    the wrong type) is a one-line ConfigError naming it."""
+    path = os.path.join(run_dir, "config.json")
+    try:
+        with open(path, encoding="utf-8") as f:
+            d = json.load(f)
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{path}: not a readable run config ({_short(e)})") from None
+    if not isinstance(d, dict):
+        raise ConfigError(f"{path}: not a run config (a JSON {type(d).__name__}, not an object)")
     names = {f.name for f in dataclasses.fields(Config)}
     d = schedule_aliases(d)  # a run from before --schedule: its --overlap / --interleave
     d = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in names}
     d.setdefault("flat_params", False)  # runs from before the field: per-leaf parameters
-    return Config(**d)
+    cfg = Config(**d)
+    errs = []
+    _validate_types(cfg, lambda ok, msg: ok or errs.append(msg))
+    if errs:
+        raise ConfigError(f"{path}: not a run config ({errs[0]})")
+    return cfg
+
+
+def _short(e: Exception) -> str:
+    s = str(e).strip()
+    return (s.splitlines()[0] if s else type(e).__name__)[:160]
+
+
+def read_run_info(run_dir: str) -> dict | None:
+    """run_dir/run_info.json (None: none there); one that is not a run's record is a one-line
+    ConfigError (resuming would replace its sessions' history)."""
+    path = os.path.join(run_dir, "run_info.json")
+    if not os.path.exists(path):
+        return None
+    try:
+        with open(path, encoding="utf-8") as f:
+            info = json.load(f)
+    except (OSError, ValueError) as e:
+        info, why = None, _short(e)
+    else:
+        why = "no list of sessions"
+    if not (isinstance(info, dict) and isinstance(info.get("sessions"), list)):
+        raise ConfigError(f"{path}: not a run's record ({why}); nothing was changed: repair it, or move it "
+                          f"away to resume with a new record")
+    return info
+
+
+def eval_step(run_dir: str) -> int | None:
+    """The env step whose state run_dir/eval.json evaluates (its own `env_step`; for runs from
+    before that key, the end step of the last session that finished with an evaluation), or
+    None: no readable eval.json."""
+    ev = read_json(os.path.join(run_dir, "eval.json"))
+    if not isinstance(ev, dict):
+        return None
+    if isinstance(ev.get("env_step"), int):
+        return ev["env_step"]
+    info = read_json(os.path.join(run_dir, "run_info.json")) or {}
+    for s in reversed(info.get("sessions") or []):
+        if isinstance(s, dict) and s.get("status") == "finished" and s.get("evaluated", True):
+            return s.get("end_step")
+    return None
+
+
+def _not_writable(path: str) -> str | None:
+    """The first of path (or, while it does not exist, its nearest existing parent) that this
+    process may not write, else None (os.access: a read-only mount, permissions)."""
+    p = os.path.abspath(path)
+    while not os.path.exists(p) and os.path.dirname(p) != p:
+        p = os.path.dirname(p)
+    if os.path.isdir(p) and not os.access(p, os.W_OK | os.X_OK):
+        return p
+    return None
+
+
+def require_writable(run_dir: str, what: str, files=()) -> None:
+    """One-line ConfigError naming the path where `run_dir` (or one of `files` in it, where they
+    exist) cannot be written."""
+    bad = _not_writable(run_dir)
+    for n in files:
+        f = os.path.join(run_dir, n)
+        if bad is None and os.path.exists(f) and not os.access(f, os.W_OK):
+            bad = f
+    if bad:
+        raise ConfigError(f"{what} {run_dir}: {bad} is not writable (read-only or no permission)")
 
 
 def _git(*args):
@@ -116,8 +192,41 @@ def session_info() -> dict:
             "status": "running"}
 
 
-def _looks_like_run_dir(d):
-    return any(os.path.exists(os.path.join(d, n)) for n in ("config.json", "run_info.json", "metrics.jsonl"))
+# what a run dir may hold, all written by this project: --overwrite deletes these and nothing else
+RUN_FILES = ("config.json", "run_info.json", "metrics.jsonl", "eval.json", "summary.json", "report.html",
+             "finetune.json", "comparison.json", "comparison.png")
+RUN_DIRS = ("tb", "checkpoints", "checkpoints_unusable", "report")
+RUN_SUBRUNS = ("baseline",)  # a finetune run's SAC from scratch: a run dir of its own
+
+
+def _is_run_dir(d) -> bool:
+    """Whether `d` is recognisably a run dir of this project: its run_info.json is a run's record
+    or its config.json a run config (not merely a file of that name)."""
+    info = read_json(os.path.join(d, "run_info.json"))
+    if isinstance(info, dict) and isinstance(info.get("sessions"), list) and isinstance(info.get("config"), dict):
+        return True
+    try:
+        load_config(d)
+        return True
+    except (ConfigError, TypeError):
+        return False
+
+
+def _foreign(d) -> list[str]:
+    """What in run dir `d` this project did not write (relative paths)."""
+    out = []
+    for e in sorted(os.scandir(d), key=lambda e: e.name):
+        name = e.name[:-4] if e.name.endswith(".tmp") else e.name  # a write cut short
+        if e.is_dir(follow_symlinks=False):
+            if name in RUN_DIRS:
+                continue
+            if name in RUN_SUBRUNS and _is_run_dir(e.path):
+                out += [f"{e.name}/{x}" for x in _foreign(e.path)]
+                continue
+            out.append(e.name + "/")
+        elif not (name in RUN_FILES and e.is_file(follow_symlinks=False)):
+            out.append(e.name)
+    return out
 
 
 def check_run_dir(run_dir: str, resume: bool, overwrite: bool) -> bool:
@@ -128,25 +237,38 @@ def check_run_dir(run_dir: str, resume: bool, overwrite: bool) -> bool:
         raise ConfigError("--resume and --overwrite exclude each other")
     if resume:
         require_run_dir(run_dir, "--resume")
+        require_writable(run_dir, "--resume", ("config.json", "run_info.json", "metrics.jsonl", "checkpoints", "tb"))
         return exists
     if os.path.exists(run_dir) and not os.path.isdir(run_dir):
         raise ConfigError(f"run dir {run_dir} is a file, not a directory")
     if exists and not overwrite:
         raise ConfigError(f"run dir {run_dir} exists: pass --resume {run_dir} to continue it "
                               f"or --overwrite to delete it and start again")
-    if exists and not _looks_like_run_dir(run_dir):
+    if exists and not _is_run_dir(run_dir):
         raise ConfigError(f"--overwrite: {run_dir} is not empty and does not look like a run dir "
-                              f"(no config.json); refusing to delete it")
+                          f"(no run_info.json or config.json of a run); refusing to delete anything")
+    if exists:
+        foreign = _foreign(run_dir)
+        if foreign:
+            more = f" and {len(foreign) - 5} more" if len(foreign) > 5 else ""
+            raise ConfigError(f"--overwrite: {run_dir} also holds {', '.join(foreign[:5])}{more}, which no run "
+                              f"writes; refusing to delete anything (move those away first)")
+    require_writable(run_dir, "run dir", RUN_FILES)
     return exists
 
 
 def prepare_run_dir(run_dir: str, resume: bool, overwrite: bool) -> None:
-    """`check_run_dir`, then (a new run) delete the old dir with --overwrite and create it."""
+    """`check_run_dir`, then (a new run) with --overwrite delete what the old run wrote (the
+    entries `_foreign` allows, nothing else), and create the dir."""
     exists = check_run_dir(run_dir, resume, overwrite)
     if resume:
         return
     if exists:
-        shutil.rmtree(run_dir)
+        for e in list(os.scandir(run_dir)):
+            if e.is_dir(follow_symlinks=False):
+                shutil.rmtree(e.path)
+            else:
+                os.remove(e.path)
     os.makedirs(run_dir, exist_ok=True)
 
 
@@ -168,6 +290,11 @@ def newest_checkpoint_step(run_dir: str) -> int | None:
 def check_resume(run_dir: str, cfg: Config) -> None:
     """Before --resume compiles or writes anything: one-line ConfigError where the (new)
     --total-steps is below the run's newest checkpoint, or where the run is finished already."""
+    read_run_info(run_dir)  # a record that is not one: refused before it is replaced
+    try:
+        parse_metrics(os.path.join(run_dir, "metrics.jsonl"))  # rows after a bad line: refused
+    except MetricsFileError as e:
+        raise ConfigError(f"--resume {run_dir}: {e}") from None
     step = newest_checkpoint_step(run_dir)
     if step is None:
         return
@@ -182,7 +309,7 @@ def check_resume(run_dir: str, cfg: Config) -> None:
     if cfg.total_steps < recorded and total < step:
         raise ConfigError(f"--resume {run_dir}: the run is at env step {step:,}; --total-steps "
                           f"{cfg.total_steps:,} is below it (give more to extend the run)")
-    if total <= step and os.path.exists(os.path.join(run_dir, "eval.json")):
+    if total <= step and eval_step(run_dir) == step:  # eval.json evaluates the newest checkpoint
         raise ConfigError(f"--resume {run_dir}: the run finished at env step {step:,} (eval.json "
                           f"written); give --total-steps above {step:,} to extend it")
 
@@ -196,8 +323,70 @@ AUTO_CHECKPOINT_MINUTES = 5.0  # ... and beyond it every this many minutes of wa
 
 
 def _state_bytes(ts, with_buffer=True) -> int:
+    """Bytes of a TrainState, or of its shapes (`Trainer.state_template`)."""
     parts = ts if with_buffer else ts.replace(buffer=ts.buffer.replace(data=()))
-    return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(parts)))
+    return int(sum(int(np.prod(x.shape)) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(parts)))
+
+
+def _fmt_bytes(n: float) -> str:
+    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if n >= size:
+            return f"{n / size:,.1f} {unit}"
+    return f"{n / 1e3:,.1f} kB"
+
+
+def available_memory(devices=None) -> tuple[int | None, str]:
+    """(bytes free for the training state, where): the accelerators' free memory where jax reports
+    it (bytes_limit - bytes_in_use, summed over `devices`), else the host's MemAvailable
+    (/proc/meminfo; os.sysconf's free pages elsewhere). None where neither is known."""
+    devs = devices or jax.local_devices()[:1]
+    if devs[0].platform != "cpu":
+        try:
+            stats = [d.memory_stats() or {} for d in devs]
+            if all("bytes_limit" in st for st in stats):
+                free = sum(st["bytes_limit"] - st.get("bytes_in_use", 0) for st in stats)
+                return int(free), f"{devs[0].platform.upper()} memory ({len(devs)} device(s))"
+        except Exception:  # noqa: BLE001 - a backend without memory_stats: the host's figure
+            pass
+    return host_memory()
+
+
+def host_memory() -> tuple[int | None, str]:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024, "host memory (MemAvailable)"
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), "host memory (free pages)"
+    except (ValueError, OSError, AttributeError):
+        return None, "host memory"
+
+
+def check_memory(tr, checkpoints: bool = True) -> None:
+    """Before anything is allocated: a one-line ConfigError where the training state (from its
+    shapes; networks, optimisers, env states and the replay buffer of every seed) cannot fit in
+    the memory free on the device, or on the host that checkpoints copy it to. An allocation
+    that cannot be met may otherwise hang or be killed with nothing saved."""
+    tmpl = tr.state_template()
+    need = _state_bytes(tmpl)
+    buf = need - _state_bytes(tmpl, with_buffer=False)
+    nd = tr.cfg.devices or jax.local_device_count()
+    places = [available_memory(jax.local_devices()[:nd])]
+    if checkpoints and places[0][1].startswith(("GPU", "TPU")):
+        places.append(host_memory())
+    for free, where in places:
+        if free is not None and need > free:
+            c = tr.cfg
+            seeds = f" x --num-seeds {c.num_seeds}" if c.num_seeds > 1 else ""
+            what = f"--buffer-size {c.buffer_size:,}" if 2 * buf >= need else \
+                f"--num-envs {c.num_envs:,}, --num-seeds {c.num_seeds}"
+            raise ConfigError(
+                f"{what}: the training state needs {_fmt_bytes(need)} ({_fmt_bytes(buf)} "
+                f"of it the replay buffer: {c.buffer_size:,} rows{seeds}), more than the {_fmt_bytes(free)} of "
+                f"{where} free; lower {what.split()[0]}{' or --num-seeds' if c.num_seeds > 1 else ''}")
 
 
 def _check_loop_args(cfg, checkpoint_every, keep_checkpoints, checkpoint_minutes=0.0):
@@ -277,15 +466,15 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         tr = trainer or Trainer(cfg)
     except ValueError as e:
         raise ConfigError(str(e)) from None
+    check_memory(tr, checkpoints=bool(run_dir))
     cdict = config_dict(cfg)
     logger = ckpt = info = None
     if run_dir:
         prepare_run_dir(run_dir, resume, overwrite)
         info_path = os.path.join(run_dir, "run_info.json")
         info = {"config": cdict, "sessions": []}
-        if resume and os.path.exists(info_path):
-            with open(info_path) as f:
-                info["sessions"] = json.load(f).get("sessions", [])
+        if resume:
+            info["sessions"] = (read_run_info(run_dir) or {}).get("sessions", [])
         write_json(os.path.join(run_dir, "config.json"), cdict)  # on resume: new total_steps
         info["sessions"].append({**session_info(), "schedule": tr.schedule,  # what --schedule auto and
                                  "end_buffer_rows": tr.objective.end_rows})  # 0 (auto) resolved to
@@ -340,9 +529,11 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                 else:
                     prog.message(f"--resume {run_dir} ({cfg.algo} on {cfg.env}): no checkpoint yet, "
                                  f"starting from the beginning")
-                if start_it < tr.total_iters and os.path.exists(os.path.join(run_dir, "eval.json")):
-                    os.remove(os.path.join(run_dir, "eval.json"))  # it described an earlier end
+                # eval.json (an earlier end's, if any) stays until the new end's replaces it; its
+                # env_step says which checkpoint it evaluated
             logger = MetricsLogger(run_dir, resume_step=start_it * n_envs if resume else None)
+            for note in logger.notes:
+                prog.message(note)
         if checkpoint_every is None:  # auto: every interval while checkpoints are small, else by time
             nbytes = _state_bytes(ts, checkpoint_buffer)
             if nbytes <= AUTO_EVERY_INTERVAL_BYTES:
@@ -464,9 +655,14 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     if not evaluate:
         end_session("finished", end_step=end_it * n_envs, evaluated=False)
         return tr, ts, rows, None
-    ev = evaluate_seeds(tr, ts)
+    ev = {**evaluate_seeds(tr, ts), "env_step": end_it * n_envs}  # the checkpoint it evaluates
     if run_dir:
-        write_json(os.path.join(run_dir, "eval.json"), ev)
-        end_session("finished", end_step=end_it * n_envs)
+        write_json(os.path.join(run_dir, "eval.json"), ev)  # atomic: the old one until this is complete
+        end_session("finished", end_step=end_it * n_envs, eval_step=end_it * n_envs)
         prog.message(f"done: results in {run_dir} (config.json, metrics.jsonl, eval.json, tb/, checkpoints/)")
+        from jaxskills.analysis.report import report_staleness
+
+        stale = report_staleness(run_dir)
+        if stale:  # a report of an earlier end of an extended run
+            prog.message(stale)
     return tr, ts, rows, ev

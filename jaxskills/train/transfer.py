@@ -29,7 +29,8 @@ from jaxskills.envs import make_base_env, make_env
 from jaxskills.train.checkpoint import restore_read_only
 from jaxskills.train.config import Config, resolve_axes, validate
 from jaxskills.jsonio import write_json
-from jaxskills.train.loop import (ConfigError, RunError, check_resume, check_run_dir, load_config, newest_checkpoint_step,
+from jaxskills.train.loop import (ConfigError, RunError, check_resume, check_run_dir, eval_step, load_config,
+                                  newest_checkpoint_step,
                                   planned_steps, require_run_dir, train)
 from jaxskills.train.trainer import Trainer
 
@@ -115,8 +116,9 @@ def _resumed_config(run_dir, changes, check=True):
 
 
 def _finished(run_dir, cfg) -> bool:
-    """Whether the run in `run_dir` trained all of cfg's steps and wrote eval.json."""
-    return os.path.exists(os.path.join(run_dir, "eval.json")) and (newest_checkpoint_step(run_dir) or 0) >= planned_steps(cfg)[1]
+    """Whether the run in `run_dir` trained all of cfg's steps and its eval.json evaluates that end."""
+    step = newest_checkpoint_step(run_dir) or 0
+    return step >= planned_steps(cfg)[1] and eval_step(run_dir) == step
 
 
 def _new_run(source, run_dir, overwrite, what, **changes):
