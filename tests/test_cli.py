@@ -13,6 +13,7 @@ import json
 import re
 import os
 import runpy
+import shutil
 import signal
 import subprocess
 import sys
@@ -98,8 +99,16 @@ def paths(tmp_path_factory):
     other = base / "other"
     other.mkdir()
     (other / "notes.txt").write_text("not a run")
+    project = base / "project"  # a researcher's folder that happens to hold a run's config.json
+    (project / "src").mkdir(parents=True)
+    (project / "src" / "model.py").write_text("x = 1\n")
+    (project / "data.csv").write_text("a,b\n1,2\n")
+    shutil.copyfile(os.path.join(run, "config.json"), project / "config.json")
+    foreign = base / "foreign"  # a config.json of some other tool
+    foreign.mkdir()
+    (foreign / "config.json").write_text('{"name": "my tool", "lr": 1}')
     return {"RUN": run, "EMPTY": str(empty), "OTHER": str(other), "MISSING": str(base / "missing"),
-            "NEW": str(base / "new"), "OUT": str(base / "out")}
+            "NEW": str(base / "new"), "OUT": str(base / "out"), "PROJECT": str(project), "FOREIGN": str(foreign)}
 
 
 MAZE = ["--env", "maze_open", "--num-envs", "4", "--hidden", "16", "--disc-hidden", "16"]
@@ -168,6 +177,21 @@ CASES = [
     ("jaxskills.report", ["{OTHER}", "--out", "{OUT}"], "no config.json there (not a run dir)"),
     ("jaxskills.report", ["{RUN}", "--out", "{OTHER}/notes.txt"], "a file, not a folder"),
     ("experiments.run", [*MAZE, "--run-dir", "{OTHER}/notes.txt"], "is a file, not a directory"),
+    # issue 41: --overwrite removes only a run dir's own files
+    ("experiments.run", [*MAZE, "--run-dir", "{PROJECT}", "--overwrite"], "also holds data.csv, src/, which no run writes"),
+    ("experiments.run", [*MAZE, "--run-dir", "{FOREIGN}", "--overwrite"], "does not look like a run dir"),
+    # issue 41: what needs a skill run or a task reward, a per-algorithm module's --algo, counts, memory
+    ("experiments.run", ["--algo", "controller", "--env", "mountain_car", "--run-dir", "{NEW}"],
+     "--algo controller needs --skills-from RUN_DIR"),
+    ("experiments.run", [*MAZE, "--algo", "sac", "--run-dir", "{NEW}"], "--env maze_open has no task reward"),
+    ("experiments.diayn_maze", ["--algo", "vic", "--run-dir", "{NEW}"],
+     "--algo: python -m experiments.diayn_maze trains diayn"),
+    ("experiments.vic_maze", ["--resume", "{RUN}", "--algo", "vic"], "--algo: python -m experiments.vic_maze trains vic"),
+    ("experiments.run", [*MAZE, "--total-steps", "1.5", "--run-dir", "{NEW}"], "invalid int value: '1.5'"),
+    ("experiments.run", [*MAZE, "--buffer-size", "1e-3", "--run-dir", "{NEW}"], "invalid int value: '1e-3'"),
+    ("jaxskills.report", ["{RUN}", "--steps", "2.5"], "invalid int value: '2.5'"),
+    ("experiments.run", [*MAZE, "--buffer-size", "1e11", "--run-dir", "{NEW}"],
+     "--buffer-size 100,000,000,000: the training state needs"),
 ]
 
 
@@ -198,6 +222,106 @@ def test_bad_input_as_a_real_process(paths, module, argv):
                        timeout=120, env={**os.environ, "PYTHONPATH": ROOT})
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and r.stdout == "", r.stderr
     assert snapshot(*paths.values()) == before
+
+
+def test_counts_accept_scientific_notation():
+    """Every count (a Config int, --checkpoint-every, the report's ints) takes 1e5; 1.5 does not."""
+    import argparse
+
+    from experiments.common import build_parser
+    from jaxskills.analysis.report import build_parser as report_parser
+    from jaxskills.train.config import Config, count
+
+    a = build_parser(Config(), "").parse_args(["--total-steps", "1e5", "--buffer-size", "2.5e6",
+                                               "--checkpoint-every", "1E3", "--num-envs", "64"])
+    assert (a.total_steps, a.buffer_size, a.checkpoint_every, a.num_envs) == (100_000, 2_500_000, 1000, 64)
+    assert report_parser().parse_args(["RUN", "--steps", "1e2", "--gif-frames", "2e1"]).steps == 100
+    for bad in ("1.5", "1e-3", "nan", "inf", "1e", ""):
+        with pytest.raises(argparse.ArgumentTypeError, match="invalid int value"):
+            count(bad)
+
+
+def _read_only(monkeypatch, *roots):
+    """os.access as if everything under `roots` were on a read-only mount (chmod does not bind
+    root, which the tests may run as; the code asks os.access before it writes)."""
+    real = os.access
+
+    def access(path, mode, **kw):
+        p = os.path.abspath(path)
+        if mode & os.W_OK and any(p == r or p.startswith(r + os.sep) for r in roots):
+            return False
+        return real(path, mode, **kw)
+
+    monkeypatch.setattr(os, "access", access)
+
+
+@pytest.mark.parametrize("module,argv,where", [
+    ("experiments.vic_maze", ["--resume", "{RUN}", "--total-steps", "256"], "{RUN}"),
+    ("experiments.run", [*MAZE, "--run-dir", "{OUT}/new"], "{OUT}"),
+    ("experiments.run", [*MAZE, "--run-dir", "{EMPTY}"], "{EMPTY}"),
+    ("jaxskills.report", ["{RUN}"], "{RUN}"),
+])
+def test_a_read_only_run_dir_or_folder_is_one_line(paths, capsys, monkeypatch, module, argv, where):
+    where = where.format(**paths)
+    os.makedirs(paths["OUT"], exist_ok=True)
+    _read_only(monkeypatch, where)
+    before = snapshot(*paths.values())
+    code, out, err = run_module(module, _fill(argv, paths), capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and f"{where} is not writable" in lines[0], err
+    assert snapshot(*paths.values()) == before
+
+
+def test_a_write_refused_by_the_os_is_one_line(paths, capsys, monkeypatch):
+    """Where the OS refuses a write that os.access allowed (a race, a full disk): one line naming
+    the path, no traceback."""
+    import jaxskills.train.loop as loop
+
+    def refuse(path, *a, **k):
+        raise PermissionError(13, "Permission denied", path)
+
+    monkeypatch.setattr(loop, "write_json", refuse)
+    d = os.path.join(paths["OUT"], "refused")
+    code, out, err = run_module("experiments.run", [*MAZE, "--run-dir", d], capsys)
+    assert code == 2 and err.strip().splitlines() == [f"error: {os.path.join(d, 'config.json')}: Permission denied"], err
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="chmod does not bind root; the os.access tests above cover it")
+def test_a_chmod_read_only_run_dir_is_one_line(paths, capsys, tmp_path):
+    d = tmp_path / "run"
+    shutil.copytree(paths["RUN"], d)
+    for root, dirs, files in os.walk(d):
+        for n in dirs + files:
+            os.chmod(os.path.join(root, n), 0o555 if n in dirs else 0o444)
+    os.chmod(d, 0o555)
+    try:
+        code, _, err = run_module("experiments.vic_maze", ["--resume", str(d), "--total-steps", "256"], capsys)
+        assert code == 2 and len(err.strip().splitlines()) == 1 and "is not writable" in err, err
+        code, _, err = run_module("jaxskills.report", [str(d)], capsys)
+        assert code == 2 and len(err.strip().splitlines()) == 1 and "is not writable" in err, err
+    finally:
+        for root, dirs, _ in os.walk(d):
+            os.chmod(root, 0o755)
+
+
+def test_overwrite_deletes_only_what_a_run_wrote(paths, tmp_path):
+    """--overwrite of a run dir (with its report and a leftover .tmp) empties it; one thing more in it
+    and nothing is deleted."""
+    from jaxskills.train.loop import ConfigError, prepare_run_dir
+
+    d = str(tmp_path / "run")
+    shutil.copytree(paths["RUN"], d)
+    for extra in ("summary.json", "report.html", "eval.json.tmp"):
+        open(os.path.join(d, extra), "w").write("{}")
+    os.makedirs(os.path.join(d, "report"))
+    open(os.path.join(d, "thesis.tex"), "w").write("months of work")
+    before = snapshot(d)
+    with pytest.raises(ConfigError, match=r"also holds thesis.tex, which no run writes"):
+        prepare_run_dir(d, resume=False, overwrite=True)
+    assert snapshot(d) == before
+    os.remove(os.path.join(d, "thesis.tex"))
+    prepare_run_dir(d, resume=False, overwrite=True)
+    assert os.listdir(d) == []
 
 
 def test_the_module_run_writes_strict_json(paths):

@@ -205,6 +205,9 @@ def _is_run_dir(d) -> bool:
     info = read_json(os.path.join(d, "run_info.json"))
     if isinstance(info, dict) and isinstance(info.get("sessions"), list) and isinstance(info.get("config"), dict):
         return True
+    cfg = read_json(os.path.join(d, "config.json"))
+    if not (isinstance(cfg, dict) and {"algo", "env", "seed", "total_steps", "num_envs"} <= set(cfg)):
+        return False  # some other tool's config.json
     try:
         load_config(d)
         return True
