@@ -475,6 +475,9 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     if run_dir:
         prepare_run_dir(run_dir, resume, overwrite)
         info_path = os.path.join(run_dir, "run_info.json")
+        # on --resume, what config.json and run_info.json held: put back if no checkpoint restores
+        kept = {n: open(os.path.join(run_dir, n), "rb").read() for n in ("config.json", "run_info.json")
+                if resume and os.path.exists(os.path.join(run_dir, n))}
         info = {"config": cdict, "sessions": []}
         if resume:
             info["sessions"] = (read_run_info(run_dir) or {}).get("sessions", [])
@@ -517,8 +520,12 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
                 had = ckpt.steps()
                 got = ckpt.restore_latest(ts, cdict)
                 if got is None and had:
+                    for n, data in kept.items():
+                        with open(os.path.join(run_dir, n) + ".tmp", "wb") as f:
+                            f.write(data)
+                        os.replace(os.path.join(run_dir, n) + ".tmp", os.path.join(run_dir, n))
                     raise RunError(f"--resume {run_dir}: none of the checkpoints {had} is usable "
-                                   f"(see above); nothing was changed in checkpoints/")
+                                   f"(see above); nothing in the run dir was changed")
                 if got is not None:
                     step, ts, meta = got
                     if step % n_envs:
@@ -666,6 +673,6 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
         from jaxskills.analysis.report import report_staleness
 
         stale = report_staleness(run_dir)
-        if stale:  # a report of an earlier end of an extended run
-            prog.message(stale)
+        if stale:  # a report of an earlier end of an extended run (said even with --quiet)
+            print(stale, file=sys.stderr, flush=True)
     return tr, ts, rows, ev
