@@ -41,6 +41,7 @@ import os
 import sys
 
 from experiments.common import _Parser, _tuple, guarded
+from jaxskills.train.config import count
 
 # downstream tasks per domain (Playground's names), the primal task pre-training runs on
 DOMAINS = {
@@ -70,13 +71,13 @@ def build_parser():
     p.add_argument("--algo", default="diayn", help="skill-discovery algorithm pre-trained (diayn, vic, valor, proposal)")
     p.add_argument("--domain", default="walker", choices=list(DOMAINS))
     p.add_argument("--tasks", default=None, help="comma-separated subset of the domain's tasks (default: all)")
-    p.add_argument("--pretrain-steps", type=int, default=2_000_000, help="reward-free pre-training env steps (URLB: 2M frames)")
-    p.add_argument("--finetune-steps", type=int, default=100_000, help="fine-tuning env steps per task, also SAC from scratch's (URLB: 100k)")
-    p.add_argument("--seeds", type=int, default=1, help="seeds --seed .. --seed + N - 1")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--pretrain-steps", type=count, default=2_000_000, help="reward-free pre-training env steps (URLB: 2M frames)")
+    p.add_argument("--finetune-steps", type=count, default=100_000, help="fine-tuning env steps per task, also SAC from scratch's (URLB: 100k)")
+    p.add_argument("--seeds", type=count, default=1, help="seeds --seed .. --seed + N - 1")
+    p.add_argument("--seed", type=count, default=0)
     p.add_argument("--skill-choice", default="urlb", choices=("urlb", "best"),
                    help="urlb: a uniformly random skill every --skill-every steps; best: the skill with the best task return, held")
-    p.add_argument("--skill-every", type=int, default=URLB_SKILL_EVERY)
+    p.add_argument("--skill-every", type=count, default=URLB_SKILL_EVERY)
     p.add_argument("--out", default=None, help="results dir (default: runs/urlb_<algo>_<domain>)")
     p.add_argument("--quiet", action="store_true")
     for name in PASS:

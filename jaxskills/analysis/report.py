@@ -5,7 +5,7 @@ rolls out every skill for one episode with the deterministic policy (vmapped), a
 
     RUN_DIR/report.html     self-contained page (images inlined), opens offline
     RUN_DIR/summary.json    every number of the page (per skill and totals), flags, timings
-    RUN_DIR/report/         the figures:
+    RUN_DIR/report/         the figures (--out DIR: all three in DIR, nothing in RUN_DIR):
         skills.png          one row per skill, frames across its episode (the paper's Fig. 1)
         final_poses.png     final poses of up to --grid-skills sampled skills (supplementary fig.)
         skill_<k>.gif       an animation of skill k, for the first --gif-skills skills
@@ -722,7 +722,9 @@ def build_parser():
     a = p.add_argument
     a("--seed", type=count, default=d["seed"], help="PRNG seed of the rollouts (default: %(default)s)")
     a("--steps", type=count, default=None, help="rollout length (default: the run's --episode-length)")
-    a("--out", default=None, help="figure folder (default: RUN_DIR/report)")
+    a("--out", default=None, help="folder for the figures, report.html and summary.json; nothing is then "
+                                   "written in RUN_DIR (default: the figures in RUN_DIR/report, the page "
+                                   "and summary.json in RUN_DIR)")
     a("--seed-index", type=count, default=d["seed_index"],
       help="which seed of a --num-seeds run to report (default: %(default)s)")
     g = p.add_argument_group("frames")
