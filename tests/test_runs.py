@@ -331,7 +331,7 @@ def test_every_flag_in_help_has_a_default():
     assert r.returncode == 0, r.stderr
     text = " ".join(r.stdout.split())
     for f in dataclasses.fields(Config):
-        if f.name != "env":  # fixed by the experiment
+        if f.name not in ("env", "algo"):  # fixed by the experiment
             assert f"--{f.name.replace('_', '-')}" in text, f.name
     blocks = r.stdout.split("\n  --")[1:]
     assert blocks and all("(default:" in " ".join(b.split()) for b in blocks), [b for b in blocks if "(default:" not in b]
