@@ -54,6 +54,45 @@ def test_tracking_camera_keeps_torso_in_view(cheetah_sys):
     assert fixed[1] < 5, fixed  # control: without tracking the torso leaves the view
 
 
+def test_default_camera_is_side_on(cheetah_sys):
+    """The frames view HalfCheetah side-on (the paper's Fig. 1): MuJoCo's own scene camera looks
+    along +y, level, whatever the torso's position (no GL needed)."""
+    import mujoco
+
+    m = cheetah_sys.mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    cam = render.tracking_camera()
+    cam.lookat[:] = d.xpos[1]
+    scn = mujoco.MjvScene(m, maxgeom=100)
+    mujoco.mjv_updateScene(m, d, mujoco.MjvOption(), None, cam, mujoco.mjtCatBit.mjCAT_ALL, scn)
+    fwd = np.asarray(scn.camera[0].forward, np.float64)
+    assert np.allclose(fwd / np.linalg.norm(fwd), [0.0, 1.0, 0.0], atol=1e-6), fwd
+    assert np.allclose(render.view_direction(cam), fwd / np.linalg.norm(fwd), atol=1e-6)
+
+
+def test_side_on_frame_shows_the_body_lengthwise(cheetah_sys):
+    """Rendered side-on, the cheetah at rest spans its whole length across the frame (over a third
+    of its width); seen from the front (azimuth 0, along x) it is a narrow upright shape: the check
+    tells the two apart."""
+    q = cheetah_sys.mj_model.qpos0[None]
+
+    def box(camera):
+        try:
+            f = render.render_trajectory(cheetah_sys, q, 120, 160, camera=camera)[0].astype(int)
+        except RuntimeError as e:  # render._make_renderer: neither EGL nor OSMesa
+            pytest.skip(str(e).splitlines()[0])
+        body = (f[..., 0] - f[..., 2] > 10) & (f.sum(-1) < 400)  # brown, darkish pixels
+        rows, cols = np.nonzero(body)
+        spread = lambda v: np.subtract(*np.percentile(v, [95, 5]))  # noqa: E731 - robust to stray pixels
+        return spread(cols), spread(rows)
+
+    w, h = box(None)
+    assert w > 160 / 3, (w, h)
+    fw, fh = box(render.tracking_camera(azimuth=0.0))
+    assert fw < w / 4, (fw, fh, w)
+
+
 def test_render_rejects_wrong_qpos(cheetah_sys):
     with pytest.raises(ValueError):
         render.render_trajectory(cheetah_sys, np.zeros((2, 3)), 32, 32)

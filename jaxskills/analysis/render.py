@@ -33,14 +33,29 @@ def qpos_of(states) -> np.ndarray:
     return np.asarray(s.q if hasattr(s, "q") else s.qpos)
 
 
-def tracking_camera(distance: float = 2.5, elevation: float = -10.0, azimuth: float = 90.0):
-    """A free mjvCamera whose lookat `render_trajectory` moves to the torso every frame."""
+# The paper's Fig. 1 views HalfCheetah side-on: the planar walkers (HalfCheetah, Hopper, Walker2d)
+# move in the x-z plane, so a horizontal camera looking along +y shows their whole pose, with the
+# torso kept in the middle of the frame as it runs (`render_trajectory` tracks it).
+SIDE_ON = {"distance": 3.0, "elevation": 0.0, "azimuth": 90.0}
+
+
+def tracking_camera(distance: float = SIDE_ON["distance"], elevation: float = SIDE_ON["elevation"],
+                    azimuth: float = SIDE_ON["azimuth"]):
+    """A free mjvCamera whose lookat `render_trajectory` moves to the torso every frame; by
+    default side-on (`SIDE_ON`: looking along +y, level with the torso)."""
     import mujoco
 
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.distance, cam.elevation, cam.azimuth = distance, elevation, azimuth
     return cam
+
+
+def view_direction(cam) -> np.ndarray:
+    """Unit vector a free mjvCamera looks along (MuJoCo's convention: azimuth about +z from +x,
+    elevation above the horizontal; a negative elevation looks down)."""
+    az, el = np.deg2rad(cam.azimuth), np.deg2rad(cam.elevation)
+    return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
 
 
 def _make_renderer(model, height, width):
