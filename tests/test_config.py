@@ -74,3 +74,24 @@ def test_a_read_only_checkpointer_falls_back_without_touching_the_run(tmp_path):
     ck.close()
     assert step == 1 and float(st["w"][0]) == 1.0 and any("unusable" in m for m in logs), logs
     assert sorted(os.listdir(d)) == before and not os.path.exists(d + "_unusable")
+
+
+def test_reading_a_run_logs_no_orbax_warnings(tmp_path, caplog):
+    """A read-only restore (each seed of the study's analysis, every report) logs nothing at
+    WARNING: orbax's three notes on a read-only manager are not problems of the run."""
+    import logging
+
+    import jax.numpy as jnp
+
+    from jaxskills.train.checkpoint import Checkpointer, restore_read_only
+
+    d = str(tmp_path / "c")
+    ck = Checkpointer(d, log=lambda m: None)
+    ck.save(1, {"w": jnp.ones(3)}, {"lr": 1.0})
+    ck.close()
+    with caplog.at_level(logging.WARNING):
+        step, st, _ = restore_read_only(d, {"w": jnp.zeros(3)})
+    assert step == 1 and float(st["w"][0]) == 1.0
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING], caplog.text
+    logging.getLogger("absl").warning("Given directory is read only=elsewhere")  # outside: not dropped
+    assert "elsewhere" in caplog.text

@@ -12,8 +12,10 @@ overwritten by the continued run).
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import logging
 import os
 import shutil
 import sys
@@ -105,6 +107,24 @@ def _fill_empty(template, restored):
     return jax.tree.map(lambda t, r: t if r is None else r, template, restored, is_leaf=lambda x: x is None)
 
 
+READ_ONLY_WARNING = "Given directory is read only"
+
+
+@contextlib.contextmanager
+def _without_absl_warning(prefix: str):
+    """Drop absl log records that start with `prefix` while the block runs (other records pass)."""
+    class Drop(logging.Filter):
+        def filter(self, record):
+            return not str(record.msg).startswith(prefix)
+
+    log, f = logging.getLogger("absl"), Drop()
+    log.addFilter(f)
+    try:
+        yield
+    finally:
+        log.removeFilter(f)
+
+
 def _err_line(e: Exception) -> str:
     s = str(e).strip()
     return (s.splitlines()[0] if s else type(e).__name__)[:200]
@@ -121,13 +141,15 @@ class Checkpointer:
         self.log = log or (lambda m: print(m, file=sys.stderr, flush=True))
         if not read_only:
             self._remove_partial()
-        self.opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=not read_only,
-                                                 enable_async_checkpointing=False,
-                                                 read_only=read_only)
+        # read-only: the options orbax would set itself, with a warning each (keep nothing, save never)
+        self.opts = ocp.CheckpointManagerOptions(max_to_keep=None if read_only else keep, create=not read_only,
+                                                 enable_async_checkpointing=False, read_only=read_only,
+                                                 **({"save_interval_steps": 0} if read_only else {}))
         self.mngr = self._manager()
 
     def _manager(self):
-        return ocp.CheckpointManager(self.directory, options=self.opts, item_names=("state", "meta"))
+        with _without_absl_warning(READ_ONLY_WARNING):  # orbax says so on every read-only open
+            return ocp.CheckpointManager(self.directory, options=self.opts, item_names=("state", "meta"))
 
     def _remove_partial(self):
         if not os.path.isdir(self.directory):
