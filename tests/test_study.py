@@ -53,6 +53,28 @@ def test_pendulum_balancing_vs_falling():
     assert row(short, 1)["verdict"] == claims.INCONCLUSIVE
 
 
+def test_texts_take_their_numbers_from_the_run():
+    """A 4-option study speaks of 4 options, never of the paper's 50; the report's untrained
+    window is no longer than the run's episode (a 50-step maze: its first 50 steps, not 100)."""
+    from types import SimpleNamespace
+
+    from jaxskills.analysis import report
+
+    four = {"length": [T] * 4, "x_velocity": [0.0] * 4, "disc_acc": [1.0] * 4}
+    rows = claims.evaluate_claims({f"{e}/diayn": [dict(rec(steps=1_000_000), **four)]
+                                   for e in ("inverted_pendulum", "mountain_car")})
+    for r in rows:
+        assert "50 options" not in " ".join(str(r[k]) for k in ("text", "metric", "threshold", "measured")), r
+    assert row(rows, 1)["measured"].endswith("of 4 options") and row(rows, 2)["measured"].endswith("of 4 options")
+    maze, cheetah = SimpleNamespace(episode_length=50), SimpleNamespace(episode_length=1000)
+    assert report.untrained_steps({"untrained_steps": None}, maze) == 50
+    assert report.untrained_steps({"untrained_steps": None}, cheetah) == 100
+    assert report.untrained_steps({"untrained_steps": 7}, maze) == 7
+    o = dict(report.DEFAULTS, untrained_steps=report.untrained_steps(report.DEFAULTS, maze), escape_steps=50)
+    c = {"static": 0, "reachable_untrained": 1}
+    assert "within its first 50 steps" in report.paper_text(c, 10, o, torso=False, has_esc=False)
+
+
 def test_mountain_car_goal():
     assert claims.frac_reached_goal([300, 999, 500, 999], 999) == 0.5
     hit = claims.evaluate_claims({"mountain_car/diayn": [dict(rec(400, steps=10 ** 6), episode_length=999)]})

@@ -190,7 +190,9 @@ def _solve_claim(num, section, text, env, recs, metric_name, fn):
         return _row(num, section, text, metric_name, f"> {MOST:.0%} of options", "n/a", None, False,
                     True, [cell])
     s = _stats([fn(r) for r in recs])
-    return _row(num, section, text, metric_name, f"> {MOST:.0%} of options", _fmt(s, pct=True),
+    k = sorted({len(r["length"]) for r in recs})  # the run's own number of options
+    return _row(num, section, text, metric_name, f"> {MOST:.0%} of options",
+                f"{_fmt(s, pct=True)} of {' / '.join(map(str, k))} options",
                 s["mean"] > MOST, _decided(recs, env), True, [cell], {"share": s})
 
 
@@ -234,7 +236,7 @@ def _static_failure(num, env, recs, text):
 
 
 def claim_budget_control(recs_fast, recs_ctrl):
-    text = ("Control for the budget: is HalfCheetah static because the `fast` preset makes fewer "
+    text = ("Control for the budget: is HalfCheetah static because the budget's preset makes fewer "
             "updates per env step than the paper? DIAYN with the same envs and batch at the paper's "
             "1 update per env step")
     metric = "share of static options and best forward velocity, control beside DIAYN"
@@ -332,7 +334,7 @@ def evaluate_claims(by_cell: dict) -> list:
     """All claim rows from {cell id ("env/algo"): [seed record, ...]}."""
     g = lambda c: by_cell.get(c, [])  # noqa: E731
     return [
-        _solve_claim(1, "§IV", "InvertedPendulum: \"most\" of 50 options solve it", "inverted_pendulum",
+        _solve_claim(1, "§IV", "InvertedPendulum: \"most\" options solve it", "inverted_pendulum",
                      g("inverted_pendulum/diayn"), "share of options whose deterministic episode "
                      "balances the pole for the whole episode",
                      lambda r: frac_full_episode(r["length"], r["episode_length"])),

@@ -55,7 +55,7 @@ DEFAULTS = dict(
     seed=0, seed_index=0, steps=None, out=None, frame_height=240, frame_width=320, row_frames=8, row_skills=0,
     grid_skills=20, gif_skills=10, gif_frames=100, gif_fps=20, no_frames=False,
     static_frac=0.5, static_step=0.05, static_dev=0.1,
-    untrained="both", untrained_episodes=32, untrained_steps=100, untrained_quantile=0.95,
+    untrained="both", untrained_episodes=32, untrained_steps=None, untrained_quantile=0.95,
     untrained_threshold=None,
     escape_steps=None, escape_random=8, escape_skills=True, escape_batch=512,
     thr_position=0.5, thr_height=0.1, thr_orientation=0.5, torso=0, cell=1.0, quiet=False,
@@ -185,6 +185,12 @@ def escape_steps(o, cfg) -> int:
     """--escape-steps, by default the paper's 100 steps or the run's episode length if shorter
     (a window longer than the episodes the skills were trained on measures something else)."""
     return int(o["escape_steps"]) if o["escape_steps"] is not None else min(100, cfg.episode_length)
+
+
+def untrained_steps(o, cfg) -> int:
+    """--untrained-steps, by default the first 100 steps or the run's whole episode if shorter (the
+    skills' own episodes are no longer)."""
+    return int(o["untrained_steps"]) if o["untrained_steps"] is not None else min(100, cfg.episode_length)
 
 
 def escape_tests(roller, policy, last, o, key, K):
@@ -436,6 +442,7 @@ def make_report(run_dir, **opts):
     elif int(o["seed_index"]) != 0:
         raise ReportError(f"--seed-index {o['seed_index']}: this run trained one seed (--num-seeds 1)")
     o["escape_steps"] = escape_steps(o, cfg)
+    o["untrained_steps"] = untrained_steps(o, cfg)
     os.makedirs(out_dir, exist_ok=True)  # only once the run has loaded: a refused dir stays as it was
     tick("load", t0)
     env = tr.venv.env
@@ -710,9 +717,11 @@ def build_parser():
     g.add_argument("--untrained", choices=("random", "init", "both"), default=d["untrained"],
                    help="untrained controllers: uniform random actions, the freshly initialised "
                         "policy (every skill), or both (default: %(default)s)")
-    _defaulted(g, d, [("--untrained-episodes", int, "random-action episodes"),
-                      ("--untrained-steps", int, "first k steps of each untrained episode"),
-                      ("--untrained-quantile", float, "threshold = this quantile of the reference's own NN distances")])
+    _defaulted(g, d, [("--untrained-episodes", int, "random-action episodes")])
+    g.add_argument("--untrained-steps", type=int, default=None,
+                   help="first k steps of each untrained episode (default: 100, or the run's "
+                        "--episode-length if shorter)")
+    _defaulted(g, d, [("--untrained-quantile", float, "threshold = this quantile of the reference's own NN distances")])
     g.add_argument("--untrained-threshold", type=float, default=None,
                    help="fixed NN distance threshold in std units (default: from the quantile)")
     g.add_argument("--escape-steps", type=int, default=None,
