@@ -181,3 +181,54 @@ def test_a_path_without_a_run_is_one_line_naming_its_flag(tmp_path, capsys):
         assert run() == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert err == [f"error: {flag} {none}: no config.json there (not a run dir)"], err
+
+
+# --- the Python API: load_skills ---------------------------------------------------------------
+def test_load_skills_acts_as_the_run_was_trained(skill_run, tmp_path):
+    """load_skills reads the checkpoint: each skill's deterministic action is tanh(3·DIRS[z]),
+    one observation or a batch; its rollout moves along DIRS[z]; its frames are images."""
+    from jaxskills import load_skills
+
+    d, _ = skill_run
+    skills = load_skills(d)
+    assert skills.num_skills == 4 and skills.step == 800
+    obs = np.random.default_rng(0).uniform(-1, 1, (4, 2)).astype(np.float32)
+    want = np.tanh(3 * DIRS)
+    np.testing.assert_allclose(skills.act(obs, np.arange(4)), want, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(skills.act(obs[1], 2), want[2], rtol=1e-5, atol=1e-5)
+    ep = skills.rollout(1, steps=5)
+    step = np.diff(ep["pos"][0], axis=0)
+    np.testing.assert_allclose(step, np.broadcast_to(0.1 * want[1], step.shape), atol=1e-5)
+    fr = skills.frames(0, n=3, height=48, width=64)
+    assert fr.shape == (3, 48, 64, 3) and fr.dtype == np.uint8 and fr.std() > 0
+    assert os.path.getsize(skills.render(0, str(tmp_path / "s.gif"), n=3, height=48, width=64)) > 0
+    with pytest.raises(ValueError, match="skills 0..3"):
+        skills.act(obs, 4)
+    with pytest.raises(ValueError, match="size 2"):
+        skills.act(np.zeros(3), 0)
+    for bad in (tmp_path / "nowhere", tmp_path):
+        with pytest.raises(FileNotFoundError) as e:
+            load_skills(str(bad))
+        assert str(bad) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_readme_python_api_runs(tmp_path, monkeypatch):
+    """The README's Python API block, as written, with tiny sizes: it trains, checkpoints as the
+    command line does, loads the skills, acts, rolls out and renders."""
+    import re
+
+    from jaxskills.train import config
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with open(os.path.join(root, "README.md")) as f:
+        text = f.read()
+    code = re.search(r"## Python API\n\n```python\n(.*?)```", text, re.S).group(1)
+    make = config.make_config
+    small = dict(num_envs=4, num_skills=4, batch_size=16, buffer_size=400, min_replay=16, log_every=40,
+                 hidden=(8, 8), disc_hidden=(8, 8), total_steps=120, episode_length=20)
+    monkeypatch.setattr(config, "make_config", lambda *a, **kw: make(*a, **{**kw, **small}))
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README.md", "exec"), {})
+    run = tmp_path / "runs" / "my_maze"
+    assert sorted(os.listdir(run / "checkpoints"), key=int) == ["52", "92", "132"]  # every interval, as the CLI
+    assert (run / "eval.json").exists() and os.path.getsize(run / "skill_3.gif") > 0

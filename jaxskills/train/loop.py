@@ -255,13 +255,13 @@ def evaluate_seeds(tr, ts) -> dict:
 
 
 def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwrite: bool = False,
-          quiet: bool = False, checkpoint_every: int | None = 0, keep_checkpoints: int = 3,
+          quiet: bool = False, checkpoint_every: int | None = None, keep_checkpoints: int = 3,
           checkpoint_buffer: bool = True, stop_after_chunks: int | None = None, trainer=None,
           evaluate: bool = True, checkpoint_minutes: float = 0.0):
     """Train; returns (trainer, final TrainState, this session's metric rows, eval dict or None).
 
     checkpoint_every: env steps between checkpoints (0: only at the end; rounded up to whole
-    logging intervals; None: every interval while the state is <= 256 MB, else every
+    logging intervals; None, the command line's default: every interval while the state is <= 256 MB, else every
     `checkpoint_minutes` or 5 minutes of wall time); checkpoint_minutes > 0 also writes one after the
     first interval ending that long after the previous one. One is always written at the end and
     on SIGINT/SIGTERM (which then raise
