@@ -448,45 +448,11 @@ DYNAMICS = (("log q (discriminator)", ("log_q_mean", "fresh_log_q")), ("discrimi
 def dynamics_figure(env, cells, path):
     """Mean and band (min-max over seeds) of each training metric against env steps, one line per
     cell of `env`: the DIAYN paper's Fig. 2(c) for every env of the study."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
+    from jaxskills.analysis.plots import band_figure
     from jaxskills.analysis.report import read_metrics
 
-    series = {c.id: read_metrics(c.run_dir) for c in cells}
-    panels = [(t, ks) for t, ks in DYNAMICS if any(k in r for rows in series.values() for r in rows for k in ks)]
-    if not panels:
-        return None
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 2.8), squeeze=False)
-    for ax, (title, keys) in zip(axes[0], panels):
-        for cid, rows in series.items():
-            key = next((k for k in keys if any(k in r for r in rows)), None)
-            if key is None:
-                continue
-            x, lo, mid, hi = [], [], [], []
-            for r in rows:
-                v = np.asarray(r.get(f"{key}_seeds", [r.get(key)]), np.float64)
-                v = v[np.isfinite(v)] if v.dtype != object else v
-                if v.size:
-                    x.append(r["env_steps"])
-                    lo.append(v.min()), mid.append(v.mean()), hi.append(v.max())
-            if x:
-                ax.plot(x, mid, label=cid.split("/", 1)[1], lw=1.2)
-                ax.fill_between(x, lo, hi, alpha=0.25)
-        ax.set_title(title, fontsize=9)
-        ax.set_xlabel("env steps", fontsize=8)
-        ax.xaxis.set_major_formatter(plt.FuncFormatter(
-            lambda v, _: f"{v / 1e6:g}M" if abs(v) >= 1e6 else f"{v / 1e3:g}k" if v else "0"))
-        ax.tick_params(labelsize=7)
-    axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"{env}: training dynamics (mean, band = min-max over seeds)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    series = {c.id.split("/", 1)[1]: read_metrics(c.run_dir) for c in cells}
+    return band_figure(series, DYNAMICS, path, f"{env}: training dynamics (mean, band = min-max over seeds)")
 
 
 # --- the table ---------------------------------------------------------------------------------------

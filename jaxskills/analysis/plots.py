@@ -126,3 +126,53 @@ def _finish(fig, ax, title, path):
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return str(path)
+
+
+# --- curves over seeds: mean and min-max band (the study's dynamics figure, compare) -------------
+def band_points(metrics_rows, key, x_key="env_steps"):
+    """(x, lo, mean, hi) arrays of `key` over seeds, one point per row that has a finite value:
+    a --num-seeds run's `<key>_seeds` list (NaN seeds left out), else the row's single value."""
+    x, lo, mid, hi = [], [], [], []
+    for i, r in enumerate(metrics_rows):
+        v = r.get(f"{key}_seeds", [r.get(key)])
+        v = np.asarray([float(a) for a in v if _numeric(a)], np.float64)
+        v = v[np.isfinite(v)]
+        if v.size:
+            x.append(r.get(x_key, i))
+            lo.append(v.min()), mid.append(v.mean()), hi.append(v.max())
+    return tuple(np.asarray(a, np.float64) for a in (x, lo, mid, hi))
+
+
+def _steps_label(v, _):
+    return f"{v / 1e6:g}M" if abs(v) >= 1e6 else f"{v / 1e3:g}k" if v else "0"
+
+
+def band_figure(series, panels, path, title="", x_key="env_steps"):
+    """One panel per (title, keys) of `panels`; in each, one line per run of `series` ({label:
+    metric rows}): the mean over seeds with a min-max band, of the first of `keys` that the run
+    logs. Panels no run logs are left out; None (nothing written) if none is left."""
+    panels = [(t, ks) for t, ks in panels
+              if any(k in r for rows in series.values() for r in rows for k in ks)]
+    if not panels:
+        return None
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 2.8), squeeze=False)
+    for ax, (name, keys) in zip(axes[0], panels):
+        for label, rows in series.items():
+            key = next((k for k in keys if any(k in r for r in rows)), None)
+            if key is None:
+                continue
+            x, lo, mid, hi = band_points(rows, key, x_key)
+            if x.size:
+                ax.plot(x, mid, label=label, lw=1.2, marker="." if x.size < 30 else None)
+                ax.fill_between(x, lo, hi, alpha=0.25)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("env steps" if x_key == "env_steps" else x_key, fontsize=8)
+        ax.xaxis.set_major_formatter(plt.FuncFormatter(_steps_label))
+        ax.tick_params(labelsize=7)
+    axes[0][0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return str(path)
