@@ -125,8 +125,11 @@ BUDGETS = {
         {"no_frames": False, "gif_skills": 0, "grid_skills": 4, "row_skills": 4, "frame_height": 48,
          "frame_width": 64, "untrained_episodes": 2, "untrained_steps": 5, "escape_steps": 5,
          "escape_random": 1, "escape_skills": False},
-        ("seconds per cell: 4 skills, 4 envs, 40-step episodes, 160 env steps (tests only)",),
-        seed_steps_per_sec=200.0, compile_seconds=20.0),
+        ("a check of the study's machinery (the tests use it), no claim decided: the pure-JAX cells "
+         "only (the maze's three, MountainCar), 4 skills, 4 envs, 40-step episodes, 160 env steps; a "
+         "Brax cell's compiles alone take minutes on a 2-core CPU",),
+        seed_steps_per_sec=200.0, compile_seconds=60.0, report_seconds=25.0,
+        cells=(f"{MAZE}/*", "mountain_car/diayn")),
 }
 NO_ESCAPE = {"escape_skills": False, "escape_random": 0}
 
@@ -402,9 +405,10 @@ def _last_row(run_dir):
 
 
 # --- analysing one cell ----------------------------------------------------------------------------
-def analyse_cell(cell, cfg, budget, img_dir, log):
+def analyse_cell(cell, cfg, budget, img_dir, log, between=lambda: None):
     """Report every seed of a finished cell (seed 0 last, with frames: its report.html stays) and
-    keep per seed what the claims read."""
+    keep per seed what the claims read. `between()` runs after each seed (`_SigintDeferred.check`:
+    a Ctrl-C stops the analysis there)."""
     from jaxskills.analysis import claims
     from jaxskills.analysis.report import make_report, read_metrics
 
@@ -416,6 +420,7 @@ def analyse_cell(cell, cfg, budget, img_dir, log):
     if cell.env not in CLASSIFY_ENVS:
         opts.update(NO_ESCAPE)
     recs, errors = [None] * len(per_seed), {}
+    log(f"  analysing {cell.id}: {len(per_seed)} seed(s)")
     for i in reversed(range(len(per_seed))):
         t = time.time()
         o = {**opts, "quiet": True, "seed_index": i}
@@ -429,6 +434,7 @@ def analyse_cell(cell, cfg, budget, img_dir, log):
             summary = None
         recs[i] = claims.seed_record(summary, per_seed[i], rows, i, cfg.episode_length, step)
         log(f"  analysed {cell.id} seed {i} in {time.time() - t:.0f}s")
+        between()
     frames = os.path.join(cell.run_dir, "report", "skills.png")
     if os.path.exists(frames):
         os.makedirs(img_dir, exist_ok=True)
@@ -437,6 +443,47 @@ def analyse_cell(cell, cfg, budget, img_dir, log):
               "report_errors": errors}
     write_json(_analysis_path(cell), result)
     return result
+
+
+class _SigintDeferred:
+    """While the study itself computes (the analysis: JAX, MuJoCo's offscreen renderer and
+    matplotlib in this process), SIGINT only sets a flag, and `check()` raises KeyboardInterrupt at
+    a point in Python between seeds: an exception unwound through that C code, and the interpreter's
+    teardown behind it with its threads mid-call, can end in a segfault (exit 139) instead of 130.
+    A second SIGINT exits at once with 130 (the cell's analysis is redone by the next run)."""
+
+    def __init__(self, log):
+        self.log, self.hit, self.prev = log, False, None
+
+    def _handler(self, signum, frame):
+        if self.hit:
+            self.log("interrupted again: stopping now; the cell's analysis is redone by the next run")
+            _flush_and_exit(130)
+        self.hit = True
+        self.log("  SIGINT: stopping after this seed's analysis (SIGINT again: at once)")
+
+    def check(self):
+        if self.hit:
+            raise KeyboardInterrupt
+
+    def __enter__(self):
+        self.prev = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self.prev)
+        if exc[0] is None:
+            self.check()
+
+
+def _flush_and_exit(code):
+    """Exit now without the interpreter's teardown (XLA's and the renderer's threads may be mid-call)."""
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 # --- the training-dynamics figure -----------------------------------------------------------------
@@ -625,8 +672,9 @@ def _run_all(run_cells, budget, deadline, args, log, all_cells=()) -> bool:
             if res == "failed":
                 continue
         if not args.no_analysis and not late():
-            analyse_cell(cell, cfg, budget, os.path.join(args.out, "img"), log)
-            write_outputs(budget, all_cells, args.out, args.seeds)  # a study cut short has its table
+            with _SigintDeferred(log) as sigint:
+                analyse_cell(cell, cfg, budget, os.path.join(args.out, "img"), log, sigint.check)
+                write_outputs(budget, all_cells, args.out, args.seeds)  # a study cut short has its table
     return late()
 
 
@@ -716,10 +764,12 @@ def main(argv=None) -> int:
     log(f"study {args.out}: budget {budget.name}, {len(run_cells)} cell(s), about {total / 60:.0f} min left")
     try:
         stopped = _run_all(run_cells, budget, deadline, args, log, all_cells)
+        with _SigintDeferred(log):
+            study = write_outputs(budget, all_cells, args.out, args.seeds)
     except KeyboardInterrupt:
-        log("interrupted (the running cell wrote a checkpoint); continue with the same command")
+        log("interrupted (a cell in training wrote a checkpoint; one in analysis is analysed again); "
+            "continue with the same command")
         return 130
-    study = write_outputs(budget, all_cells, args.out, args.seeds)
     counts = {}
     for r in study["claims"]:
         counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
@@ -730,4 +780,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    rc = main()
+    if rc == 130:  # interrupted: no teardown of the analysis' threads (see _SigintDeferred)
+        _flush_and_exit(rc)
+    sys.exit(rc)

@@ -246,8 +246,9 @@ def _strict(path):
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    """Run 1 is interrupted mid-training; run 2 resumes it, runs the others, one of which crashes;
-    run 3 skips what is finished."""
+    """Run 1 is interrupted mid-training; run 1b finishes training it and is interrupted in its
+    analysis; run 2 analyses it, runs the others, one of which crashes; run 3 skips what is
+    finished."""
     out = tmp_path_factory.mktemp("study") / "smoke"
     diayn = out / "runs" / "maze_square_bottleneck__diayn"
     env = {**os.environ, "JAXSKILLS_PACE_S": "1.5"}  # a pause per interval, to interrupt between them
@@ -260,6 +261,16 @@ def smoke(tmp_path_factory):
         time.sleep(0.2)
     p.send_signal(signal.SIGINT)
     first = p.communicate(timeout=600)
+    # the same cell again: it finishes training, and SIGINT arrives while the study analyses it
+    q = _study(out, "--only", "maze_square_bottleneck/diayn", "--set", "total_steps=400")
+    said = []
+    for line in q.stderr:
+        said.append(line)
+        if "analysing maze_square_bottleneck/diayn" in line:
+            q.send_signal(signal.SIGINT)
+            break
+    in_analysis = (q.communicate(timeout=600)[1], "".join(said))
+    analysis_after_sigint = (out / "analysis" / "maze_square_bottleneck__diayn.json").exists()
     # a crashing cell: its run dir holds a config that cannot be read
     vic = out / "runs" / "maze_square_bottleneck__vic"
     vic.mkdir(parents=True)
@@ -269,6 +280,8 @@ def smoke(tmp_path_factory):
     third = _study(out, "--only", CELLS, "--set", "total_steps=400")
     third_out = third.communicate(timeout=600)
     return {"out": out, "first_rc": p.returncode, "first": first, "second": second, "third": third_out,
+            "analysis_rc": q.returncode, "analysis_err": "".join(in_analysis[::-1]),
+            "analysis_after_sigint": analysis_after_sigint,
             "third_rc": third.returncode, "sessions_after_2": sessions_after_2}
 
 
@@ -282,6 +295,19 @@ def test_smoke_interrupt_then_resume(smoke):
     assert steps == sorted(set(steps)) and steps[-1] >= 400  # (past the fill-up: whole intervals)
 
 
+def test_smoke_interrupt_in_analysis_exits_130_and_the_rerun_analyses(smoke):
+    """SIGINT while the study analyses a cell (JAX, the renderer and matplotlib in its own
+    process): it stops between seeds with exit 130, not a crash, and the next run analyses the
+    cell."""
+    err = smoke["analysis_err"]
+    assert smoke["analysis_rc"] == 130, (smoke["analysis_rc"], err[-2000:])
+    assert "stopping after this seed's analysis" in err and "interrupted" in err and "Traceback" not in err, err
+    assert not smoke["analysis_after_sigint"]  # analysed again by the next run ...
+    study = _strict(smoke["out"] / "study.json")
+    assert {c["cell"]: c["state"] for c in study["cells"]}["maze_square_bottleneck/diayn"] == "analysed"
+    assert "analysing maze_square_bottleneck/diayn" in smoke["second"][1]  # ... which it did
+
+
 def test_smoke_failed_cell_is_reported_and_others_run(smoke):
     study = _strict(smoke["out"] / "study.json")
     cells = {c["cell"]: c for c in study["cells"]}
@@ -289,7 +315,8 @@ def test_smoke_failed_cell_is_reported_and_others_run(smoke):
     assert cells["maze_square_bottleneck/vic"]["reason"]
     assert cells["mountain_car/diayn"]["state"] == "analysed"
     assert cells["maze_square_bottleneck/diayn"]["state"] == "analysed"
-    assert cells["hopper/diayn"]["state"] == "new"
+    assert cells["hopper/diayn"]["state"] == "skipped"  # not in the smoke budget (pure-JAX cells only)
+    assert cells["maze_square_bottleneck/valor"]["state"] == "new"
     md = (smoke["out"] / "study.md").read_text()
     assert "| maze_square_bottleneck/vic | failed |" in md
 
