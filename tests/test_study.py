@@ -76,6 +76,28 @@ def test_pendulum_balancing_vs_falling():
     assert row(short, 1)["verdict"] == claims.INCONCLUSIVE
 
 
+def test_texts_take_their_numbers_from_the_run():
+    """A 4-option study speaks of 4 options, never of the paper's 50; the report's untrained
+    window is no longer than the run's episode (a 50-step maze: its first 50 steps, not 100)."""
+    from types import SimpleNamespace
+
+    from jaxskills.analysis import report
+
+    four = {"length": [T] * 4, "x_velocity": [0.0] * 4, "disc_acc": [1.0] * 4}
+    rows = claims.evaluate_claims({f"{e}/diayn": [dict(rec(steps=1_000_000), **four)]
+                                   for e in ("inverted_pendulum", "mountain_car")})
+    for r in rows:
+        assert "50 options" not in " ".join(str(r[k]) for k in ("text", "metric", "threshold", "measured")), r
+    assert all(row(rows, n)["measured"].split(";")[0].endswith("of 4 options") for n in (1, 2))
+    maze, cheetah = SimpleNamespace(episode_length=50), SimpleNamespace(episode_length=1000)
+    assert report.untrained_steps({"untrained_steps": None}, maze) == 50
+    assert report.untrained_steps({"untrained_steps": None}, cheetah) == 100
+    assert report.untrained_steps({"untrained_steps": 7}, maze) == 7
+    o = dict(report.DEFAULTS, untrained_steps=report.untrained_steps(report.DEFAULTS, maze), escape_steps=50)
+    c = {"static": 0, "reachable_untrained": 1}
+    assert "within its first 50 steps" in report.paper_text(c, 10, o, torso=False, has_esc=False)
+
+
 def test_mountain_car_goal():
     assert claims.frac_reached_goal([300, 999, 500, 999], 999) == 0.5
     hit = claims.evaluate_claims({"mountain_car/diayn": [dict(rec(400, steps=10 ** 6), episode_length=999)]})
@@ -249,8 +271,9 @@ def _strict(path):
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    """Run 1 is interrupted mid-training; run 2 resumes it, runs the others, one of which crashes;
-    run 3 skips what is finished."""
+    """Run 1 is interrupted mid-training; run 1b finishes training it and is interrupted in its
+    analysis; run 2 analyses it, runs the others, one of which crashes; run 3 skips what is
+    finished."""
     out = tmp_path_factory.mktemp("study") / "smoke"
     diayn = out / "runs" / "maze_square_bottleneck__diayn"
     env = {**os.environ, "JAXSKILLS_PACE_S": "1.5"}  # a pause per interval, to interrupt between them
@@ -263,6 +286,16 @@ def smoke(tmp_path_factory):
         time.sleep(0.2)
     p.send_signal(signal.SIGINT)
     first = p.communicate(timeout=600)
+    # the same cell again: it finishes training, and SIGINT arrives while the study analyses it
+    q = _study(out, "--only", "maze_square_bottleneck/diayn", "--set", "total_steps=400")
+    said = []
+    for line in q.stderr:
+        said.append(line)
+        if "analysing maze_square_bottleneck/diayn" in line:
+            q.send_signal(signal.SIGINT)
+            break
+    in_analysis = (q.communicate(timeout=600)[1], "".join(said))
+    analysis_after_sigint = (out / "analysis" / "maze_square_bottleneck__diayn.json").exists()
     # a crashing cell: its run dir holds a config that cannot be read
     vic = out / "runs" / "maze_square_bottleneck__vic"
     vic.mkdir(parents=True)
@@ -272,6 +305,8 @@ def smoke(tmp_path_factory):
     third = _study(out, "--only", CELLS, "--set", "total_steps=400")
     third_out = third.communicate(timeout=600)
     return {"out": out, "first_rc": p.returncode, "first": first, "second": second, "third": third_out,
+            "analysis_rc": q.returncode, "analysis_err": "".join(in_analysis[::-1]),
+            "analysis_after_sigint": analysis_after_sigint,
             "third_rc": third.returncode, "sessions_after_2": sessions_after_2}
 
 
@@ -285,6 +320,19 @@ def test_smoke_interrupt_then_resume(smoke):
     assert steps == sorted(set(steps)) and steps[-1] >= 400  # (past the fill-up: whole intervals)
 
 
+def test_smoke_interrupt_in_analysis_exits_130_and_the_rerun_analyses(smoke):
+    """SIGINT while the study analyses a cell (JAX, the renderer and matplotlib in its own
+    process): it stops between seeds with exit 130, not a crash, and the next run analyses the
+    cell."""
+    err = smoke["analysis_err"]
+    assert smoke["analysis_rc"] == 130, (smoke["analysis_rc"], err[-2000:])
+    assert "stopping after this seed's analysis" in err and "interrupted" in err and "Traceback" not in err, err
+    assert not smoke["analysis_after_sigint"]  # analysed again by the next run ...
+    study = _strict(smoke["out"] / "study.json")
+    assert {c["cell"]: c["state"] for c in study["cells"]}["maze_square_bottleneck/diayn"] == "analysed"
+    assert "analysing maze_square_bottleneck/diayn" in smoke["second"][1]  # ... which it did
+
+
 def test_smoke_failed_cell_is_reported_and_others_run(smoke):
     study = _strict(smoke["out"] / "study.json")
     cells = {c["cell"]: c for c in study["cells"]}
@@ -292,7 +340,8 @@ def test_smoke_failed_cell_is_reported_and_others_run(smoke):
     assert cells["maze_square_bottleneck/vic"]["reason"]
     assert cells["mountain_car/diayn"]["state"] == "analysed"
     assert cells["maze_square_bottleneck/diayn"]["state"] == "analysed"
-    assert cells["hopper/diayn"]["state"] == "new"
+    assert cells["hopper/diayn"]["state"] == "skipped"  # not in the smoke budget (pure-JAX cells only)
+    assert cells["maze_square_bottleneck/valor"]["state"] == "new"
     md = (smoke["out"] / "study.md").read_text()
     assert "| maze_square_bottleneck/vic | failed |" in md
 
