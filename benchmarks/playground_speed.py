@@ -1,5 +1,5 @@
 """Pre-training speed on MuJoCo Playground's DMC walker beside DIAYN on Brax HalfCheetah, same sizes,
-side by side in one process (issue 33's speed check), plus each env's raw stepping rate.
+side by side in one process, plus each env's raw stepping rate.
 
     python -m benchmarks.playground_speed                      # GPU-sized defaults (256 envs)
     python -m benchmarks.playground_speed --num-envs 4 --iters-per-chunk 10 --chunks 2   # CPU, tiny

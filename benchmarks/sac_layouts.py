@@ -7,7 +7,7 @@ The real `jaxskills.rl.sac.SAC` on a fixed random batch (no env, no discriminato
 scanned `--steps` times in one compiled call: the whole `update`; the critic's loss and gradient
 alone; the actor's alone; both gradients (`SAC.grads`) with a plain step; Adam on both
 networks. On the 2-core CPU the flat layout is slower only where both gradients share a program
-(docs/PERFORMANCE.md, "Session 6"): comparing a run on one core with one on two shows that
+(docs/PERFORMANCE.md): comparing a run on one core with one on two shows that
 it is lost parallelism.
 """
 from __future__ import annotations

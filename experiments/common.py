@@ -55,21 +55,6 @@ def _flag(name):
     return "--" + name.replace("_", "-")
 
 
-class _Parser(argparse.ArgumentParser):
-    """Bad flags in one line (argparse would print the whole usage block before it)."""
-
-    def error(self, message):
-        self.exit(2, f"error: {message} (see --help)\n")
-
-    def parse_known_args(self, args=None, namespace=None):
-        from jaxskills.train.migrate import retired_flag
-
-        for a in sys.argv[1:] if args is None else args:  # a retired flag names the one to use
-            if retired_flag(a):
-                self.error(retired_flag(a))
-        return super().parse_known_args(args, namespace)
-
-
 def _algo_help(text):
     from jaxskills.objectives.registry import algo_names
 
@@ -77,10 +62,14 @@ def _algo_help(text):
 
 
 def build_parser(defaults: Config, description: str, fixed=()) -> argparse.ArgumentParser:
-    p = _Parser(description=description, formatter_class=_Formatter, allow_abbrev=False,
-                                epilog="exit codes: 0 done, 2 bad flags or run dir refused, 3 non-finite "
-                                       "values or no usable checkpoint, 130/143 stopped by SIGINT/SIGTERM "
-                                       "(checkpoint written; continue with --resume). See docs/RUNS.md.")
+    from jaxskills.cli import Parser
+    from jaxskills.train.migrate import retired_flag
+
+    p = Parser(description=description, formatter_class=_Formatter, allow_abbrev=False,
+               refuse=retired_flag,  # a retired flag names the one to use
+               epilog="exit codes: 0 done, 2 bad flags or run dir refused, 3 non-finite "
+                      "values or no usable checkpoint, 130/143 stopped by SIGINT/SIGTERM "
+                      "(checkpoint written; continue with --resume). See docs/RUNS.md.")
     p.add_argument("--run-dir", default=None, help="where results go (default: runs/<algo>_<env>_<preset>_s<seed>_<time>)")
     p.add_argument("--resume", metavar="RUN_DIR", default=None,
                    help="continue the run in RUN_DIR from its newest good checkpoint, with its config.json "
@@ -181,7 +170,9 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
         return 2
     parser = build_parser(defaults, description or f"Train {algo or 'diayn'} on {env or 'an env'}", fixed)
     args = parser.parse_args(argv)
-    from jaxskills.train.loop import ConfigError, check_resume, load_config, require_run_dir, train
+    from jaxskills.train.errors import ConfigError
+    from jaxskills.train.loop import train
+    from jaxskills.train.rundir import check_resume, load_config, require_run_dir
 
     vals = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if f.name not in fixed}
     vals = {k: (_tuple(v) if isinstance(v, str) and isinstance(getattr(defaults, k), tuple) else v)
@@ -240,17 +231,23 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
             require_run_dir(cfg.skills_from, "--skills-from")
             trainer = warm_trainer(cfg, run_dir, bool(args.resume))
         train(cfg, run_dir, resume=bool(args.resume), overwrite=args.overwrite, quiet=args.quiet,
-              checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes,
-              keep_checkpoints=args.keep_checkpoints,
-              checkpoint_buffer=args.checkpoint_buffer, trainer=trainer)
+              checkpoints=checkpoint_policy(args), trainer=trainer)
 
     return guarded(body, state, _resume_command)
+
+
+def checkpoint_policy(args):
+    """The --checkpoint-* and --keep-checkpoints flags as `train`'s CheckpointPolicy."""
+    from jaxskills.train.loop import CheckpointPolicy
+
+    return CheckpointPolicy(every=args.checkpoint_every, minutes=args.checkpoint_minutes,
+                            keep=args.keep_checkpoints, buffer=args.checkpoint_buffer)
 
 
 def guarded(body, state, resume_command):
     """Run `body()`; turn a run's failures into one-line messages and exit codes (docs/RUNS.md):
     2 bad flags / refused run dir, 3 non-finite or no usable checkpoint, 128 + signal when stopped."""
-    from jaxskills.train.loop import ConfigError, Interrupted, RunError
+    from jaxskills.train.errors import ConfigError, Interrupted, RunError
 
     try:
         body()

@@ -1,5 +1,5 @@
 """Train a skill controller: a meta-policy that picks one of a skill run's frozen skills every k
-steps to maximise the env's reward (issue 8; jaxskills.objectives.controller).
+steps to maximise the env's reward (jaxskills.objectives.controller).
 
     python -m experiments.controller --from runs/diayn_halfcheetah_... --switch-every 100
     python -m experiments.controller --resume RUN_DIR

@@ -1,4 +1,4 @@
-"""Finetune the best skill of a skill run on the env's own reward (issue 8).
+"""Finetune the best skill of a skill run on the env's own reward.
 
     python -m experiments.finetune --from runs/diayn_halfcheetah_... --env halfcheetah [--total-steps N]
     python -m experiments.finetune --resume RUN_DIR

@@ -1,4 +1,4 @@
-"""Command line of `experiments.finetune` and `experiments.controller` (issue 8: put learned skills
+"""Command line of `experiments.finetune` and `experiments.controller` (putting learned skills
 to work). Every Config field is a flag, its default taken from the skill run given by --from (not
 from a preset); --resume RUN_DIR continues such a run like any other (experiments.common)."""
 from __future__ import annotations
@@ -10,7 +10,7 @@ import os
 import sys
 import time
 
-from experiments.common import RESUME_FLAGS, _given, build_parser, guarded
+from experiments.common import RESUME_FLAGS, _given, build_parser, checkpoint_policy, guarded
 from jaxskills.train.config import Config
 
 FIXED = ("algo", "skills_from", "fixed_skill", "preset")  # set by the command, not flags
@@ -18,7 +18,7 @@ FIXED = ("algo", "skills_from", "fixed_skill", "preset")  # set by the command, 
 
 def _defaults(kind, source):
     from jaxskills.train import transfer
-    from jaxskills.train.loop import load_config
+    from jaxskills.train.rundir import load_config
 
     src = load_config(source)
     if kind == "finetune":
@@ -30,7 +30,8 @@ def main(argv=None, *, kind: str, description: str):
     """`description`: the command's docstring; --help shows its first paragraph."""
     from jaxskills import cli_setup; cli_setup()  # XLA GPU defaults, quiet third-party start-up: before JAX starts
     from jaxskills.train import transfer
-    from jaxskills.train.loop import ConfigError, load_config, require_run_dir
+    from jaxskills.train.errors import ConfigError
+    from jaxskills.train.rundir import load_config, require_run_dir
 
     argv = sys.argv[1:] if argv is None else argv
     pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
@@ -81,14 +82,16 @@ def main(argv=None, *, kind: str, description: str):
             cfg = dataclasses.replace(defaults, **changes)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = state["run_dir"] = args.run_dir or os.path.join("runs", f"{kind}_{cfg.env}_s{cfg.seed}_{stamp}")
-        kw = dict(resume=bool(args.resume), quiet=args.quiet, keep_checkpoints=args.keep_checkpoints,
-                  checkpoint_buffer=args.checkpoint_buffer,
-                  checkpoint_every=args.checkpoint_every, checkpoint_minutes=args.checkpoint_minutes)
+        kw = dict(resume=bool(args.resume), quiet=args.quiet, checkpoints=checkpoint_policy(args))
         if not args.resume:
             kw["overwrite"] = args.overwrite
         with contextlib.redirect_stdout(sys.stderr):  # what libraries print (mujoco's "Failed to import warp")
             if kind == "finetune":
-                transfer.finetune(args.source, run_dir, changes, baseline=args.baseline, **kw)
+                res = transfer.finetune(args.source, run_dir, changes, baseline=args.baseline, **kw)
+                if res["baseline"] and res["baseline"][3] is not None:  # comparison.json written
+                    from jaxskills.analysis.plots import comparison_figure
+
+                    comparison_figure(run_dir)
             else:
                 transfer.control(args.source, run_dir, changes, **kw)
 

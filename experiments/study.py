@@ -514,7 +514,7 @@ PAPER_FIGURE = {  # what the paper shows beside each env (Fig. 1 and the supplem
 
 def build_tables(budget, cell_cfgs, out, seeds, commit):
     from jaxskills.analysis import claims
-    from jaxskills.train.loop import report_staleness
+    from jaxskills.train.rundir import report_staleness
 
     by_cell, cells_out = {}, []
     for cell, cfg in cell_cfgs:

@@ -40,7 +40,8 @@ import math
 import os
 import sys
 
-from experiments.common import _Parser, _tuple, guarded
+from experiments.common import _tuple, guarded
+from jaxskills.cli import Parser
 from jaxskills.train.config import count
 
 # downstream tasks per domain (Playground's names), the primal task pre-training runs on
@@ -54,9 +55,9 @@ URLB_SKILLS = 16  # agent/diayn.yaml: skill_dim
 
 # URLB's published numbers (states, 2M pre-training frames, 100k fine-tuning frames) for DIAYN and
 # from-scratch DDPG, per "<domain>_<task>": {"diayn": (mean, source), "scratch": (mean, source)}.
-# Left empty: the table in the URLB paper (arXiv 2110.15191) was not reachable from where this was
-# written (only its abstract was), and numbers quoted from memory are not citations. Fill in with
-# the source named beside each number; the table prints an empty column until then.
+# Empty: no number of the URLB paper's table (arXiv 2110.15191) is in the repo, and numbers quoted
+# from memory are not citations. Fill in with the source named beside each number; the table
+# prints an empty column until then.
 PUBLISHED: dict = {}
 
 # Config fields that pass through (they shape pre-training, and fine-tuning inherits them)
@@ -66,8 +67,10 @@ PASS = ("preset", "num_envs", "num_skills", "episode_length", "batch_size", "utd
 
 
 def build_parser():
-    p = _Parser(description=__doc__.splitlines()[0], allow_abbrev=False,
-                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    from jaxskills.train.migrate import retired_flag
+
+    p = Parser(description=__doc__.splitlines()[0], allow_abbrev=False, refuse=retired_flag,
+               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--algo", default="diayn", help="skill-discovery algorithm pre-trained (diayn, vic, valor, proposal)")
     p.add_argument("--domain", default="walker", choices=list(DOMAINS))
     p.add_argument("--tasks", default=None, help="comma-separated subset of the domain's tasks (default: all)")
@@ -154,9 +157,11 @@ def _log(msg, quiet):
 def run_all(st, out, quiet=False, train_kw=None):
     """Every part of the protocol that has not finished yet; then the table and the plot."""
     from jaxskills.train import transfer
-    from jaxskills.train.loop import ConfigError, load_config, train
+    from jaxskills.train.errors import ConfigError
+    from jaxskills.train.loop import train
+    from jaxskills.train.rundir import load_config
 
-    train_kw = dict(quiet=quiet, checkpoint_every=None, **(train_kw or {}))
+    train_kw = dict(quiet=quiet, **(train_kw or {}))
     os.makedirs(out, exist_ok=True)
     sp = os.path.join(out, "urlb.json")
     # other tasks or seeds may join an OUT (each part is its own run dir); other settings may not
@@ -197,7 +202,7 @@ def run_all(st, out, quiet=False, train_kw=None):
 
 
 def _curve(run_dir):
-    from jaxskills.train.logging import read_metrics
+    from jaxskills.train.rundir import read_metrics
 
     rows = read_metrics(run_dir)
     return [r["env_steps"] for r in rows], [_num(r.get("ep_return")) for r in rows]
@@ -216,7 +221,7 @@ def _stats(xs):
 
 def collect(st, out):
     """results.json's content: per task, per-seed downstream returns and their mean and range."""
-    from jaxskills.train.loop import load_config
+    from jaxskills.train.rundir import load_config
     from jaxskills.train.transfer import task_return
 
     rows = []
@@ -301,7 +306,7 @@ def main(argv=None):
 
     def body():
         from jaxskills.train.config import validate
-        from jaxskills.train.loop import ConfigError
+        from jaxskills.train.errors import ConfigError
 
         errs = check(st)
         if not errs:  # the pre-training config, and the env (the Playground extra), before anything compiles

@@ -1,4 +1,4 @@
-"""What every command-line entry point does first: `setup()`.
+"""What every command-line entry point does first, `setup()`, and the parser they share, `Parser`.
 
 1. XLA's GPU defaults (`jaxskills.xla.set_defaults`; JAXSKILLS_XLA_DEFAULTS=0 leaves XLA_FLAGS alone).
 2. Known third-party start-up noise filtered, nothing else:
@@ -14,6 +14,7 @@ filter or import hook.
 """
 from __future__ import annotations
 
+import argparse
 import contextlib
 import importlib.machinery
 import io
@@ -22,6 +23,25 @@ import sys
 import warnings
 
 from jaxskills import xla
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line, `error: ... (see --help)` with exit code 2
+    (argparse would print the whole usage block before it). refuse(arg): the one-line refusal of
+    a command-line argument (a retired flag), or None to let argparse read it."""
+
+    def __init__(self, *args, refuse=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.refuse = refuse
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):
+        for a in (sys.argv[1:] if args is None else args) if self.refuse else ():
+            if self.refuse(a):
+                self.error(self.refuse(a))
+        return super().parse_known_args(args, namespace)
+
 
 BRAX_UNMAINTAINED = "Brax System, piplines and environments are not actively being maintained"
 MUJOCO_QUIET = ("compiler attribute 'settotalmass' is deprecated",)

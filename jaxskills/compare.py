@@ -16,6 +16,7 @@ import sys
 import numpy as np
 
 from jaxskills.jsonio import read_json, write_json
+from jaxskills.train.rundir import read_metrics
 
 # final training metrics shown (those a run logs), and the curves' panels: (title, keys), the first
 # key a run logs is drawn (VIC / VALOR / the proposal log the end-paid fresh_log_q)
@@ -32,8 +33,6 @@ class CompareError(ValueError):
 
 def read_run(path: str) -> dict:
     """config, metric rows and eval.json of the run dir `path` (CompareError if it is not one)."""
-    from jaxskills.analysis.report import read_metrics
-
     if not os.path.isdir(path):
         raise CompareError(f"{path}: no such directory")
     cfg = read_json(os.path.join(path, "config.json"))

@@ -1,11 +1,11 @@
 """`python -m jaxskills.report RUN_DIR`: what the skills of a trained run do.
 
-The command's home is `jaxskills.analysis.report` (`make_report`, `load_run`, the options and
-their defaults); this module keeps the command name and the old import path working.
+The command's name; its code (`make_report`, `load_run`, the options and their defaults) is
+`jaxskills.analysis.report`.
 """
 import sys
 
-from jaxskills.analysis.report import DEFAULTS, load_run, main, make_report, read_metrics  # noqa: F401
+from jaxskills.analysis.report import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,4 +1,4 @@
-"""The command line walked systematically (issue 35): every entry point x every kind of bad input
+"""The command line walked systematically: every entry point x every kind of bad input
 (unknown name, out-of-range number, wrong type, conflicting flags, resume mismatches, paths that
 are not run dirs) exits 2 with one line on stderr, before anything compiles, and leaves every file
 under the run dir and the given paths as it was.
@@ -180,10 +180,10 @@ CASES = [
     ("jaxskills.report", ["{OTHER}", "--out", "{OUT}"], "no config.json there (not a run dir)"),
     ("jaxskills.report", ["{RUN}", "--out", "{OTHER}/notes.txt"], "a file, not a folder"),
     ("experiments.run", [*MAZE, "--run-dir", "{OTHER}/notes.txt"], "is a file, not a directory"),
-    # issue 41: --overwrite removes only a run dir's own files
+    # --overwrite removes only a run dir's own files
     ("experiments.run", [*MAZE, "--run-dir", "{PROJECT}", "--overwrite"], "also holds data.csv, src/, which no run writes"),
     ("experiments.run", [*MAZE, "--run-dir", "{FOREIGN}", "--overwrite"], "does not look like a run dir"),
-    # issue 41: what needs a skill run or a task reward, a per-algorithm module's --algo, counts, memory
+    # what needs a skill run or a task reward, a per-algorithm module's --algo, counts, memory
     ("experiments.run", ["--algo", "controller", "--env", "mountain_car", "--run-dir", "{NEW}"],
      "--algo controller needs --skills-from RUN_DIR"),
     ("experiments.run", [*MAZE, "--algo", "sac", "--run-dir", "{NEW}"], "--env maze_open has no task reward"),
@@ -310,7 +310,8 @@ def test_a_chmod_read_only_run_dir_is_one_line(paths, capsys, tmp_path):
 def test_overwrite_deletes_only_what_a_run_wrote(paths, tmp_path):
     """--overwrite of a run dir (with its report and a leftover .tmp) empties it; one thing more in it
     and nothing is deleted."""
-    from jaxskills.train.loop import ConfigError, prepare_run_dir
+    from jaxskills.train.errors import ConfigError
+    from jaxskills.train.rundir import prepare_run_dir
 
     d = str(tmp_path / "run")
     shutil.copytree(paths["RUN"], d)

@@ -32,7 +32,7 @@ def test_a_checkpoint_with_retired_config_fields_restores(tmp_path):
     import jax.numpy as jnp
 
     from jaxskills.train.checkpoint import Checkpointer
-    from jaxskills.train.loop import config_dict
+    from jaxskills.train.config import config_dict
     from tests.conftest import tiny
 
     new = config_dict(tiny(schedule="overlap"))
@@ -83,7 +83,9 @@ def test_a_config_json_with_retired_fields_is_migrated_once(tmp_path, monkeypatc
     write (a read-only copy) is read the same, in memory."""
     import json
 
-    from jaxskills.train.loop import config_dict, load_config
+    from jaxskills.train.config import config_dict
+
+    from jaxskills.train.rundir import load_config
     from tests.conftest import tiny
 
     want = config_dict(tiny(schedule="auto"))

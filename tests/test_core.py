@@ -1,4 +1,4 @@
-"""Core trainer (issue 2): formulas, buffer, episode boundaries, learning, determinism, validation."""
+"""Core trainer: formulas, buffer, episode boundaries, learning, determinism, validation."""
 import dataclasses
 import subprocess
 import sys
@@ -15,7 +15,7 @@ from jaxskills.rl import replay
 from jaxskills.rl.networks import tanh_gaussian
 from jaxskills.rl.sac import SAC, Batch, SACConfig
 from jaxskills.train.config import validate
-from jaxskills.train.loop import train
+from jaxskills.train.loop import CheckpointPolicy, train
 from jaxskills.train.trainer import Trainer, Tuning
 from tests.conftest import tiny
 
@@ -264,7 +264,7 @@ def test_a_flag_argparse_rejects_is_one_line(capsys):
 def test_an_env_that_cannot_interleave_is_a_config_error_before_the_run_dir(tmp_path):
     """--schedule interleave where the env has no physics substeps: one ConfigError (the CLI's one-line
     exit 2), raised before the run dir is made."""
-    from jaxskills.train.loop import ConfigError
+    from jaxskills.train.errors import ConfigError
 
     with pytest.raises(ConfigError, match="--schedule interleave can.t run here: test_point_goal"):
         train(tiny(env="test_point_goal", schedule="interleave"), str(tmp_path / "r"), quiet=True)
@@ -344,7 +344,7 @@ def test_flat_params_default_follows_the_backend_and_is_recorded(tmp_path):
     import json
 
     from jaxskills.train.config import resolve_auto
-    from jaxskills.train.loop import load_config
+    from jaxskills.train.rundir import load_config
 
     cfg = tiny(env="test_point_goal", total_steps=400)
     assert cfg.flat_params is None and resolve_auto(cfg).flat_params is False
@@ -409,7 +409,8 @@ def test_resume_without_the_buffer_refills_min_replay_before_updating(tmp_path):
     tr = Trainer(cfg)
     assert tr.fill_iters == 11 and tr.num_chunks == 7
     d = str(tmp_path / "r")
-    run = lambda **kw: train(cfg, run_dir=d, quiet=True, evaluate=False, trainer=tr, checkpoint_buffer=False, **kw)
+    run = lambda **kw: train(cfg, run_dir=d, quiet=True, evaluate=False, trainer=tr,
+                              checkpoints=CheckpointPolicy(buffer=False), **kw)
     first = run(stop_after_chunks=3)[2]
     assert [r["env_steps"] for r in first] == [152, 216, 280] and [r["updates"] for r in first] == [16] * 3
     _, ts, rows, _ = run(resume=True)

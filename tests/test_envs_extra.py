@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from jaxskills.analysis import coverage
+from jaxskills.envs import coverage as metrics
 from jaxskills.envs import make_base_env, make_env
 from jaxskills.envs.grid_world import GridWorld, action_to_move
 from jaxskills.envs.mountain_car import MountainCar
@@ -223,10 +224,10 @@ def test_maze_gap_is_passable_and_only_the_gap():
     env = make_base_env("point_maze")
     assert env.default_episode_length == 50 and (env.start == [5, 2]).all()
     through = _scripted(env, np.array([[2.5, 2.0], [2.5, 8.0]]))
-    assert through[-1, 1] > 7.5 and not coverage.in_lower_room(through[-1])
+    assert through[-1, 1] > 7.5 and not metrics.in_lower_room(through[-1])
     blocked = _scripted(env, np.array([[5.0, 8.0]]))
     assert blocked[:, 1].max() < 4.5 and blocked[-1, 1] > 4.49
-    assert float(coverage.frac_outside_start_room(np.stack([through[-1], blocked[-1]]))) == 0.5
+    assert float(metrics.frac_outside_start_room(np.stack([through[-1], blocked[-1]]))) == 0.5
 
 
 # ---------------------------------------------------------------- grid world
@@ -260,7 +261,7 @@ def test_grid_walls_block_and_moves():
     xy = np.concatenate([np.asarray(s0.pos)[None], np.asarray(xs)]).astype(int)
     assert not env.walls[xy[..., 1], xy[..., 0]].any()
     assert set(np.abs(np.diff(xy, axis=0)).sum(-1).ravel()) == {0, 1}
-    assert coverage.unique_cells(xy.reshape(-1, 2)) > 20
+    assert metrics.unique_cells(xy.reshape(-1, 2)) > 20
 
 
 def test_grid_obs():
@@ -277,15 +278,15 @@ def test_grid_obs():
 # ---------------------------------------------------------------- coverage
 def test_unique_cells_hand_built():
     xy = np.array([[0.5, 0.5], [0.7, 0.2], [1.5, 0.5], [9.99, 9.99], [-0.1, 0.3], [1.0, 0.0]])
-    assert int(coverage.unique_cells(xy)) == 4  # (0,0) (1,0) (9,9) (-1,0)
+    assert int(metrics.unique_cells(xy)) == 4  # (0,0) (1,0) (9,9) (-1,0)
     valid = np.array([1, 1, 0, 1, 1, 0], bool)
-    assert int(coverage.unique_cells(xy, valid=valid)) == 3
-    assert int(coverage.unique_cells(xy, cell=2.0)) == 3  # (0,0) (4,4) (-1,0)
-    assert int(jax.jit(coverage.grid_cells)(xy.reshape(2, 3, 2), valid.reshape(2, 3))) == 3
-    assert int(coverage.unique_cells(np.array([[3.2, 3.7]]), valid=np.array([False]))) == 0
+    assert int(metrics.unique_cells(xy, valid=valid)) == 3
+    assert int(metrics.unique_cells(xy, cell=2.0)) == 3  # (0,0) (4,4) (-1,0)
+    assert int(jax.jit(metrics.grid_cells)(xy.reshape(2, 3, 2), valid.reshape(2, 3))) == 3
+    assert int(metrics.unique_cells(np.array([[3.2, 3.7]]), valid=np.array([False]))) == 0
     # a straight line over 10 cells, traced densely across skills and time
     line = np.stack([np.linspace(0, 9.9, 500), np.full(500, 4.2)], 1).reshape(5, 100, 2)
-    assert int(coverage.unique_cells(line)) == 10
+    assert int(metrics.unique_cells(line)) == 10
 
 
 def test_skill_traces_and_plot(tmp_path):
@@ -343,7 +344,7 @@ def test_diayn_on_the_bottleneck_maze_learns_distinct_skills():
     for _ in range(tr.num_chunks):
         ts, m = tr.chunk(ts)
     assert float(m["disc_acc"]) > 0.25 + 0.15, m
-    from jaxskills.analysis.coverage import position_metrics
+    from jaxskills.envs.coverage import position_metrics
 
     ev = tr.evaluate(ts, metrics=position_metrics)
     assert float(np.mean(np.asarray(ev["disc_acc"]))) > 0.25 + 0.15, ev["disc_acc"]

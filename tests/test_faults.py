@@ -1,4 +1,4 @@
-"""Fault injection over a finished run dir (issue 41): each file the project writes is corrupted
+"""Fault injection over a finished run dir: each file the project writes is corrupted
 in turn (config.json, run_info.json, a middle and the last line of metrics.jsonl, eval.json,
 the checkpoints' files, summary.json), then the run is resumed and reported. Each case ends in
 one line on stderr or a correct result, and every file that held valid data is unchanged
@@ -39,7 +39,7 @@ def finished(tmp_path_factory):
     cfg = make_config("demo", "maze_square_bottleneck", num_skills=3, num_envs=8, total_steps=248, log_every=64,
                       hidden=(16,), disc_hidden=(16,), episode_length=30, batch_size=16, min_replay=64,
                       buffer_size=512)
-    train(cfg, d, quiet=True, checkpoint_every=None)
+    train(cfg, d, quiet=True)
     assert [r["env_steps"] for r in _rows(d)] == ROWS
     _report(d)
     yield d
@@ -180,7 +180,7 @@ def test_a_corrupt_eval_json_is_evaluated_again(finished, tmp_path, capsys):
 
 
 def test_a_corrupt_summary_json_is_stale_and_rewritten(finished, tmp_path, capsys):
-    from jaxskills.train.loop import report_staleness
+    from jaxskills.train.rundir import report_staleness
 
     d = _copy(finished, tmp_path)
     assert report_staleness(d) is None
@@ -267,14 +267,15 @@ def test_no_usable_checkpoint_is_one_line_and_changes_nothing(finished, tmp_path
 
 # --- extending a finished run; the report's staleness; a read-only run dir -----------------------------------
 def test_extending_keeps_eval_json_until_replaced_and_marks_the_report_stale(finished, tmp_path, capsys):
-    from jaxskills.train.loop import report_staleness
-    from jaxskills.train.loop import check_resume, eval_step, load_config, train
+    from jaxskills.train.rundir import report_staleness
+    from jaxskills.train.loop import train
+    from jaxskills.train.rundir import check_resume, eval_step, load_config
     import dataclasses
 
     d = _copy(finished, tmp_path)
     good = open(os.path.join(d, "eval.json"), "rb").read()
     cfg = dataclasses.replace(load_config(d), total_steps=376)  # two intervals more
-    train(cfg, d, resume=True, quiet=True, checkpoint_every=None, stop_after_chunks=1)  # as if killed after one
+    train(cfg, d, resume=True, quiet=True, stop_after_chunks=1)  # as if killed after one
     assert open(os.path.join(d, "eval.json"), "rb").read() == good  # the finished run's results are kept
     assert eval_step(d) == 248
     assert "stale: the report describes the checkpoint at env step 248, the run's newest is at 312" \
@@ -301,6 +302,6 @@ def test_report_with_out_writes_nothing_in_a_read_only_run_dir(finished, tmp_pat
     s = json.load(open(os.path.join(out, "summary.json")))
     assert os.path.exists(os.path.join(out, "report.html"))
     assert all(os.path.exists(os.path.join(out, f)) for f in s["files"].values())
-    from jaxskills.train.loop import report_staleness
+    from jaxskills.train.rundir import report_staleness
 
     assert report_staleness(d, out) is None

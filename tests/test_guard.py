@@ -8,8 +8,8 @@ import pytest
 
 from tests import guard
 
-# metrics whose definition changed on purpose after the reference was recorded: mean_option_length
-# is the mean length of the options that ended in the interval (it was interval steps / ends)
+# metrics the reference file holds under another definition, not compared: mean_option_length is
+# the mean length of the options that ended in the interval (the file: interval steps / ends)
 NEW_MEANING = {"mean_option_length"}
 REF = json.load(open(os.path.join(os.path.dirname(__file__), "data", "guard_numbers.json")))
 

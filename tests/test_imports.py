@@ -1,6 +1,7 @@
 """The package's modules import one another without cycles, each on its own in a fresh interpreter,
-and the layers point one way: envs / rl / objectives never import train / analysis, and the
-trainer does not import analysis (evaluation metrics come from its caller)."""
+and the layers point one way, package by package: envs / rl / objectives never import train /
+analysis, train never imports analysis (the analysis reads runs; runs do not draw), and no two
+subpackages (or top-level modules) import each other in a cycle."""
 import ast
 import os
 import subprocess
@@ -70,6 +71,36 @@ def test_the_layers_point_one_way():
     bad = sorted((m, n) for m in low for n in g[m] if layer(n) in ("train", "analysis"))
     assert not bad, bad
     assert not [n for n in g["jaxskills.train.trainer"] if n.startswith("jaxskills.analysis")]
+
+
+def package_graph() -> dict:
+    """{subpackage or top-level module: the others it imports}: jaxskills.train, jaxskills.compare, ..."""
+    pkg = lambda m: ".".join(m.split(".")[:2])
+    out = {}
+    for m, ns in graph().items():
+        if m == "jaxskills":  # the root's lazy Python API
+            continue
+        out.setdefault(pkg(m), set()).update(pkg(n) for n in ns if pkg(n) not in (pkg(m), "jaxskills"))
+    return out
+
+
+def test_no_import_cycle_between_the_packages():
+    g = package_graph()
+    assert {"jaxskills.train", "jaxskills.analysis", "jaxskills.envs"} <= set(g)
+    reach = {}
+
+    def below(p):
+        if p not in reach:
+            reach[p] = set()
+            for n in g.get(p, ()):
+                reach[p] |= {n} | below(n)
+        return reach[p]
+
+    cycles = sorted(p for p in g if p in below(p))
+    assert not cycles, {p: sorted(g[p]) for p in cycles}
+    low = ("jaxskills.envs", "jaxskills.rl", "jaxskills.objectives")
+    assert not [(p, n) for p in low for n in below(p) if n in ("jaxskills.train", "jaxskills.analysis")]
+    assert "jaxskills.analysis" not in below("jaxskills.train"), sorted(below("jaxskills.train"))
 
 
 def test_every_module_imports_on_its_own_in_a_fresh_interpreter():

@@ -1,4 +1,4 @@
-"""VIC, VALOR, the proposal and the design-axis switches (issue 3). CPU, small."""
+"""VIC, VALOR, the proposal and the design-axis switches. CPU, small."""
 import dataclasses
 import re
 

@@ -146,7 +146,7 @@ def test_a_constant_metric_is_a_flat_line_without_offset():
 def test_eval_json_and_the_report_use_the_same_start_room(env):
     """eval.json's frac_outside_start_room (`Trainer.evaluate`) and the report's (`start_room_fn`)
     come from the env's one `in_start_room`, also in the four-rooms grid and maze."""
-    from jaxskills.analysis.coverage import position_metrics
+    from jaxskills.envs.coverage import position_metrics
     from jaxskills.envs import make_base_env
     from jaxskills.analysis.report import start_room_fn
 
@@ -189,8 +189,7 @@ def test_brax_report_renders_mujoco_frames(tmp_path):
     pytest.importorskip("mujoco")
     from jaxskills.analysis.report import main
     from jaxskills.train.checkpoint import Checkpointer
-    from jaxskills.train.config import make_config
-    from jaxskills.train.loop import config_dict
+    from jaxskills.train.config import config_dict, make_config
     from jaxskills.train.trainer import Trainer
 
     d = tmp_path / "run"

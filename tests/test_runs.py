@@ -1,4 +1,4 @@
-"""Runs a researcher can trust (issue 5): exact resume after SIGKILL/SIGTERM, corrupt checkpoints,
+"""Runs a researcher can trust: exact resume after SIGKILL/SIGTERM, corrupt checkpoints,
 NaN guard, run-dir refusal, TensorBoard = metrics.jsonl, validation and --help.
 
 The CLI tests run `python -m experiments.common` on point_maze with tiny nets (a fill-up of
@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 from jaxskills.train.checkpoint import Checkpointer
-from jaxskills.train.logging import TIMING_KEYS, read_metrics, read_tensorboard
+from jaxskills.train.logging import TIMING_KEYS, read_tensorboard
+from jaxskills.train.rundir import read_metrics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = ["--env", "point_maze", "--total-steps", "2400", "--num-envs", "8", "--log-every", "480",
@@ -345,14 +346,15 @@ def test_checkpoint_policy_auto_and_by_time(tmp_path, monkeypatch):
 
     cfg = tiny(total_steps=1600, log_every=400)
     steps = lambda d: sorted(int(n) for n in os.listdir(os.path.join(d, "checkpoints")) if n.isdigit())
-    loop.train(cfg, str(tmp_path / "a"), quiet=True, checkpoint_every=None, keep_checkpoints=10, evaluate=False)
+    policy = loop.CheckpointPolicy(keep=10)
+    loop.train(cfg, str(tmp_path / "a"), quiet=True, checkpoints=policy, evaluate=False)
     ends = [56 + 400 * i for i in (1, 2, 3, 4)]  # after the fill-up's 7 iterations of 8 envs
     assert steps(tmp_path / "a") == ends
     monkeypatch.setattr(loop, "AUTO_EVERY_INTERVAL_BYTES", 0)
-    loop.train(cfg, str(tmp_path / "b"), quiet=True, checkpoint_every=None, keep_checkpoints=10, evaluate=False)
+    loop.train(cfg, str(tmp_path / "b"), quiet=True, checkpoints=policy, evaluate=False)
     assert steps(tmp_path / "b") == ends[-1:]
-    loop.train(cfg, str(tmp_path / "c"), quiet=True, checkpoint_every=0, checkpoint_minutes=1e-9,
-               keep_checkpoints=10, evaluate=False)
+    loop.train(cfg, str(tmp_path / "c"), quiet=True, checkpoints=loop.CheckpointPolicy(every=0, minutes=1e-9, keep=10),
+               evaluate=False)
     assert steps(tmp_path / "c") == ends
 
 

@@ -266,7 +266,8 @@ def test_sac_layouts_benchmark_times_every_part_of_both_layouts():
 def test_num_seeds_run_stops_and_resumes_exactly(tmp_path):
     """A --num-seeds run stopped after one interval and resumed from its (stacked) checkpoint
     ends with the same per-seed metrics as the uninterrupted run."""
-    from jaxskills.train.logging import TIMING_KEYS, read_metrics
+    from jaxskills.train.logging import TIMING_KEYS
+    from jaxskills.train.rundir import read_metrics
 
     cfg = tiny(num_seeds=2, **CFG)
     train(cfg, str(tmp_path / "full"), quiet=True, evaluate=False)

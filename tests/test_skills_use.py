@@ -1,4 +1,4 @@
-"""Putting skills to work (issue 8): finetuning the best skill, and a controller over frozen skills.
+"""Putting skills to work: finetuning the best skill, and a controller over frozen skills.
 
 The skill run is made by hand: 4 DIAYN skills on test_point_goal (goal (1, 1)) whose policies
 move at full speed in the four diagonal directions, skill 0 toward the goal (≈ −28 per episode:
@@ -13,9 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxskills.analysis.plots import comparison_figure
 from jaxskills.train import transfer
 from jaxskills.train.checkpoint import Checkpointer
-from jaxskills.train.loop import config_dict
+from jaxskills.train.config import config_dict
 from jaxskills.train.trainer import Trainer
 from tests.conftest import tiny
 from tests.test_cli import assert_strict_json_tree, strict_load
@@ -63,6 +64,7 @@ def test_finetune_starts_from_the_best_skill_and_improves(skill_run, tmp_path, c
     src, src_ret = skill_run
     run = str(tmp_path / "ft")
     res = transfer.finetune(src, run, dict(BUDGET), baseline=True, quiet=False)
+    comparison_figure(run)  # as python -m experiments.finetune draws it
     assert f"finetuning skill 0 of 4: the best deterministic return on test_point_goal, {src_ret[0]:.4g}" \
         in capsys.readouterr().err  # which skill, and why
     sel = res["selection"]
@@ -132,7 +134,8 @@ def test_controller_switches_every_k_and_beats_random_skills(skill_run, tmp_path
 def test_controller_run_resumes_exactly(skill_run, tmp_path):
     """A controller run stopped after one interval and resumed (--resume path: the run's own
     checkpoint, not the skill run) ends with the same metrics and eval as an uninterrupted one."""
-    from jaxskills.train.logging import TIMING_KEYS, read_metrics
+    from jaxskills.train.logging import TIMING_KEYS
+    from jaxskills.train.rundir import read_metrics
 
     src, _ = skill_run
     ch = dict(switch_every=5, total_steps=1600, log_every=800, utd=0.25, batch_size=64, min_replay=64)
@@ -150,7 +153,7 @@ def test_controller_run_resumes_exactly(skill_run, tmp_path):
 
 def test_skills_from_on_the_generic_command_line_starts_from_that_run(skill_run, tmp_path, monkeypatch):
     """`python -m experiments.common --skills-from RUN` trains from RUN's SAC networks, as
-    experiments.finetune does (it was accepted and then ignored); a path without a run is a flag error."""
+    experiments.finetune does; a path without a run is a flag error."""
     import jaxskills.train.loop as loop
     from experiments.common import main
 

@@ -176,3 +176,29 @@ def band_figure(series, panels, path, title="", x_key="env_steps"):
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return str(path)
+
+
+def comparison_figure(run_dir) -> str:
+    """run_dir/comparison.png from run_dir/comparison.json (a finetune run's): the training return
+    curves and final deterministic returns of the finetuned skill and of SAC from scratch."""
+    import json
+    import os
+
+    with open(os.path.join(run_dir, "comparison.json")) as f:
+        out = json.load(f)
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for name, c in (("finetune", "tab:blue"), ("scratch", "tab:orange")):
+        o = out[name]
+        ax.plot(o["env_steps"], [np.nan if v is None else v for v in o["train_ep_return"]], color=c,
+                label=f"{name} (train episodes)")
+        ax.axhline(o["final_return"], color=c, ls="--", lw=1, label=f"{name}: final deterministic")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("episode return")
+    ax.set_title(f"skill {out['skill']} finetuned vs SAC from scratch", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = os.path.join(run_dir, "comparison.png")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -48,7 +48,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
+from jaxskills.cli import Parser  # noqa: E402
 from jaxskills.jsonio import read_json  # noqa: E402
+from jaxskills.train import rundir  # noqa: E402
 from jaxskills.train.config import count  # noqa: E402 (integer options, also as 1e3)
 
 DEFAULTS = dict(
@@ -75,7 +77,8 @@ def load_run(run_dir, log=print):
     it); config.json fills the rest with defaults.
     """
     from jaxskills.train.checkpoint import restore_read_only
-    from jaxskills.train.loop import config_dict, load_config
+    from jaxskills.train.config import config_dict
+    from jaxskills.train.rundir import load_config
     from jaxskills.train.trainer import Trainer
 
     if not os.path.exists(os.path.join(run_dir, "config.json")):
@@ -98,17 +101,6 @@ def load_run(run_dir, log=print):
     for n in notes:
         log(n)
     return cfg, tr, step, st, notes
-
-
-def read_metrics(run_dir, bad=None):
-    """The rows of run_dir/metrics.jsonl; lines that are not rows (one cut by a kill, a hand
-    edit) are left out, and their numbers appended to `bad` where given."""
-    from jaxskills.train.logging import parse_metrics
-
-    rows, torn, lines = parse_metrics(os.path.join(run_dir, "metrics.jsonl"), strict=False)
-    if bad is not None:
-        bad += lines + ([torn] if torn else [])
-    return rows
 
 
 def start_room_fn(env):
@@ -309,7 +301,7 @@ def _per_skill_rows(K, ret, xvel, length, acc, static, st_step, st_dev, reach, r
 def _coverage(env, rec, settled_idx, o, per_skill):
     """Cells visited, final positions and (mazes) the start room left, per skill and in all; adds
     unique_cells to each per-skill row."""
-    from jaxskills.analysis.coverage import unique_cells
+    from jaxskills.envs.coverage import unique_cells
 
     K, sv = len(per_skill), rec["state_valid"]
     xy = rec["pos"]
@@ -428,10 +420,10 @@ def make_report(run_dir, **opts):
 
     out_dir = o["out"] or os.path.join(run_dir, "report")
     page_dir = o["out"] or run_dir  # report.html and summary.json: beside the figures with --out
-    from jaxskills.train.loop import _not_writable, eval_step
+    from jaxskills.train.rundir import eval_step, not_writable
 
-    if os.path.exists(os.path.join(run_dir, "config.json")) and _not_writable(out_dir):
-        raise ReportError(f"{_not_writable(out_dir)} is not writable (read-only or no permission)"
+    if os.path.exists(os.path.join(run_dir, "config.json")) and not_writable(out_dir):
+        raise ReportError(f"{not_writable(out_dir)} is not writable (read-only or no permission)"
                           + ("" if o["out"] else f"; give --out ELSEWHERE to write the report there"))
     t0 = time.time()
     cfg, tr, step, ts, notes = load_run(run_dir, log)
@@ -513,7 +505,7 @@ def make_report(run_dir, **opts):
     t0 = time.time()
     P = lambda name: os.path.join(out_dir, name)  # noqa: E731
     bad = []
-    rows = read_metrics(run_dir, bad)
+    rows = rundir.read_metrics(run_dir, bad)
     if bad:
         notes.append(f"metrics.jsonl line(s) {', '.join(map(str, bad))}: not rows, left out of the curves")
     imgs = _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P)
@@ -677,13 +669,6 @@ def _defaulted(group, defaults, specs):
                            help=f"{help} (default: %(default)s)".lstrip())
 
 
-class _Parser(argparse.ArgumentParser):
-    """Bad options in one line (argparse would print the whole usage block before it)."""
-
-    def error(self, message):
-        self.exit(2, f"error: {message} (see --help)\n")
-
-
 # options that must be at least this (checked before the run loads)
 _MINIMUM = {"steps": 1, "frame_height": 8, "frame_width": 8, "row_frames": 1, "row_skills": 0,
             "grid_skills": 1, "gif_skills": 0, "gif_frames": 1, "gif_fps": 1, "untrained_episodes": 1,
@@ -703,7 +688,7 @@ def check_options(o) -> list:
 
 def build_parser():
     d = DEFAULTS
-    p = _Parser(prog="python -m jaxskills.report", description=__doc__,
+    p = Parser(prog="python -m jaxskills.report", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", help="a run dir (config.json, checkpoints/, metrics.jsonl)")
     a = p.add_argument
@@ -763,7 +748,7 @@ def main(argv=None):
         for e in errs:
             print(f"error: {e}", file=sys.stderr)
         return 2
-    from jaxskills.train.loop import ConfigError
+    from jaxskills.train.errors import ConfigError
 
     try:
         summary = make_report(run_dir, **args)

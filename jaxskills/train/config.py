@@ -10,6 +10,7 @@ from typing import Optional, Tuple
 
 from jaxskills.objectives.presets import (  # noqa: F401 (the config's names for them)
     ALGO_AXES, ALGO_DEFAULTS, AXES, end_buffer_rows, resolve_axes)
+from jaxskills.train.errors import ConfigError
 
 SCHEDULES = ("serial", "overlap", "interleave", "auto")
 
@@ -202,8 +203,25 @@ def make_config(preset: str = "demo", env: str = "halfcheetah", **overrides) -> 
     return Config(env=env, preset=preset, **vals)
 
 
+def config_dict(cfg: Config) -> dict:
+    """cfg as config.json holds it (tuples as lists)."""
+    import json
+
+    return json.loads(json.dumps(dataclasses.asdict(cfg)))
+
+
+def planned_steps(cfg: Config) -> tuple[int, int]:
+    """(env steps per logging interval, the env steps a run must reach): --total-steps rounded up
+    to whole iterations of --num-envs (a fresh run also ends on a whole logging interval past the
+    buffer's fill-up, so it may go beyond)."""
+    n = max(cfg.num_envs, 1)
+    return max(1, cfg.log_every // n) * n, -(-max(cfg.total_steps, 0) // n) * n
+
+
 def validate(cfg: Config) -> None:
-    """Raise ValueError with one line per problem, naming the flag and the allowed range."""
+    """Raise ConfigError (a ValueError) with one line per problem, naming the flag and the allowed
+    range. Runs once per run, where the config comes in: `train` (or whoever builds the Trainer
+    it is given, as `transfer.WarmStart`), a study's planning."""
     from jaxskills.envs import check_env_name  # (both import jax, which the config does not need)
     from jaxskills.objectives.registry import algo_names
 
@@ -215,7 +233,7 @@ def validate(cfg: Config) -> None:
 
     _validate_types(cfg, need)
     if errs:  # the range checks below assume the right types
-        raise ValueError("\n".join(errs))
+        raise ConfigError("\n".join(errs))
     need(cfg.preset in PRESETS,
          f"--preset: unknown preset '{cfg.preset}'; choose one of: {', '.join(PRESETS)}")
     need(0 <= cfg.seed < 2**32, f"--seed must be in [0, 2^32), got {cfg.seed}")
@@ -288,7 +306,7 @@ def validate(cfg: Config) -> None:
     need(0 <= cfg.meta_epsilon <= 1, f"--meta-epsilon must be in [0, 1], got {cfg.meta_epsilon}")
     _validate_axes(cfg, need)
     if errs:
-        raise ValueError("\n".join(errs))
+        raise ConfigError("\n".join(errs))
 
 
 def _validate_axes(cfg, need) -> None:

@@ -15,6 +15,8 @@ import struct
 import sys
 import time
 
+from jaxskills.train.rundir import parse_metrics
+
 TIMING_KEYS = ("steps_per_sec", "updates_per_sec", "time")  # differ run to run; all else must not
 
 
@@ -27,42 +29,6 @@ def _clean(v):
         return [_clean(x) for x in v]
     v = float(v)
     return None if math.isnan(v) or math.isinf(v) else v
-
-
-class MetricsFileError(ValueError):
-    """A line of metrics.jsonl that is not a row, other than a torn last line (one line)."""
-
-
-def parse_metrics(path: str, strict: bool = True):
-    """(rows, torn, bad) of a metrics.jsonl. torn: the line number of a last line that a kill cut
-    short (no newline at its end, not JSON): left out. Any other line that is not a JSON object
-    with env_steps (a hand edit, a disk fault) raises MetricsFileError naming the file and the
-    line; strict=False leaves it out instead and lists its number in `bad`. Blank lines are
-    skipped. A missing file: no rows."""
-    rows, torn, bad = [], None, []
-    if not os.path.exists(path):
-        return rows, torn, bad
-    with open(path, encoding="utf-8", errors="replace") as f:
-        lines = f.read().split("\n")
-    last = len(lines) - 1  # lines[last] is "" when the file ends with a newline
-    for i, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-            ok = isinstance(row, dict) and isinstance(row.get("env_steps"), int)
-        except ValueError:
-            row, ok = None, False
-        if ok:
-            rows.append(row)
-        elif i == last and row is None:  # cut short by a kill: the row after the newest checkpoint
-            torn = i + 1
-        elif strict:
-            raise MetricsFileError(f"{path} line {i + 1}: not a metrics row ({line[:40]!r}); rows "
-                                   f"follow it, so nothing was changed: repair or remove that line")
-        else:
-            bad.append(i + 1)
-    return rows, torn, bad
 
 
 class MetricsLogger:
@@ -122,11 +88,6 @@ class MetricsLogger:
         if self.tb is not None:
             self.tb.close()
             self.tb = None
-
-
-def read_metrics(run_dir: str):
-    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-        return [json.loads(l) for l in f if l.strip()]
 
 
 def read_tensorboard(tb_dir: str) -> dict:

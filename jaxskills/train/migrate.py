@@ -1,4 +1,4 @@
-"""Config fields and flags the trainer no longer has, and what a saved config that names them means.
+"""Retired config fields and flags, and what a saved config that names them means.
 
 A run's config.json and each checkpoint's metadata hold the Config as it was when they were
 written. The fields retired since, and what they map to:

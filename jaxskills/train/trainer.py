@@ -30,7 +30,7 @@ from jaxskills.objectives.base import OptionState, Transition, mean_option_lengt
 from jaxskills.objectives.registry import make_objective
 from jaxskills.rl import replay
 from jaxskills.rl.sac import SAC, Batch, SACConfig, SACState
-from jaxskills.train.config import Config, resolve_auto, validate
+from jaxskills.train.config import Config, resolve_auto
 
 
 @struct.dataclass
@@ -77,8 +77,7 @@ class Trainer:
     """Static description of a run (env, learner, objective); state lives in `TrainState`."""
 
     def __init__(self, cfg: Config, tuning: Tuning = Tuning()):
-        validate(cfg)
-        cfg = resolve_auto(cfg)
+        cfg = resolve_auto(cfg)  # cfg validated by the caller (`train`)
         self.cfg, self.tuning = cfg, tuning
         self.venv = make_env(cfg.env, cfg.backend, cfg.episode_length, cfg.num_envs)
         self.obs_size = self.venv.observation_size

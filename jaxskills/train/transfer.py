@@ -1,4 +1,4 @@
-"""Put learned skills to work (issue 8): finetune the best skill on the env's reward, or train a
+"""Put learned skills to work: finetune the best skill on the env's reward, or train a
 controller that switches between the frozen skills. Both are ordinary runs of the fused trainer
 (`train`: same run dir, checkpoints and resume), whose fresh state starts from the skill run's SAC
 networks (`WarmStart`); the run's config.json names that run in `skills_from`.
@@ -9,7 +9,8 @@ networks (`WarmStart`); the run's config.json names that run in `skills_from`.
   fresh: the Adam moments belong to the intrinsic reward's losses, and a fresh Adam's bias-corrected
   first steps are well scaled for the new one. The replay buffer starts empty (the skill run's rows
   are mostly other skills'). With `baseline`, SAC from scratch with the same config, seed and budget
-  runs in `<run>/baseline/` and `comparison.json` / `comparison.png` compare the two.
+  runs in `<run>/baseline/` and `comparison.json` compares the two (`analysis.plots.comparison_figure`
+  draws comparison.png from it).
 - `control`: `algo=controller` (jaxskills.objectives.controller): the skills frozen, a meta-policy
   re-chooses one every `switch_every` steps; eval.json gains the greedy controller's return, a
   uniformly random choice's and the best single skill's.
@@ -26,12 +27,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxskills.envs import make_base_env, make_env
-from jaxskills.train.checkpoint import restore_read_only
-from jaxskills.train.config import Config, resolve_axes, validate
 from jaxskills.jsonio import write_json
-from jaxskills.train.loop import (ConfigError, RunError, check_resume, check_run_dir, eval_step, load_config,
-                                  newest_checkpoint_step,
-                                  planned_steps, require_run_dir, train)
+from jaxskills.train.checkpoint import restore_read_only
+from jaxskills.train.config import Config, planned_steps, resolve_axes, validate
+from jaxskills.train.errors import ConfigError, RunError
+from jaxskills.train.loop import train
+from jaxskills.train.rundir import (check_resume, check_run_dir, eval_step, load_config, newest_checkpoint_step,
+                                    read_metrics, require_run_dir)
 from jaxskills.train.trainer import Trainer
 
 
@@ -63,10 +65,7 @@ class WarmStart(Trainer):
     (of a skill run with config `src_cfg`, if given: a misfit then names the env it trained)."""
 
     def __init__(self, cfg: Config, sac_src, src_cfg: Config | None = None):
-        try:
-            validate(cfg)
-        except ValueError as e:
-            raise ConfigError(str(e)) from None
+        validate(cfg)  # built before `train`, which trusts the trainer it is given
         super().__init__(cfg)
         self.sac_src = sac_src = self.sac.in_layout(sac_src)  # the skill run may be in the other layout
         want = jax.eval_shape(self.sac.init, jax.random.PRNGKey(0))
@@ -90,28 +89,20 @@ class WarmStart(Trainer):
         return ts.replace(sac=ts.sac.replace(policy=s.policy, q=s.q, q_target=s.q_target))
 
 
-def _has_checkpoint(run_dir):
-    d = os.path.join(run_dir, "checkpoints")
-    return os.path.isdir(d) and any(n.isdigit() for n in os.listdir(d))
-
-
 def warm_trainer(cfg, run_dir, resume):
     """WarmStart from cfg.skills_from, unless resuming a run that has a checkpoint of its own."""
-    if resume and _has_checkpoint(run_dir):
+    if resume and newest_checkpoint_step(run_dir) is not None:
+        validate(cfg)
         return Trainer(cfg)
     return WarmStart(cfg, load_skills(cfg.skills_from)[1])
 
 
 def _resumed_config(run_dir, changes, check=True):
-    """The run's config with the --resume flags' `changes`, checked before anything compiles:
-    `check_resume` (unless check=False) and `validate`."""
+    """The run's config with the --resume flags' `changes`, checked by `check_resume` (unless
+    check=False) before anything compiles; `warm_trainer` validates it."""
     cfg = dataclasses.replace(load_config(run_dir), **{k: v for k, v in changes.items() if v is not None})
     if check:
         check_resume(run_dir, cfg)
-    try:
-        validate(cfg)
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
     return cfg
 
 
@@ -246,11 +237,8 @@ def task_return(cfg: Config, ev: dict) -> float:
 
 
 def write_comparison(run_dir, skill, sel):
-    """comparison.json and comparison.png: training return curves and deterministic returns of the
-    finetuned skill and of SAC from scratch (same config, seed and budget)."""
-    from jaxskills.analysis.plots import plt
-    from jaxskills.train.logging import read_metrics
-
+    """comparison.json: training return curves and deterministic returns of the finetuned skill and
+    of SAC from scratch (same config, seed and budget); `analysis.plots.comparison_figure` draws it."""
     out = {"skill": skill}
     for name, d, init in (("finetune", run_dir, (sel or {}).get("initial_return")),
                           ("scratch", os.path.join(run_dir, "baseline"), None)):
@@ -260,20 +248,6 @@ def write_comparison(run_dir, skill, sel):
                      "env_steps": [r["env_steps"] for r in rows],
                      "train_ep_return": [r.get("ep_return") for r in rows]}
     write_json(os.path.join(run_dir, "comparison.json"), out)
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    for name, c in (("finetune", "tab:blue"), ("scratch", "tab:orange")):
-        o = out[name]
-        ax.plot(o["env_steps"], [np.nan if v is None else v for v in o["train_ep_return"]], color=c,
-                label=f"{name} (train episodes)")
-        ax.axhline(o["final_return"], color=c, ls="--", lw=1, label=f"{name}: final deterministic")
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("episode return")
-    ax.set_title(f"skill {skill} finetuned vs SAC from scratch", fontsize=9)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(os.path.join(run_dir, "comparison.png"), dpi=100)
-    plt.close(fig)
 
 
 # --- controller -----------------------------------------------------------------------------------
