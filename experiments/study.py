@@ -528,7 +528,10 @@ def build_tables(budget, cell_cfgs, out, seeds, commit):
                           "seeds": cfg.num_seeds, "reason": (failed or {}).get("reason") or cell.skip_reason,
                           "report": os.path.relpath(os.path.join(cell.run_dir, "report.html"), out)
                           if os.path.exists(os.path.join(cell.run_dir, "report.html")) else None,
-                          "report_stale": report_staleness(cell.run_dir)})  # None: of the newest checkpoint
+                          "report_stale": report_staleness(cell.run_dir),  # None: of the newest checkpoint
+                          "commits": sorted({(x.get("git_commit") or "?")[:7] for x in
+                                             (_read(os.path.join(cell.run_dir, "run_info.json")) or {})
+                                             .get("sessions", [])})})
     rows = claims.evaluate_claims(by_cell)
     trained_on = sorted({(s.get("git_commit") or "?")[:7] for c, _ in cell_cfgs
                          for s in (_read(os.path.join(c.run_dir, "run_info.json")) or {}).get("sessions", [])})
@@ -562,11 +565,13 @@ def write_markdown(study, path):
               + ", ".join(f"{k} {v:,}" for k, v in b["steps"].items()) + "; overrides: "
               + (", ".join(f"{k}={v}" for k, v in b["overrides"].items()) or "none") + ".", ""]
     lines += [f"- {d}" for d in b["deviations"]]
-    lines += ["", "## Cells", "", "| cell | state | env steps | seeds | report | note |", "|---|---|---|---|---|---|"]
+    lines += ["", "## Cells", "", "| cell | state | env steps | seeds | trained on | report | note |",
+              "|---|---|---|---|---|---|---|"]
     for c in study["cells"]:
         rep = (f"[report]({c['report']})" + (" (stale)" if c.get("report_stale") else "")) if c["report"] else ""
+        commits = ", ".join(f"`{x}`" for x in c.get("commits", []))
         lines.append(f"| {c['cell']} | {c['state']} | {c['env_steps']:,} / {c['total_steps']:,} | {c['seeds']} | "
-                     f"{rep} | {_md_escape(c['reason'] or '')} |")
+                     f"{commits} | {rep} | {_md_escape(c['reason'] or '')} |")
     figs = study.get("figures", {})
     if figs:
         lines += ["", "## Training dynamics and skills", ""]
@@ -653,6 +658,9 @@ def build_parser():
     p.add_argument("--export", metavar="DIR", default=None,
                    help="copy the table (study.md, study.json) and its figures, shrunk to small PNGs, to DIR "
                         "(e.g. docs/study/cpu); trains nothing")
+    p.add_argument("--continue-from", metavar="DIR", default=None,
+                   help="start from the analysed cells of an --export (e.g. docs/study/gpu, committed from "
+                        "another machine): they are copied into --out where it lacks them, the rest is trained")
     p.add_argument("--rejudge", metavar="DIR", default=None,
                    help="judge the claims of the table in DIR (a study dir or an export, e.g. docs/study/cpu) "
                         "again from its per-seed records under the current claims.py; trains nothing")
@@ -685,18 +693,36 @@ def _run_all(run_cells, budget, deadline, args, log, all_cells=()) -> bool:
     return late()
 
 
+CELL_FILES = ("config.json", "run_info.json", "eval.json", "summary.json", "metrics.jsonl")
+
+
 def export(out: str, dest: str, max_px: int = 900) -> list:
-    """study.md, study.json and img/*.png of the study in `out` into `dest` (figures shrunk to at
-    most `max_px` on a side), for committing next to the docs. Returns the files written."""
+    """study.md, study.json, study_spec.json and img/*.png of the study in `out` into `dest`
+    (figures shrunk to at most `max_px` on a side), for committing next to the docs, and of each
+    analysed cell its small files (`CELL_FILES` in cells/SLUG/, its analysis in analysis/SLUG.json:
+    no checkpoints) so that `--continue-from dest` carries the finished cells to a study on
+    another machine. Returns the files written."""
     from PIL import Image
 
     if not os.path.exists(os.path.join(out, "study.json")):
         raise StudyError(f"--export: {out} has no study.json yet (run the study first)")
     os.makedirs(os.path.join(dest, "img"), exist_ok=True)
     written = []
-    for name in ("study.md", "study.json"):
+    for name in ("study.md", "study.json", "study_spec.json"):
         shutil.copyfile(os.path.join(out, name), os.path.join(dest, name))
         written.append(os.path.join(dest, name))
+    for c in _read(os.path.join(out, "study.json")).get("cells", []):
+        if c["state"] != "analysed":
+            continue
+        slug = os.path.basename(c["run_dir"])
+        os.makedirs(os.path.join(dest, "cells", slug), exist_ok=True)
+        os.makedirs(os.path.join(dest, "analysis"), exist_ok=True)
+        pairs = [(os.path.join(out, c["run_dir"], n), os.path.join(dest, "cells", slug, n)) for n in CELL_FILES]
+        pairs.append((os.path.join(out, "analysis", slug + ".json"), os.path.join(dest, "analysis", slug + ".json")))
+        for src, dst in pairs:
+            if os.path.exists(src):
+                shutil.copyfile(src, dst)
+                written.append(dst)
     # the cells' reports stay in the study dir: name them there rather than link where they are not
     _unlink_reports(os.path.join(dest, "study.md"))
     for name in sorted(os.listdir(os.path.join(out, "img"))):
@@ -706,6 +732,35 @@ def export(out: str, dest: str, max_px: int = 900) -> list:
             im.save(os.path.join(dest, "img", name), optimize=True)
             written.append(os.path.join(dest, "img", name))
     return written
+
+
+def continue_from(src: str, out: str, spec: dict, cells) -> list:
+    """The analysed cells of an export (`--export`'s cells/ and analysis/) put into the study dir
+    `out` where it has no run dir of theirs yet, with their skills figure: the study then counts
+    them as analysed and trains the rest. The export's settings must be this study's. Returns
+    the cell ids carried."""
+    theirs = _read(os.path.join(src, "study_spec.json"))
+    if theirs is None:
+        raise StudyError(f"--continue-from {src}: no study_spec.json there (not an --export of a study)")
+    if theirs != spec:
+        raise StudyError(f"--continue-from {src} holds a study with {theirs}; this command asks for {spec}")
+    carried = []
+    for cell in cells:
+        have = os.path.join(src, "cells", cell.slug)
+        if not os.path.isdir(have) or os.path.exists(cell.run_dir):
+            continue
+        os.makedirs(cell.run_dir)
+        for n in CELL_FILES:
+            if os.path.exists(os.path.join(have, n)):
+                shutil.copyfile(os.path.join(have, n), os.path.join(cell.run_dir, n))
+        os.makedirs(os.path.dirname(_analysis_path(cell)), exist_ok=True)
+        shutil.copyfile(os.path.join(src, "analysis", cell.slug + ".json"), _analysis_path(cell))
+        fig = os.path.join(src, "img", f"skills_{cell.slug}.png")
+        if os.path.exists(fig):
+            os.makedirs(os.path.join(out, "img"), exist_ok=True)
+            shutil.copyfile(fig, os.path.join(out, "img", os.path.basename(fig)))
+        carried.append(cell.id)
+    return carried
 
 
 def rejudge(dest: str) -> dict:
@@ -797,6 +852,15 @@ def main(argv=None) -> int:
         return 0
     os.makedirs(args.out, exist_ok=True)
     write_json(spec_path, new)
+    if args.continue_from:
+        try:
+            carried = continue_from(args.continue_from, args.out, new, [c for c, _ in all_cells])
+        except StudyError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        if carried:
+            log(f"carried {len(carried)} analysed cell(s) from {args.continue_from}: {', '.join(carried)}")
+            rows, total = plan(budget, run_cells)
     # started in the background (`cmd &` in a script), a process inherits SIGINT ignored: `kill -INT`
     # still stops the study at a checkpoint, as Ctrl-C does
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:

@@ -390,6 +390,33 @@ def test_smoke_export_copies_the_table_and_small_figures(smoke, tmp_path):
     assert "`runs/maze_square_bottleneck__diayn/report.html` (study dir)" in md
 
 
+def test_smoke_export_carries_finished_cells_to_a_new_study_dir(smoke, tmp_path):
+    """A study continued on another machine from a committed export (no checkpoints): its
+    analysed cells count as analysed there (nothing trained or analysed again, the same claims),
+    and an export of other settings is refused in one line."""
+    from experiments import study
+
+    docs = tmp_path / "docs"
+    study.export(str(smoke["out"]), str(docs), max_px=300)
+    assert (docs / "cells" / "mountain_car__diayn" / "metrics.jsonl").exists()
+    assert not (docs / "cells" / "maze_square_bottleneck__vic").exists()  # failed: not carried
+    assert not list(docs.rglob("checkpoints"))
+    new = tmp_path / "elsewhere"
+    p = _study(new, "--only", "mountain_car,maze_square_bottleneck/diayn", "--set", "total_steps=400",
+               "--continue-from", str(docs))
+    _, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err[-2000:]
+    assert "carried 2 analysed cell(s)" in err and "analysing" not in err and "seed(s) x" not in err, err
+    got, want = _strict(new / "study.json"), _strict(smoke["out"] / "study.json")
+    cells = {c["cell"]: c["state"] for c in got["cells"]}
+    assert cells["mountain_car/diayn"] == cells["maze_square_bottleneck/diayn"] == "analysed"
+    assert got["claims"] == want["claims"]
+    assert "`" + want["trained_on"][0] + "`" in (new / "study.md").read_text()  # each cell's commit
+    q = _study(tmp_path / "other", "--continue-from", str(docs))  # no --set: other settings
+    _, err = q.communicate(timeout=120)
+    assert q.returncode == 2 and "--continue-from" in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_smoke_study_page_in_headless_chromium(smoke, tmp_path):
     """study.html loads offline in a real browser: every figure decodes, the table renders."""
     from tests.test_analysis import CHROMIUM, _chromium, _loaded
