@@ -822,6 +822,9 @@ def main(argv=None) -> int:
         if old is not None and old != new:
             raise StudyError(f"--out {args.out} holds a study with {old}; this command asks for {new}: "
                              f"use another --out or the same settings")
+        if old is None and os.path.exists(spec_path):
+            raise StudyError(f"{spec_path}: unreadable; nothing was changed: repair it (the settings the study "
+                             f"was started with, e.g. {json.dumps(new)}) or use another --out")
         if old is None and os.path.isdir(args.out) and os.listdir(args.out) and not args.plan:
             raise StudyError(f"--out {args.out} exists and is not a study dir (no study_spec.json)")
         all_cells = make_cells(budget, args.out, args.seeds, None, sets)

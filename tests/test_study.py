@@ -2,6 +2,7 @@
 and `experiments.study --budget smoke` end to end on the maze cells (table, skip, resume, failure)."""
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -415,6 +416,45 @@ def test_smoke_export_carries_finished_cells_to_a_new_study_dir(smoke, tmp_path)
     q = _study(tmp_path / "other", "--continue-from", str(docs))  # no --set: other settings
     _, err = q.communicate(timeout=120)
     assert q.returncode == 2 and "--continue-from" in err and len(err.strip().splitlines()) == 1, err
+
+
+def _hashes(root):
+    import hashlib
+
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("name", ["study_spec.json", "study.json", "analysis/mountain_car__diayn.json",
+                                  "runs/mountain_car__diayn/run_info.json"])
+def test_smoke_a_corrupt_study_file_is_one_line_or_redone(smoke, tmp_path, name):
+    """Each file of a study dir corrupted in turn, then the study run again: a one-line refusal
+    with nothing changed, or the same table; every other cell's files keep their bytes."""
+    out = tmp_path / "s"
+    shutil.copytree(smoke["out"], out)
+    (out / name).write_text("{garbage")
+    keep = {k: v for k, v in _hashes(out / "runs" / "maze_square_bottleneck__diayn").items() if k != "report.html"}
+    before = _hashes(out)
+    p = _study(out, "--only", "mountain_car,maze_square_bottleneck/diayn", "--set", "total_steps=400")
+    _, err = p.communicate(timeout=900)
+    if name == "study_spec.json":
+        assert p.returncode == 2 and len(err.strip().splitlines()) == 1 and "study_spec.json: unreadable" in err, err
+        assert _hashes(out) == before
+        return
+    assert p.returncode == 0 and "Traceback" not in err, err[-2000:]
+    after = _hashes(out / "runs" / "maze_square_bottleneck__diayn")
+    assert {k: after.get(k) for k in keep} == keep
+    study = _strict(out / "study.json")
+    cells = {c["cell"]: c for c in study["cells"]}
+    if name.endswith("run_info.json"):  # not a run's record: the cell refused in one line, its files kept
+        assert cells["mountain_car/diayn"]["state"] == "failed"
+        assert "not a run's record" in cells["mountain_car/diayn"]["reason"]
+        assert (out / name).read_text() == "{garbage"
+        assert _hashes(out / "runs" / "mountain_car__diayn") == {
+            k[len("runs/mountain_car__diayn/"):]: v for k, v in before.items() if k.startswith("runs/mountain_car__diayn/")}
+    else:  # the table written again, or the cell analysed again: the same claims
+        assert cells["mountain_car/diayn"]["state"] == "analysed"
+        assert study["claims"] == _strict(smoke["out"] / "study.json")["claims"]
 
 
 def test_smoke_study_page_in_headless_chromium(smoke, tmp_path):
