@@ -198,7 +198,7 @@ def test_proposal_fewer_static_options():
 
 
 def test_bad_input_is_one_line_before_compiling(tmp_path):
-    from experiments import study
+    from jaxskills.analysis.study import matrix
 
     for argv, needle in ((["--budget", "huge"], "invalid choice"), (["--only", "nowhere"], "matches no cell"),
                          (["--set", "not_a_field=1"], "not a Config field"), (["--seeds", "0"], "--seeds"),
@@ -210,29 +210,29 @@ def test_bad_input_is_one_line_before_compiling(tmp_path):
         assert r.returncode == 2, (argv, r.stderr)
         assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (argv, r.stderr)
         assert not (tmp_path / "s").exists()
-    assert study.select("hopper") == ["hopper/diayn"]
-    assert study.select("halfcheetah/vic") == ["halfcheetah/vic"]
-    assert "maze_square_bottleneck/valor" in study.select("maze*")
+    assert matrix.select("hopper") == ["hopper/diayn"]
+    assert matrix.select("halfcheetah/vic") == ["halfcheetah/vic"]
+    assert "maze_square_bottleneck/valor" in matrix.select("maze*")
 
 
 def test_a_cell_whose_report_failed_is_analysed_again(tmp_path):
     """A finished cell counts as analysed only where every seed's report ran: one that failed
     (a bug in the report, say) is redone by the next run of the study."""
-    from experiments import study
+    from jaxskills.analysis.study import matrix
 
-    cell, _ = study.make_cells(study.BUDGETS["smoke"], str(tmp_path), 1, "mountain_car")[0]
+    cell, _ = matrix.make_cells(matrix.BUDGETS["smoke"], str(tmp_path), 1, "mountain_car")[0]
     os.makedirs(cell.run_dir)
     for name, obj in (("run_info.json", {"sessions": [{"status": "finished"}]}), ("eval.json", {})):
-        study.write_json(os.path.join(cell.run_dir, name), obj)
+        matrix.write_json(os.path.join(cell.run_dir, name), obj)
     with open(os.path.join(cell.run_dir, "metrics.jsonl"), "w") as f:
         f.write(json.dumps({"env_steps": 160}) + "\n")
-    assert study.cell_state(cell) == "trained"
+    assert matrix.cell_state(cell) == "trained"
     os.makedirs(tmp_path / "analysis")
     path = tmp_path / "analysis" / f"{cell.slug}.json"
-    study.write_json(str(path), {"env_steps": 160, "report_errors": {"0": "ConcretizationTypeError: ..."}})
-    assert study.cell_state(cell) == "trained"
-    study.write_json(str(path), {"env_steps": 160, "report_errors": {}})
-    assert study.cell_state(cell) == "analysed"
+    matrix.write_json(str(path), {"env_steps": 160, "report_errors": {"0": "ConcretizationTypeError: ..."}})
+    assert matrix.cell_state(cell) == "trained"
+    matrix.write_json(str(path), {"env_steps": 160, "report_errors": {}})
+    assert matrix.cell_state(cell) == "analysed"
 
 
 def test_x_speed_is_the_mean_step_length_of_the_interval():
@@ -376,9 +376,9 @@ def test_smoke_rerun_skips_finished_cells(smoke):
 def test_smoke_export_copies_the_table_and_small_figures(smoke, tmp_path):
     from PIL import Image
 
-    from experiments import study
+    from jaxskills.analysis.study import tables
 
-    files = study.export(str(smoke["out"]), str(tmp_path / "docs"), max_px=300)
+    files = tables.export(str(smoke["out"]), str(tmp_path / "docs"), max_px=300)
     names = {os.path.relpath(f, tmp_path / "docs") for f in files}
     assert {"study.md", "study.json"} <= names and any(n.startswith("img/dynamics_") for n in names)
     for f in files:
@@ -395,10 +395,10 @@ def test_smoke_export_carries_finished_cells_to_a_new_study_dir(smoke, tmp_path)
     """A study continued on another machine from a committed export (no checkpoints): its
     analysed cells count as analysed there (nothing trained or analysed again, the same claims),
     and an export of other settings is refused in one line."""
-    from experiments import study
+    from jaxskills.analysis.study import tables
 
     docs = tmp_path / "docs"
-    study.export(str(smoke["out"]), str(docs), max_px=300)
+    tables.export(str(smoke["out"]), str(docs), max_px=300)
     assert (docs / "cells" / "mountain_car__diayn" / "metrics.jsonl").exists()
     assert not (docs / "cells" / "maze_square_bottleneck__vic").exists()  # failed: not carried
     assert not list(docs.rglob("checkpoints"))

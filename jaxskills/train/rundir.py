@@ -85,6 +85,11 @@ def sessions(run_dir: str) -> list:
     return [s for s in got if isinstance(s, dict)] if isinstance(got, list) else []
 
 
+def commits(run_dir: str) -> list:
+    """The git commits (short, "?" where unknown) the run's sessions trained on, sorted."""
+    return sorted({(s.get("git_commit") or "?")[:7] for s in sessions(run_dir)})
+
+
 def code_commit(short: bool = False) -> str | None:
     """The git commit of the code running now (None: not a git checkout)."""
     return _git("rev-parse", *(["--short"] if short else []), "HEAD")

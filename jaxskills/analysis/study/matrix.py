@@ -1,0 +1,296 @@
+"""The study's plan: the matrix of cells, the budgets, each cell's Config and its state on disk.
+
+A cell is an ordinary run dir (`OUT/runs/<env>__<algo>/`) with its seeds vmapped in one program
+(`--num-seeds`); OUT/study_spec.json holds the settings a study was started with, so that a
+rerun with other settings is refused rather than mixed in.
+"""
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+import json
+import os
+
+from jaxskills import jsonio
+from jaxskills.jsonio import read_json
+from jaxskills.train.rundir import last_step, sessions
+
+# --- the matrix --------------------------------------------------------------------------------
+# (cell id, env, algo, overrides of the budget's preset). "diayn-utd1" is the control for the
+# budget: the budget's envs and batch but the paper's one update per env step.
+DIAYN_ENVS = ("inverted_pendulum", "mountain_car", "hopper", "halfcheetah", "ant")
+MAZE = "maze_square_bottleneck"
+# Cheapest first, so that a study cut short has decided what it could.
+MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("diayn", "vic", "valor")]  # EDL's 10
+          + [(f"{e}/diayn", e, "diayn", {}) for e in DIAYN_ENVS[:4]]
+          + [(f"halfcheetah/{a}", "halfcheetah", a, {}) for a in ("proposal", "vic")]
+          + [("ant/diayn", "ant", "diayn", {}), ("halfcheetah/valor", "halfcheetah", "valor", {}),
+             ("halfcheetah/diayn-utd1", "halfcheetah", "diayn", {"utd": 1.0})])
+# cells whose claims need the recoverability classification (the escape tests of the report)
+CLASSIFY_ENVS = ("halfcheetah", "ant")
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """How long each cell trains and with which preset; `deviations` are written into the table."""
+    name: str
+    preset: str
+    steps: dict  # env -> env steps per seed; "*": every other env
+    overrides: dict  # Config fields for every cell (beyond the preset)
+    report: dict  # jaxskills.report options for the analysis
+    deviations: tuple
+    seed_steps_per_sec: float  # planning estimate per (env, seed), before a cell has run
+    compile_seconds: float
+    report_seconds: float = 45.0  # the analysis per seed (three times this where it classifies)
+    cells: tuple = ()  # the cells this budget trains (patterns as --only takes them); (): all
+    cell_overrides: tuple = ()  # ((pattern, {Config field: value}), ...) beyond `overrides`
+
+    def total_steps(self, env: str) -> int:
+        return int(self.steps.get(env, self.steps["*"]))
+
+
+_PAPER_STEPS = {"inverted_pendulum": 1_000_000, "mountain_car": 1_000_000, "*": 10_000_000,
+                MAZE: 1_000_000}
+BUDGETS = {
+    "paper": Budget(
+        "paper", "paper", _PAPER_STEPS, {}, {},
+        ("the maze (no budget in the seed paper) trains 1M steps",
+         "halfcheetah/diayn-utd1 is the same run as halfcheetah/diayn here (the paper already makes "
+         "one update per env step) and is skipped"),
+        seed_steps_per_sec=100.0, compile_seconds=60.0),
+    "gpu": Budget(
+        "gpu", "fast", _PAPER_STEPS, {}, {"gif_skills": 0},
+        ("`fast` preset: 512 envs, batch 512, 0.125 updates per env step (the paper: 1 env, batch "
+         "128, 1 update per env step), replay 1e6 (the paper: 1e7 on HalfCheetah)",
+         "the maze (no budget in the seed paper) trains 1M steps"),
+        # measured: halfcheetah/diayn, 3 seeds vmapped, 16.4k env steps/s per seed on an H200
+        seed_steps_per_sec=16_000.0, compile_seconds=60.0),
+    "cpu": Budget(
+        "cpu", "demo",
+        {"inverted_pendulum": 200_000, "mountain_car": 200_000, MAZE: 100_000, "*": 100_000},
+        {"num_skills": 50, "buffer_size": 200_000},
+        {"escape_skills": False, "gif_skills": 0, "grid_skills": 10, "row_skills": 10,
+         "frame_height": 120, "frame_width": 160},
+        ("`demo` preset at 50 skills: 32 envs, batch 256, 0.125 updates per env step, 2x256 nets "
+         "(the paper: 1 env, batch 128, 1 update per env step, 2x300)",
+         "env steps cut to 2-10 % of the paper's (100k locomotion, 200k InvertedPendulum / "
+         "MountainCar), so claims of failure stay inconclusive",
+         "recoverability from random policies only (the paper's judgement; `gpu` and `paper` also "
+         "try every skill from each settled state)", "replay 2e5 rows"),
+        seed_steps_per_sec=800.0, compile_seconds=60.0),  # 3 seeds: 885 (HalfCheetah), 1071 (maze) measured
+    # The claims that fit a 2-core CPU at the paper's own totals (1M: InvertedPendulum, MountainCar,
+    # the maze), and HalfCheetah DIAYN / proposal at the peer sizes for 2M of the paper's 10M (a
+    # failure seen there is "holds at 2M of 10M", never "reproduced": claims.py).
+    "cpu-full": Budget(
+        "cpu-full", "demo",
+        {"inverted_pendulum": 1_000_000, "mountain_car": 1_000_000, MAZE: 1_000_000,
+         "halfcheetah": 2_000_000, "*": 10_000_000},
+        {"num_skills": 50, "buffer_size": 1_000_000},
+        {"escape_skills": False, "gif_skills": 0, "grid_skills": 10, "row_skills": 10,
+         "frame_height": 120, "frame_width": 160},
+        ("`demo` preset at 50 skills: 32 envs, batch 256, 0.125 updates per env step, 2x256 nets "
+         "(the paper: 1 env, batch 128, 1 update per env step, 2x300); replay 1e6 as the paper's",
+         "only the cells that fit a 2-core CPU: InvertedPendulum, MountainCar and the maze at the "
+         "paper's 1M env steps; HalfCheetah DIAYN and proposal at 2M of the paper's 10M",
+         "HalfCheetah at the peer sizes: 256 envs, batch 256, 0.25 updates per env step, 2x256",
+         "recoverability from random policies only (the paper's judgement; `gpu` and `paper` also "
+         "try every skill from each settled state)"),
+        seed_steps_per_sec=800.0, compile_seconds=60.0,
+        cells=(f"{MAZE}/diayn", "mountain_car/diayn", "inverted_pendulum/diayn", f"{MAZE}/vic",
+               f"{MAZE}/valor", "halfcheetah/diayn", "halfcheetah/proposal"),
+        cell_overrides=(("halfcheetah/*", {"num_envs": 256, "batch_size": 256, "utd": 0.25,
+                                           "hidden": (256, 256)}),)),
+    "smoke": Budget(
+        "smoke", "demo", {"*": 160},
+        {"num_skills": 4, "num_envs": 4, "batch_size": 32, "buffer_size": 1000, "min_replay": 40,
+         "log_every": 80, "hidden": (16, 16), "disc_hidden": (16, 16), "episode_length": 40,
+         "option_length": 10, "traj_points": 4},
+        {"no_frames": False, "gif_skills": 0, "grid_skills": 4, "row_skills": 4, "frame_height": 48,
+         "frame_width": 64, "untrained_episodes": 2, "untrained_steps": 5, "escape_steps": 5,
+         "escape_random": 1, "escape_skills": False},
+        ("a check of the study's machinery (the tests use it), no claim decided: the pure-JAX cells "
+         "only (the maze's three, MountainCar), 4 skills, 4 envs, 40-step episodes, 160 env steps; a "
+         "Brax cell's compiles alone take minutes on a 2-core CPU",),
+        seed_steps_per_sec=200.0, compile_seconds=60.0, report_seconds=25.0,
+        cells=(f"{MAZE}/*", "mountain_car/diayn")),
+}
+NO_ESCAPE = {"escape_skills": False, "escape_random": 0}
+
+
+@dataclasses.dataclass
+class Cell:
+    id: str
+    env: str
+    algo: str
+    overrides: dict
+    run_dir: str
+    skip_reason: str = ""
+
+    @property
+    def slug(self):
+        return self.id.replace("/", "__")
+
+
+class StudyError(ValueError):
+    """Bad arguments: one line, exit code 2, before anything compiles."""
+
+
+# --- planning ----------------------------------------------------------------------------------
+def select(patterns, matrix=MATRIX):
+    """Cell ids matching any of the comma-separated patterns ('hopper', 'halfcheetah/vic',
+    'maze*', '*/diayn'); None selects all. An unmatched pattern is an error."""
+    ids = [c[0] for c in matrix]
+    if not patterns:
+        return ids
+    out = []
+    for p in [p.strip() for p in patterns.split(",") if p.strip()]:
+        hit = [i for i in ids if fnmatch.fnmatch(i, p) or fnmatch.fnmatch(i, p + "/*")
+               or fnmatch.fnmatch(i.split("/")[1], p)]
+        if not hit:
+            raise StudyError(f"--only: '{p}' matches no cell; cells: {', '.join(ids)}")
+        out += [i for i in hit if i not in out]
+    return [i for i in ids if i in out]
+
+
+def parse_sets(items):
+    """--set [PATTERN:]FIELD=VALUE -> [(pattern or None, field, value)] (value parsed as JSON,
+    else a string; '256,256' is a tuple)."""
+    from jaxskills.train.config import Config
+
+    names = {f.name for f in dataclasses.fields(Config)}
+    out = []
+    for s in items or ():
+        pat, _, kv = s.rpartition(":") if ":" in s.split("=")[0] else ("", "", s)
+        if "=" not in kv:
+            raise StudyError(f"--set {s}: expected [PATTERN:]FIELD=VALUE, e.g. --set lr=1e-3")
+        k, v = kv.split("=", 1)
+        k = k.strip().replace("-", "_")
+        if k not in names:
+            raise StudyError(f"--set {s}: '{k}' is not a Config field (see python -m experiments.run --help)")
+        try:
+            val = json.loads(v)
+        except json.JSONDecodeError:
+            val = tuple(int(x) for x in v.split(",")) if v.replace(",", "").isdigit() and "," in v else v
+        if isinstance(val, list):
+            val = tuple(val)
+        out.append((pat or None, k, val))
+    return out
+
+
+def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
+    """The selected cells with their full Config, validated (one-line errors, nothing compiled)."""
+    from jaxskills.train.config import make_config, validate
+
+    chosen = select(only)
+    in_budget = set(select(",".join(budget.cells))) if budget.cells else None
+    cells, errs = [], []
+    for cid, env, algo, ov in MATRIX:
+        if cid not in chosen:
+            continue
+        kw = dict(budget.overrides)
+        for pat, cov in budget.cell_overrides:
+            if cid in select(pat):
+                kw.update(cov)
+        kw.update({**ov, "algo": algo, "seed": 0, "num_seeds": seeds,  # the cell's own axis wins
+                   "total_steps": budget.total_steps(env)})
+        for pat, k, v in sets:
+            if pat is None or cid in select(pat):
+                kw[k] = v
+        try:
+            cfg = make_config(budget.preset, env, **kw)
+            validate(cfg)
+        except (ValueError, TypeError) as e:
+            errs.append(f"{cid}: {str(e).splitlines()[0]}")
+            continue
+        skip = ("same run as halfcheetah/diayn at this budget (one update per env step already)"
+                if cid.endswith("-utd1") and make_config(budget.preset, env, algo=algo).utd == 1.0 else "")
+        if in_budget is not None and cid not in in_budget:
+            skip = f"not in the {budget.name} budget"
+        cells.append((Cell(cid, env, algo, kw, os.path.join(out, "runs", cid.replace("/", "__")), skip),
+                      cfg))
+    if errs:
+        raise StudyError("; ".join(errs))
+    return cells
+
+
+def _measured_speed(cell_cfgs):
+    """Seed-steps/s of the cells already trained in this study (their own timing), by env."""
+    speed = {}
+    for cell, cfg in cell_cfgs:
+        secs = sum(s.get("train_seconds", 0.0) for s in sessions(cell.run_dir))
+        steps = last_step(cell.run_dir)
+        if secs > 0 and steps:
+            speed[cell.id] = steps * cfg.num_seeds / secs
+    return speed
+
+
+def plan(budget, cell_cfgs):
+    """Rows (cell, env steps per seed, seeds, updates, estimated minutes, state) and the total."""
+    speed = _measured_speed(cell_cfgs)
+    rows, total = [], 0.0
+    for cell, cfg in cell_cfgs:
+        done = last_step(cell.run_dir) or 0
+        base = speed.get(cell.id) or budget.seed_steps_per_sec / max(1.0, cfg.utd / 0.125 / 2)
+        left = max(0, cfg.total_steps - done)
+        est = 0.0 if cell.skip_reason else (left * cfg.num_seeds / base + (budget.compile_seconds if left else 0))
+        if cell_state(cell) not in ("analysed", "skipped"):  # HalfCheetah's 3 seeds: 125-143 s on the CPU
+            est += cfg.num_seeds * budget.report_seconds * (3 if cell.env in CLASSIFY_ENVS else 1)
+        total += est
+        rows.append({"cell": cell.id, "env_steps": cfg.total_steps, "seeds": cfg.num_seeds,
+                     "updates_per_env_step": cfg.utd, "done_steps": done, "est_minutes": est / 60,
+                     "speed_from": "measured" if cell.id in speed else "estimate",
+                     "state": cell_state(cell)})
+    return rows, total
+
+
+# --- the cells' state on disk --------------------------------------------------------------------
+def cell_state(cell) -> str:
+    """'skipped', 'analysed', 'trained', 'failed', 'partial' (resumable) or 'new'."""
+    if cell.skip_reason:
+        return "skipped"
+    done = sessions(cell.run_dir)
+    finished = bool(done and done[-1].get("status") == "finished"
+                    and os.path.exists(os.path.join(cell.run_dir, "eval.json")))
+    if finished:
+        a = read_json(analysis_path(cell))
+        # an analysis where a seed's report failed is redone on the next run (after a fix)
+        done = a and a.get("env_steps") == last_step(cell.run_dir) and not a.get("report_errors")
+        return "analysed" if done else "trained"
+    if os.path.exists(failed_path(cell)):
+        return "failed"
+    return "partial" if os.path.exists(os.path.join(cell.run_dir, "config.json")) else "new"
+
+
+def failed_path(cell):
+    return os.path.join(os.path.dirname(cell.run_dir), cell.slug + ".failed.json")
+
+
+def analysis_path(cell):
+    return os.path.join(os.path.dirname(os.path.dirname(cell.run_dir)), "analysis", cell.slug + ".json")
+
+
+def write_json(path, obj):
+    """Strict JSON (non-finite numbers as null), written atomically, its folder made."""
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    jsonio.write_json(path, obj)
+
+
+# --- the study dir ---------------------------------------------------------------------------------
+def spec_of(budget: Budget, seeds: int, sets) -> dict:
+    """What OUT/study_spec.json holds: the settings that make a study (as JSON reads them back)."""
+    return json.loads(json.dumps({"budget": budget.name, "seeds": seeds, "set": [list(s) for s in sets]}))
+
+
+def check_out(out: str, spec: dict, planning: bool = False) -> None:
+    """StudyError unless `out` may hold the study `spec`: a new or empty dir, or a study dir of
+    the same settings (`planning`: a dir that is not one may be planned for, not written)."""
+    path = os.path.join(out, "study_spec.json")
+    old = read_json(path)
+    if old is not None and old != spec:
+        raise StudyError(f"--out {out} holds a study with {old}; this command asks for {spec}: "
+                         f"use another --out or the same settings")
+    if old is None and os.path.exists(path):
+        raise StudyError(f"{path}: unreadable; nothing was changed: repair it (the settings the study "
+                         f"was started with, e.g. {json.dumps(spec)}) or use another --out")
+    if old is None and os.path.isdir(out) and os.listdir(out) and not planning:
+        raise StudyError(f"--out {out} exists and is not a study dir (no study_spec.json)")
