@@ -15,6 +15,7 @@ import sys
 
 import numpy as np
 
+from jaxskills.cli import Parser
 from jaxskills.jsonio import read_json, write_json
 from jaxskills.train.rundir import read_metrics
 
@@ -143,8 +144,8 @@ def compare(paths, out=None, final=FINAL) -> dict:
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="python -m jaxskills.compare", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(prog="python -m jaxskills.compare", description=__doc__,
+               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run dirs (config.json, metrics.jsonl, eval.json)")
     p.add_argument("--out", default=None, metavar="DIR", help="also write compare.md, compare.json, curves.png here")
     p.add_argument("--metrics", default=None,
