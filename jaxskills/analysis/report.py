@@ -50,8 +50,8 @@ import numpy as np  # noqa: E402
 
 from jaxskills.cli import Parser  # noqa: E402
 from jaxskills.jsonio import read_json  # noqa: E402
-from jaxskills.train import rundir  # noqa: E402
 from jaxskills.train.config import count  # noqa: E402 (integer options, also as 1e3)
+from jaxskills.train.rundir import eval_step, load_config, not_writable, read_metrics  # noqa: E402
 
 DEFAULTS = dict(
     seed=0, seed_index=0, steps=None, out=None, frame_height=240, frame_width=320, row_frames=8, row_skills=0,
@@ -78,7 +78,6 @@ def load_run(run_dir, log=print):
     """
     from jaxskills.train.checkpoint import restore_read_only
     from jaxskills.train.config import config_dict
-    from jaxskills.train.rundir import load_config
     from jaxskills.train.trainer import Trainer
 
     if not os.path.exists(os.path.join(run_dir, "config.json")):
@@ -420,8 +419,6 @@ def make_report(run_dir, **opts):
 
     out_dir = o["out"] or os.path.join(run_dir, "report")
     page_dir = o["out"] or run_dir  # report.html and summary.json: beside the figures with --out
-    from jaxskills.train.rundir import eval_step, not_writable
-
     if os.path.exists(os.path.join(run_dir, "config.json")) and not_writable(out_dir):
         raise ReportError(f"{not_writable(out_dir)} is not writable (read-only or no permission)"
                           + ("" if o["out"] else f"; give --out ELSEWHERE to write the report there"))
@@ -505,7 +502,7 @@ def make_report(run_dir, **opts):
     t0 = time.time()
     P = lambda name: os.path.join(out_dir, name)  # noqa: E731
     bad = []
-    rows = rundir.read_metrics(run_dir, bad)
+    rows = read_metrics(run_dir, bad)
     if bad:
         notes.append(f"metrics.jsonl line(s) {', '.join(map(str, bad))}: not rows, left out of the curves")
     imgs = _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P)
