@@ -28,6 +28,7 @@ import re
 import jax
 
 from benchmarks.common import add_config_args, add_update_args, emit, hidden_of, trainer, update_knobs
+from jaxskills.train import step
 
 FREE = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while", "conditional",
         "call", "after-all", "opt-barrier", "partition-id", "replica-id"}
@@ -177,7 +178,7 @@ def main(argv=None):
     trips = {first, U // u}
     if tr.schedule == "interleave":  # S trips of k updates and one physics substep each
         first = tr.venv.n_substeps
-        u, trips, extra = tr.interleave_per_substep(), {first}, " + 1 physics substep"
+        u, trips, extra = step.interleave_per_substep(tr.spec), {first}, " + 1 physics substep"
     # (U − 1 first: a physics loop may also take U trips, e.g. spring's substeps)
     bodies.sort(key=lambda b: (b[2] != first, b[2] not in trips, -sum(b[1].values())))
     out["update_unroll"] = u

@@ -126,7 +126,7 @@ def measure(cfg, chunks: int = 3, num_seeds: int = 1, sac_pass: str = "separate"
            "sac_pass": sac_pass, "config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
            "xla_flags": os.environ.get("XLA_FLAGS", "")}
     if num_seeds > 1:
-        tss, _ = tr.fill_seeds(tr.init_seeds(list(range(num_seeds))))
+        tss, _ = tr.fill_seeds(tr.layout.init_seeds(list(range(num_seeds))))
         t0 = time.time()
         tss, m = tr.chunk_seeds(tss)
         jax.block_until_ready(m)

@@ -330,6 +330,8 @@ def test_random_rollout_helpers():
 def test_held_option_rollouts_restart_its_clock(duration, stop, expect):
     """Evaluation and the report's rollouts hold one option; its time-left input restarts
     where the option ends by itself, as in training."""
+    from jaxskills.train.evaluate import rollout_options
+
     import jax
     import jax.numpy as jnp
 
@@ -347,7 +349,7 @@ def test_held_option_rollouts_restart_its_clock(duration, stop, expect):
                 "bias": last["bias"].at[tr.act_size].set(stop)}
         pol = {"params": {"MLP_0": {**pol["params"]["MLP_0"], "Dense_2": last}}}
     z, key = jnp.array([0, 1]), jax.random.PRNGKey(0)
-    np.testing.assert_array_equal(tr.rollout_options(pol, ts.obj, key, z)["option_t"], [expect] * 2)
+    np.testing.assert_array_equal(rollout_options(tr.spec, pol, ts.obj, key, z)["option_t"], [expect] * 2)
     roller = Roller(tr)
     rec, _ = roller.skills_from_reset(pol, z, key, 10)
     np.testing.assert_array_equal(rec["option_t"], [expect[:10]] * 2)

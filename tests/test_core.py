@@ -1,5 +1,6 @@
 """Core trainer (issue 2): formulas, buffer, episode boundaries, learning, determinism, validation."""
 import dataclasses
+from functools import partial
 import subprocess
 import sys
 
@@ -16,6 +17,7 @@ from jaxskills.rl.networks import tanh_gaussian
 from jaxskills.rl.sac import SAC, Batch, SACConfig
 from jaxskills.train.config import validate
 from jaxskills.train.loop import train
+from jaxskills.train import step as train_step
 from jaxskills.train.trainer import Trainer, Tuning
 from tests.conftest import tiny
 
@@ -164,7 +166,7 @@ def test_trainer_transitions_resample_z_at_every_reset_and_mask_bootstrap():
     cfg = tiny(env="test_counter", num_envs=256, num_skills=50, episode_length=6)  # term at t=4
     tr = Trainer(cfg)
     ts = tr.init()
-    step = jax.jit(lambda ts, k: tr._env_step(ts, k))
+    step = jax.jit(lambda ts, k: train_step.transition(tr.spec, ts, k))
     z_before = ts.opt.z
     for i in range(4):
         env, opt, t, out = step(ts, jax.random.PRNGKey(i))
@@ -277,16 +279,16 @@ def test_updates_presample_in_blocks_where_all_would_not_fit():
     blocks; the run trains."""
     cfg = tiny(env="test_point_goal", utd=0.5)  # U = 4 updates per iteration
     buf = Trainer(cfg).init().buffer
-    per_update = Trainer(cfg)._floats_per_update(buf)
+    per_update = train_step.floats_per_update(Trainer(cfg).spec, buf)
     tr = Trainer(cfg, Tuning(presample_floats=3 * per_update))
-    assert tr.updates_per_iter == 4 and tr._update_block(buf) == 2
+    assert tr.updates_per_iter == 4 and train_step.update_block(tr.spec, buf) == 2
     B, W = tr.cfg.batch_size, buf.data.shape[-1]  # a presampled block: [updates, B, row width]
-    jaxpr = str(jax.make_jaxpr(tr._chunk)(tr.init())).replace(" ", "")
+    jaxpr = str(jax.make_jaxpr(partial(train_step.chunk, tr.spec))(tr.init())).replace(" ", "")
     assert f"[2,{B},{W}]" in jaxpr and f"[4,{B},{W}]" not in jaxpr
     ts, m = tr.chunk(tr.fill(tr.init())[0])
     assert bool(m["finite"]) and float(m["updates"]) > 0 and np.isfinite(float(m["q_loss"]))
     one = Trainer(cfg, Tuning(presample_floats=per_update - 1))
-    assert one._update_block(buf) == 1
+    assert train_step.update_block(one.spec, buf) == 1
     ts, m = one.chunk(one.fill(one.init())[0])
     assert bool(m["finite"]) and np.isfinite(float(m["q_loss"]))
 
@@ -297,7 +299,7 @@ def test_unrolled_update_loop_matches():
     out = []
     for unroll in (1, 2):
         tr = Trainer(tiny(env="test_point_goal", utd=0.625), Tuning(update_unroll=unroll))  # 5 updates: 4 scanned
-        assert ("unroll=2" in str(jax.make_jaxpr(tr._chunk)(tr.init()))) == (unroll == 2)  # the knob acts
+        assert ("unroll=2" in str(jax.make_jaxpr(partial(train_step.chunk, tr.spec))(tr.init()))) == (unroll == 2)  # the knob acts
         ts, _ = tr.chunk(tr.fill(tr.init())[0])
         out.append(ts.sac)
     for a, c in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
@@ -392,9 +394,9 @@ def test_the_buffer_fills_in_its_own_program_and_training_has_no_readiness_cond(
     ts, finite = tr.fill(tr.init())
     assert bool(finite) and int(ts.iteration) == 7 and int(ts.buffer.size) == 56
     conds = lambda f: str(jax.make_jaxpr(f)(ts)).count("cond[")
-    assert conds(tr._chunk) == conds(tr._fill) == 1
+    assert conds(partial(train_step.chunk, tr.spec)) == conds(partial(train_step.fill, tr.spec)) == 1
     sparse = Trainer(tiny(env="test_point_goal", utd=0.0625))  # an update every 2nd iteration
-    assert conds(sparse._chunk) == conds(sparse._fill) + 1
+    assert conds(partial(train_step.chunk, sparse.spec)) == conds(partial(train_step.fill, sparse.spec)) + 1
     _, ts, rows, _ = train(cfg, quiet=True, trainer=tr, evaluate=False)
     assert [r["env_steps"] for r in rows] == [456, 856] and [r["updates"] for r in rows] == [250, 250]
     assert int(ts.iteration) == 107
@@ -453,7 +455,7 @@ def test_overlap_updates_see_the_buffer_before_this_steps_rows(algo):
         tr = Trainer(tiny(env="test_point_goal", algo=algo, schedule="overlap" if overlap else "serial", utd=0.5,
                            option_length=10))
         assert tr.schedule == ("overlap" if overlap else "serial")
-        it = jax.jit(tr._iteration)
+        it = jax.jit(partial(train_step.iteration, tr.spec))
         ts, _ = tr.fill(tr.init())
         for _ in range(9 - tr.fill_iters):  # 9 iterations: past min_replay 64 either way; options end next (t = 10)
             ts, _ = it(ts)
@@ -486,22 +488,22 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
         assert not tr.interleave_problems() and tr.schedule == schedule
         ts, _ = tr.fill(tr.init())
         for _ in range(5):
-            ts, _ = jax.jit(tr._iteration)(ts)
+            ts, _ = jax.jit(partial(train_step.iteration, tr.spec))(ts)
         trs.append(tr)
         out.append(jax.device_get(ts))
-        loops.append(str(jax.make_jaxpr(tr._chunk)(ts)))
+        loops.append(str(jax.make_jaxpr(partial(train_step.chunk, tr.spec))(ts)))
     close = lambda x, y: [np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
                           for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y))]
     close(out[0], out[1])
     # the U − 1 = 8 updates after the first: one loop of 8, or 4 trips of 2 updates and a substep
     assert "length=8" in loops[0] and "length=8" not in loops[1] and "length=4" in loops[1]
     capped = Trainer(dataclasses.replace(cfg, schedule="interleave"), Tuning(interleave_max=1))
-    assert capped.interleave_per_substep() == 1 and trs[1].interleave_per_substep() == 2
+    assert train_step.interleave_per_substep(capped.spec) == 1 and trs[1].interleave_per_substep() == 2
     ts, _ = capped.fill(capped.init())  # 4 trips of 1 update and a substep, then the other 4 updates
     for _ in range(5):
-        ts, _ = jax.jit(capped._iteration)(ts)
+        ts, _ = jax.jit(partial(train_step.iteration, capped.spec))(ts)
     close(out[0], ts)
-    assert str(jax.make_jaxpr(capped._chunk)(ts)).count("length=4") >= 2
+    assert str(jax.make_jaxpr(partial(train_step.chunk, capped.spec))(ts)).count("length=4") >= 2
     with pytest.raises(ValueError, match="--schedule interleave can't run here: test_point_goal .* has 0 physics substeps"):
         Trainer(tiny(env="test_point_goal", schedule="interleave"))
     with pytest.raises(ValueError, match=r"4 physics substeps need >= 5 updates per iteration .*, here 2 \(num_envs x utd = 8 x 0.25\)$"):

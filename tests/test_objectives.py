@@ -12,6 +12,7 @@ from jaxskills.objectives.valor import TrajectoryDecoder, next_k
 from jaxskills.objectives.vic import LearnedPrior
 from jaxskills.rl import replay
 from jaxskills.train.config import validate
+from jaxskills.train import step as train_step
 from jaxskills.train.trainer import Trainer
 from tests.conftest import tiny
 
@@ -33,11 +34,11 @@ def test_prior_reinforce_raises_probability_of_higher_reward_options():
 
 @pytest.fixture(scope="module")
 def vic_rollout():
-    """10 steps of VIC through the trainer's `_env_step`: T = 7, options of k = 3 steps."""
+    """10 steps of VIC through the step's `transition`: T = 7, options of k = 3 steps."""
     cfg = tiny(algo="vic", env="maze_open", num_envs=4, episode_length=7, option_length=3)
     tr = Trainer(cfg)
     ts = tr.init()
-    step = jax.jit(lambda ts, k: tr._env_step(ts, k))
+    step = jax.jit(lambda ts, k: train_step.transition(tr.spec, ts, k))
     trs, opts = [], [ts.opt]
     for i in range(10):
         env, opt, t, _ = step(ts, jax.random.PRNGKey(i))
@@ -229,7 +230,7 @@ def test_fresh_metrics_score_each_option_end_as_it_ends(algo, ends):
     if o.prior_net:  # a prior that is not uniform at init (its last layer starts at 0), so that it has a guess
         noisy = jax.tree.map(lambda x: x + jax.random.normal(jax.random.PRNGKey(9), x.shape), ts.obj.prior.params)
         ts = ts.replace(obj=ts.obj.replace(prior=ts.obj.prior.replace(params=noisy)))
-    step = jax.jit(lambda ts, k: tr._env_step(ts, k))
+    step = jax.jit(lambda ts, k: train_step.transition(tr.spec, ts, k))
     want, hits, mi, phits = [], [], [], []
     got = {"fresh_sum": 0.0, "fresh_hits": 0.0, "fresh_n": 0.0, "fresh_mi_sum": 0.0, "fresh_prior_hits": 0.0}
     for i in range(T + 2):  # (all 16 envs in step)
@@ -436,7 +437,7 @@ def test_mean_option_length_of_learned_terminations():
 
     tr = Trainer(tiny(algo="vic", duration="learned", max_option_length=4, num_envs=16, episode_length=10))
     ts = tr.init()
-    step = jax.jit(lambda ts, k: tr._env_step(ts, k))
+    step = jax.jit(lambda ts, k: train_step.transition(tr.spec, ts, k))
     lengths, sums = [], {"option_ends": 0, "option_length_sum": 0}
     for i in range(12):
         env, opt, t, out = step(ts, jax.random.PRNGKey(i))

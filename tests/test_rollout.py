@@ -85,12 +85,13 @@ def test_random_actor_draws_from_one_key_or_one_per_env():
 def test_evaluation_starts_as_the_vec_env_resets_and_ends_at_the_terminal_state():
     """`Trainer.evaluate`'s final_pos is the last valid position: the auto-resetting VecEnv would
     have been back at x = 1 (reset after x = 3 at step 3, again after step 6) by the time limit."""
+    from jaxskills.envs.rollout import eval_states
     from jaxskills.train.trainer import Trainer
 
     tr = Trainer(tiny(env="test_walk_stop", num_envs=2, num_skills=3, episode_length=7, eval_episodes=1))
     key = jax.random.PRNGKey(4)
     want = tr.venv.reset(jax.random.split(key)[0]).env
-    got = tr.eval_states(key, tr.cfg.num_envs)
+    got = eval_states(tr.venv.env, key, tr.cfg.num_envs)
     assert all(bool(jnp.all(a == b)) for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got)))
     ev = tr.evaluate(tr.init())
     np.testing.assert_array_equal(ev["final_pos"], [[3.0, 0.0]] * 3)

@@ -106,7 +106,7 @@ def position_metrics(env, rollout) -> dict:
     """Evaluation metrics of an env with a position (`Trainer.evaluate`'s `metrics`): LSD/METRA's
     coverage, the unique 1x1 x-y cells visited by all skills, and where the env has a start room,
     EDL's fraction of skills that end (at their last valid position) outside it. rollout:
-    `Trainer.rollout_options`' dict."""
+    `train.evaluate.rollout_options`' dict."""
     if not env.has_position:
         return {}
     pos, valid = rollout["pos"], rollout["valid"]

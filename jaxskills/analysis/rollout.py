@@ -1,6 +1,6 @@
 """Small jitted rollouts for analysis: every skill from a reset, or from given EnvStates.
 
-The scan is `envs.rollout.rollout` (as `Trainer.rollout_options`'), on the base env
+The scan is `envs.rollout.rollout` (as `train.evaluate.rollout_options`'), on the base env
 (`tr.venv.env`), recording only what the report needs, so 50 skills x 1000 steps of HalfCheetah
 stay a few MB:
 
@@ -13,14 +13,18 @@ stay a few MB:
 and `last`, the batched EnvState of the last valid state (the terminal one where the episode
 terminated, else s_T): the "settled" state that the escape tests start from. Physics goes on
 after a termination (the base env never resets); those steps are masked by `valid`.
-`reset_states(key, n)` draws the same initial states as `rollout_options(…, key, …)`.
+`reset_states(key, n)` draws the same initial states as `rollout_options(…, key, …)`
+(`envs.rollout.eval_states`).
 """
 from __future__ import annotations
+
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 
-from jaxskills.envs.rollout import random_actor, rollout
+from jaxskills.envs.rollout import eval_states, random_actor, rollout
+from jaxskills.train.evaluate import option_actor
 
 
 def has_torso(env) -> bool:
@@ -41,7 +45,7 @@ class Roller:
         self.act_size = tr.act_size
         self._skills = jax.jit(self._skills_impl, static_argnums=(3, 4))
         self._random = jax.jit(self._random_impl, static_argnums=(2, 3))
-        self._reset = jax.jit(tr.eval_states, static_argnums=1)
+        self._reset = jax.jit(partial(eval_states, self.env), static_argnums=1)
 
     # --- what is recorded -------------------------------------------------------------------
     def _select(self, s):
@@ -56,7 +60,7 @@ class Roller:
         return rec
 
     def reset_states(self, key, n: int):
-        """n initial EnvStates (batched), drawn as `Trainer.rollout_options` draws them."""
+        """n initial EnvStates (batched), drawn as `train.evaluate.rollout_options` draws them."""
         return self._reset(key, int(n))
 
     # --- the scan ---------------------------------------------------------------------------
@@ -71,7 +75,7 @@ class Roller:
         return rec, last
 
     def _skills_impl(self, policy, z, start, steps, light):
-        return self._run(start, steps, self.tr.option_actor(policy, None, z), None, light)
+        return self._run(start, steps, option_actor(self.tr.spec, policy, None, z), None, light)
 
     def _random_impl(self, start, key, steps, light):
         return self._run(start, steps, random_actor(self.act_size), jax.random.split(key, steps), light)

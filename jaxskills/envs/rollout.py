@@ -1,12 +1,13 @@
 """The one rollout scan: batched EnvStates of a base env stepped under vmap + lax.scan.
 
-Evaluation (`Trainer.rollout_options`), the report's rollouts (`analysis.rollout.Roller`), the
+Evaluation (`train.evaluate.rollout_options`), the report's rollouts (`analysis.rollout.Roller`), the
 classifier's random-action references (`analysis.classify`) and the skill controller's evaluation
 (`objectives.controller.rollout`) all run `rollout`; they differ only in how they act (`act`) and
 what they keep of each state (`record`).
 
 The base env never resets (auto-reset is `VecEnv`'s): after a termination its physics goes on,
-those steps are masked by `valid`, and `last` is the state where the episode ended.
+those steps are masked by `valid`, and `last` is the state where the episode ended. Evaluation
+rollouts start from `eval_states(env, key, n)`.
 """
 from __future__ import annotations
 
@@ -17,6 +18,12 @@ import jax.numpy as jnp
 def reset_batch(env, key, n: int):
     """n initial EnvStates (batched), one per key of `split(key, n)`: as `VecEnv.reset` draws them."""
     return jax.vmap(env.reset)(jax.random.split(key, n))
+
+
+def eval_states(env, key, n: int):
+    """The n initial EnvStates (batched) of an evaluation rollout from `key`: drawn from the first
+    half of `split(key)` as `VecEnv.reset` draws them."""
+    return reset_batch(env, jax.random.split(key)[0], n)
 
 
 def _rows(mask, x):

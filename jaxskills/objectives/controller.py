@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxskills.envs.rollout import eval_states
 from jaxskills.envs.rollout import rollout as env_rollout
 from jaxskills.objectives.base import Objective, Transition
 from jaxskills.objectives.extrinsic import skill_inputs
@@ -134,8 +135,8 @@ def from_config(cfg, obs_size):
 
 
 def rollout(trainer, ts, key, episodes: int, mode: str = "greedy"):
-    """Deterministic skills, one episode each of `episodes` envs (from `trainer.eval_states(key,
-    episodes)`); the skill re-chosen every k steps by the greedy meta-policy (`greedy`) or
+    """Deterministic skills, one episode each of `episodes` envs (from `envs.rollout.eval_states(env,
+    key, episodes)`); the skill re-chosen every k steps by the greedy meta-policy (`greedy`) or
     uniformly at random (`uniform`, the baseline).
     Returns return [E], z [E, T] (the skill followed at each step), valid [E, T]."""
     obj = trainer.objective
@@ -151,6 +152,6 @@ def rollout(trainer, ts, key, episodes: int, mode: str = "greedy"):
 
     keys = jax.random.split(jax.random.split(key)[1], trainer.venv.episode_length)
     carry = (jnp.zeros(episodes, jnp.int32), jnp.zeros((), jnp.int32))
-    rec, _ = env_rollout(trainer.venv.env, trainer.eval_states(key, episodes), act, lambda s: {}, keys,
+    rec, _ = env_rollout(trainer.venv.env, eval_states(trainer.venv.env, key, episodes), act, lambda s: {}, keys,
                          carry=carry)
     return jnp.sum(rec["reward"] * rec["valid"], 1), rec["z"], rec["valid"]

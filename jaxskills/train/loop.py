@@ -31,6 +31,7 @@ from jaxskills.analysis.coverage import position_metrics
 from jaxskills.jsonio import read_json, write_json
 from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.config import Config, _validate_types, resolve_auto, validate
+from jaxskills.train.evaluate import evaluate_seeds
 from jaxskills.train.logging import MetricsFileError, MetricsLogger, Progress, parse_metrics
 from jaxskills.train.migrate import migrate_run_dir
 
@@ -336,10 +337,6 @@ def check_resume(run_dir: str, cfg: Config) -> None:
                           f"written); give --total-steps above {step:,} to extend it")
 
 
-def _to_py(tree):
-    return jax.tree.map(lambda x: np.asarray(x).tolist(), jax.device_get(tree))
-
-
 AUTO_EVERY_INTERVAL_BYTES = 256e6  # checkpoint_every=None: every interval up to this state size
 AUTO_CHECKPOINT_MINUTES = 5.0  # ... and beyond it every this many minutes of wall time
 
@@ -448,21 +445,6 @@ def _interval_metrics(m: dict, num_seeds: int, nan_ok=NOT_LOSSES):
 
     out = {k: (bool(np.all(v)) if k == "finite" else mean(k, v)) for k, v in m.items()}
     return out, {f"{k}_seeds": [float(x) for x in np.asarray(v)] for k, v in m.items() if k != "finite"}
-
-
-def evaluate_seeds(tr, ts) -> dict:
-    """eval.json: `Trainer.evaluate`; with --num-seeds S > 1, seed 0's numbers at the top level
-    (what `jaxskills.report` shows by default) and every seed's under "per_seed"."""
-    def one(t, seed=None):
-        key = None if seed is None else jax.random.PRNGKey(seed + 1)  # as a lone run
-        ev = tr.evaluate(t, key=key, metrics=position_metrics)
-        ev.pop("pos", None)
-        return _to_py(ev)
-
-    if tr.cfg.num_seeds == 1:
-        return one(ts)
-    per = [one(tr.seed_state(ts, i), seed) for i, seed in enumerate(tr.seeds)]
-    return {**per[0], "seeds": tr.seeds, "per_seed": per}
 
 
 def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwrite: bool = False,
@@ -687,7 +669,7 @@ def train(cfg: Config, run_dir: str | None = None, resume: bool = False, overwri
     if not evaluate:
         end_session("finished", end_step=end_it * n_envs, evaluated=False)
         return tr, ts, rows, None
-    ev = {**evaluate_seeds(tr, ts), "env_step": end_it * n_envs}  # the checkpoint it evaluates
+    ev = {**evaluate_seeds(tr, ts, position_metrics), "env_step": end_it * n_envs}  # the checkpoint it evaluates
     if run_dir:
         write_json(os.path.join(run_dir, "eval.json"), ev)  # atomic: the old one until this is complete
         end_session("finished", end_step=end_it * n_envs, eval_step=end_it * n_envs)

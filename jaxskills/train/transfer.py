@@ -28,6 +28,7 @@ import numpy as np
 from jaxskills.envs import make_base_env, make_env
 from jaxskills.train.checkpoint import restore_read_only
 from jaxskills.train.config import Config, resolve_axes, validate
+from jaxskills.train.evaluate import rollout_options
 from jaxskills.jsonio import write_json
 from jaxskills.train.loop import (ConfigError, RunError, check_resume, check_run_dir, eval_step, load_config,
                                   newest_checkpoint_step,
@@ -168,7 +169,7 @@ def select_skill(cfg: Config, sac_src, src_cfg: Config | None = None):
 
     @jax.jit
     def returns(policy):
-        r = tr.rollout_options(policy, (), jax.random.PRNGKey(cfg.seed + 1), jnp.tile(jnp.arange(K), E))
+        r = rollout_options(tr.spec, policy, (), jax.random.PRNGKey(cfg.seed + 1), jnp.tile(jnp.arange(K), E))
         return jnp.sum(r["reward"] * r["valid"], 1).reshape(E, K).mean(0)
 
     ret = np.asarray(returns(sac_src.policy))
