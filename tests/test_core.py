@@ -498,7 +498,7 @@ def test_interleaved_env_substeps_train_like_stepping_the_env_first():
     # the U − 1 = 8 updates after the first: one loop of 8, or 4 trips of 2 updates and a substep
     assert "length=8" in loops[0] and "length=8" not in loops[1] and "length=4" in loops[1]
     capped = Trainer(dataclasses.replace(cfg, schedule="interleave"), Tuning(interleave_max=1))
-    assert train_step.interleave_per_substep(capped.spec) == 1 and trs[1].interleave_per_substep() == 2
+    assert train_step.interleave_per_substep(capped.spec) == 1 and train_step.interleave_per_substep(trs[1].spec) == 2
     ts, _ = capped.fill(capped.init())  # 4 trips of 1 update and a substep, then the other 4 updates
     for _ in range(5):
         ts, _ = jax.jit(partial(train_step.iteration, capped.spec))(ts)
@@ -539,9 +539,9 @@ def test_auto_schedule_interleaves_only_where_it_can_run_on_one_gpu(monkeypatch)
     assert auto(env="test_point_goal") == "overlap"  # no physics substeps: no error
     assert auto(env="test_substep_point", utd=0.25) == "overlap"  # 2 updates for 4 substeps
     assert auto(env="test_substep_point", utd=1.125, devices=0) == "interleave"  # all local devices = this one
-    import jaxskills.train.trainer as trainer_mod  # two devices (a mesh): off, as SPMD is untested interleaved
+    import jaxskills.train.layout as layout_mod  # two devices (a mesh): off, as SPMD is untested interleaved
     monkeypatch.setattr(jax, "local_device_count", lambda: 2)
-    monkeypatch.setattr(trainer_mod, "data_mesh", lambda d: "a mesh of 2")
+    monkeypatch.setattr(layout_mod, "data_mesh", lambda d: "a mesh of 2")
     assert auto(env="test_substep_point", utd=1.125, devices=2) == "overlap"
 
 

@@ -234,8 +234,8 @@ def updates(spec: Spec, learner, key, physics=None):
     change during the updates), or, past `Tuning.presample_floats`, for blocks of updates. The
     metrics are those of the first update (peeled off the loop): the other U − 1 compute none
     (XLA drops their metric-only kernels), which matters on a GPU, where a small step is bound by
-    its number of kernels. physics = (env action, physics state): `interleave` steps the env's S
-    physics substeps beside the updates, one after every k, and returns the last one's state."""
+    its number of kernels. physics = (env action, physics state): `interleave` steps the env's
+    physics substeps beside the updates (`beside_substeps`) and returns the last one's state."""
     U, buf = spec.updates_per_iter, learner[2]
     blk = update_block(spec, buf)
     k_b, k_n, k_u = jax.random.split(key, 3)
@@ -247,28 +247,39 @@ def updates(spec: Spec, learner, key, physics=None):
         kbs, kns = jax.random.split(k_b, nb), jax.random.split(k_n, nb)
         kus = keys.reshape((nb, blk) + keys.shape[1:])
         xs = presample(spec, buf, kbs[0], kns[0], kus[0])
-    run = lambda c, xs: jax.lax.scan(lambda c, x: (update(spec, c, x)[0], None), c, xs, unroll=spec.update_unroll)[0]
     learner, m = update(spec, learner, jax.tree.map(lambda v: v[0], xs))
     done = 1  # updates of the block run so far
-    if physics is not None:  # S trips of k updates and one substep: independent chains a GPU runs side by side
-        a, p = physics
-        S, k = spec.venv.n_substeps, interleave_per_substep(spec)
-
-        def trip(c, x):
-            c_upd, q = c
-            for j in range(k):
-                c_upd = update(spec, c_upd, jax.tree.map(lambda v: v[j], x))[0]
-            return (c_upd, spec.venv.substep(q, a)), None
-
-        trips = jax.tree.map(lambda v: v[1:1 + S * k].reshape((S, k) + v.shape[1:]), xs)
-        (learner, physics), _ = jax.lax.scan(trip, (learner, p), trips)
-        done = 1 + S * k
+    if physics is not None:
+        learner, physics, done = beside_substeps(spec, learner, xs, physics)
     if done < blk:
-        learner = run(learner, jax.tree.map(lambda v: v[done:], xs))
+        learner = update_loop(spec, learner, jax.tree.map(lambda v: v[done:], xs))
     if blk < U:
         later = (kbs[1:], kns[1:], kus[1:])
-        learner = jax.lax.scan(lambda c, k: (run(c, presample(spec, buf, *k)), None), learner, later)[0]
+        learner = jax.lax.scan(lambda c, k: (update_loop(spec, c, presample(spec, buf, *k)), None), learner, later)[0]
     return learner, m, physics
+
+
+def update_loop(spec: Spec, learner, xs):
+    """`update` on each of the presampled xs in turn (a scan, `update_unroll` updates a trip)."""
+    return jax.lax.scan(lambda c, x: (update(spec, c, x)[0], None), learner, xs, unroll=spec.update_unroll)[0]
+
+
+def beside_substeps(spec: Spec, learner, xs, physics):
+    """Updates 2.. of xs with the env's S physics substeps: S trips of k updates and one substep,
+    independent chains of kernels that a GPU runs side by side. Returns (learner, the last
+    substep's physics state, the updates of xs run so far: 1 + S k)."""
+    a, p = physics
+    S, k = spec.venv.n_substeps, interleave_per_substep(spec)
+
+    def trip(c, x):
+        c_upd, q = c
+        for j in range(k):
+            c_upd = update(spec, c_upd, jax.tree.map(lambda v: v[j], x))[0]
+        return (c_upd, spec.venv.substep(q, a)), None
+
+    trips = jax.tree.map(lambda v: v[1:1 + S * k].reshape((S, k) + v.shape[1:]), xs)
+    (learner, p), _ = jax.lax.scan(trip, (learner, p), trips)
+    return learner, p, 1 + S * k
 
 
 def due_updates(spec: Spec, learner, key, it):
