@@ -59,7 +59,6 @@ class Trainer:
         self.min_rows = min(cfg.min_replay, self.buffer_capacity)
         # --- the seeds and devices, and the step (its schedule from what the step can run here)
         self.layout = Layout(cfg.num_seeds, cfg.seed, n, cfg.devices, self.init)
-        self.mesh = self.layout.mesh
         self.spec = step.Spec(self.venv, self.sac, self.objective, cfg.schedule, cfg.batch_size,
                               self.updates_per_iter, self.update_every, self.update_unroll, self.buffer_capacity,
                               self.min_rows, self.iters_per_chunk, cfg.random_steps, tuning, self.layout.split_rows)
@@ -74,7 +73,7 @@ class Trainer:
 
     def _resolve_schedule(self, schedule: str, cpu: bool) -> str:
         if schedule == "auto":  # the `fast` preset: interleave where it can, on one GPU (no mesh)
-            return "interleave" if not cpu and self.mesh is None and not self.interleave_problems() else "overlap"
+            return "interleave" if not cpu and self.layout.mesh is None and not self.interleave_problems() else "overlap"
         if schedule == "interleave":
             why = self.interleave_problems()
             if why:
