@@ -24,6 +24,7 @@ from jaxskills.jsonio import write_json
 from jaxskills.train.checkpoint import Checkpointer
 from jaxskills.train.config import Config, config_dict, resolve_auto, validate
 from jaxskills.train.errors import ConfigError, Interrupted, NonFiniteError, RunError, StartupInterrupted
+from jaxskills.train.evaluate import evaluate_seeds
 from jaxskills.train.logging import MetricsLogger, Progress
 from jaxskills.train.memory import check_memory, state_bytes
 from jaxskills.train.rundir import (check_resume, code_commit, code_dirty, prepare_run_dir, read_run_info,
@@ -92,10 +93,6 @@ def session_info() -> dict:
             "status": "running"}
 
 
-def _to_py(tree):
-    return jax.tree.map(lambda x: np.asarray(x).tolist(), jax.device_get(tree))
-
-
 def _non_finite(m, nan_ok=NOT_LOSSES):
     bad = [k for k, v in m.items() if k != "finite" and k not in nan_ok and not np.isfinite(v)]
     return sorted(bad, key=lambda k: ("loss" not in k, k)) or ["the network parameters or the transitions collected"]
@@ -117,21 +114,6 @@ def _interval_metrics(m: dict, num_seeds: int, nan_ok=NOT_LOSSES):
 
     out = {k: (bool(np.all(v)) if k == "finite" else mean(k, v)) for k, v in m.items()}
     return out, {f"{k}_seeds": [float(x) for x in np.asarray(v)] for k, v in m.items() if k != "finite"}
-
-
-def evaluate_seeds(tr, ts) -> dict:
-    """eval.json: `Trainer.evaluate`; with --num-seeds S > 1, seed 0's numbers at the top level
-    (what `jaxskills.report` shows by default) and every seed's under "per_seed"."""
-    def one(t, seed=None):
-        key = None if seed is None else jax.random.PRNGKey(seed + 1)  # as a lone run
-        ev = tr.evaluate(t, key=key, metrics=position_metrics)
-        ev.pop("pos", None)
-        return _to_py(ev)
-
-    if tr.cfg.num_seeds == 1:
-        return one(ts)
-    per = [one(tr.seed_state(ts, i), seed) for i, seed in enumerate(tr.seeds)]
-    return {**per[0], "seeds": tr.seeds, "per_seed": per}
 
 
 class Run:
@@ -383,7 +365,7 @@ class Run:
         if not evaluate:
             self.end("finished", end_step=self.end_step, evaluated=False)
             return self.tr, self.state, self.rows, None
-        ev = {**evaluate_seeds(self.tr, self.state), "env_step": self.end_step}  # the checkpoint it evaluates
+        ev = {**evaluate_seeds(self.tr, self.state, position_metrics), "env_step": self.end_step}  # the checkpoint it evaluates
         if self.run_dir:
             write_json(os.path.join(self.run_dir, "eval.json"), ev)  # atomic: the old one until this is complete
             self.end("finished", end_step=self.end_step, eval_step=self.end_step)

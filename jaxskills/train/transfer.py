@@ -31,6 +31,7 @@ from jaxskills.jsonio import write_json
 from jaxskills.train.checkpoint import restore_read_only
 from jaxskills.train.config import Config, planned_steps, resolve_axes, validate
 from jaxskills.train.errors import ConfigError, RunError
+from jaxskills.train.evaluate import rollout_options
 from jaxskills.train.loop import train
 from jaxskills.train.rundir import (check_resume, check_run_dir, eval_step, load_config, newest_checkpoint_step,
                                     read_metrics, require_run_dir)
@@ -159,7 +160,7 @@ def select_skill(cfg: Config, sac_src, src_cfg: Config | None = None):
 
     @jax.jit
     def returns(policy):
-        r = tr.rollout_options(policy, (), jax.random.PRNGKey(cfg.seed + 1), jnp.tile(jnp.arange(K), E))
+        r = rollout_options(tr.spec, policy, (), jax.random.PRNGKey(cfg.seed + 1), jnp.tile(jnp.arange(K), E))
         return jnp.sum(r["reward"] * r["valid"], 1).reshape(E, K).mean(0)
 
     ret = np.asarray(returns(sac_src.policy))
