@@ -129,13 +129,14 @@ class Run:
     policy says; `stop` and `finish` end the session."""
 
     def __init__(self, tr, run_dir=None, resume=False, overwrite=False, quiet=False,
-                 policy: CheckpointPolicy = CheckpointPolicy()):
-        self.tr, self.cfg, self.run_dir = tr, tr.cfg, run_dir
+                 policy: CheckpointPolicy = CheckpointPolicy(), cfg: Config | None = None):
+        # cfg: this run's config where the trainer's programs serve several (e.g. another --seed)
+        self.tr, self.cfg, self.run_dir = tr, cfg or tr.cfg, run_dir
         self.resume, self.overwrite, self.policy = resume, overwrite, policy
         self.n_envs, self.spc = tr.cfg.num_envs, tr.steps_per_chunk
         self.planned = (tr.fill_iters + tr.num_chunks * tr.iters_per_chunk) * self.n_envs
         self.progress = Progress(self.planned, quiet)
-        self.cdict = config_dict(tr.cfg)
+        self.cdict = config_dict(self.cfg)
         self.nan_ok = NOT_LOSSES + tuple(tr.objective.nan_metrics)
         self.info = self.logger = self.ckpt = self.state = None
         self.it = 0  # iterations done
@@ -410,7 +411,8 @@ def train(cfg: Config, run_dir: str | None = None, *, resume: bool = False, over
     logged or saved. trainer: one built by the caller (its config validated there).
     stop_after_chunks: test hook, stop (with a checkpoint) after that many intervals."""
     tr = trainer_for(cfg, run_dir, resume, checkpoints, trainer)
-    with Run(tr, run_dir, resume, overwrite, quiet, checkpoints) as run:
+    own = resolve_auto(cfg) if trainer is not None else None  # a given trainer: its programs, this seed
+    with Run(tr, run_dir, resume, overwrite, quiet, checkpoints, own) as run:
         run.start()
         run.fill()
         pace = float(os.environ.get("JAXSKILLS_PACE_S", "0") or 0)  # a pause per interval: tests signal mid-run
