@@ -8,7 +8,8 @@ The trainer never branches on the algorithm: it asks the objective
 - `option_ends(state, opt, next_obs)`: the option's own termination (never / every k / learned);
 - `observe(state, transition)`: once per env step, sees the new transitions (end-row buffers);
 - `init_memory`, `update_memory`: per-env memory carried with the option (VALOR's trajectory);
-- `reward(state, batch)`: r_I recomputed at sample time from raw transitions;
+- `reward(state, batch, key=None)`: r_I recomputed at sample time from raw transitions (`key`:
+  randomness the reward may draw, e.g. DADS's alternative skills; `reward_and_update` passes it);
 - `bootstrap_mask(batch)`: where the intra-option critic may bootstrap;
 - `update(state, batch, key)`: one gradient step of the discriminator / decoder / prior.
 """
@@ -104,7 +105,9 @@ class Objective:
         return self.obs_size + self.num_options
 
     # --- learning -----------------------------------------------------------------------
-    def reward(self, state, batch: Transition) -> jax.Array:
+    def reward(self, state, batch: Transition, key=None) -> jax.Array:
+        """r_I of each row; an objective whose reward draws random numbers takes them from `key`
+        (and a fixed key where None), and splits it from the one `reward_and_update` receives."""
         raise NotImplementedError
 
     def bootstrap_mask(self, batch: Transition) -> jax.Array:

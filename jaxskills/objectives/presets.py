@@ -17,6 +17,9 @@ ALGO_AXES = {
 # of the MI form that the other presets pay.
 ALGO_DEFAULTS = {"valor": dict(add_log_p=False)}
 
+# Objectives outside the four switches (`metra.py`, `dads.py`): they take none of them.
+METRIC_ALGOS = ("metra", "lsd", "dads")
+
 
 def resolve_axes(cfg) -> dict:
     """The four switches of `cfg`, "auto" replaced by the --algo's preset (diayn's if none)."""

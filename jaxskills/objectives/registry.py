@@ -1,10 +1,11 @@
 """The one list of algorithms: name -> objective factory. `make_objective(cfg, obs_size)`; the
 trainer never looks at names. diayn, vic, valor and proposal are presets of the one configurable
-objective (`presets.ALGO_AXES`, options.py); sac trains on the env's reward (finetuning);
-controller is a meta-policy over frozen skills."""
+objective (`presets.ALGO_AXES`, options.py); metra and lsd are the two constraints of the
+metric-aware objective (metra.py), dads the skill-dynamics one (dads.py); sac trains on the env's
+reward (finetuning); controller is a meta-policy over frozen skills."""
 from __future__ import annotations
 
-from jaxskills.objectives import controller, extrinsic, options
+from jaxskills.objectives import controller, dads, extrinsic, metra, options
 from jaxskills.objectives.presets import ALGO_AXES
 
 
@@ -14,8 +15,11 @@ def _sac(cfg, obs_size):
                                extrinsic.skill_inputs(cfg, obs_size), skill_every=cfg.skill_every)
 
 
-_FACTORIES = {**{name: options.from_config for name in ALGO_AXES}, "sac": _sac,
-              "controller": controller.from_config}
+_FACTORIES = {**{name: options.from_config for name in ALGO_AXES},
+              "metra": lambda cfg, n: metra.from_config(cfg, n, "dual"),
+              "lsd": lambda cfg, n: metra.from_config(cfg, n, "spectral"),
+              "dads": dads.from_config,
+              "sac": _sac, "controller": controller.from_config}
 
 
 def register(name, factory):

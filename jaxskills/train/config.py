@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
 from jaxskills.objectives.presets import (  # noqa: F401 (the config's names for them)
-    ALGO_AXES, ALGO_DEFAULTS, AXES, end_buffer_rows, resolve_axes)
+    ALGO_AXES, ALGO_DEFAULTS, AXES, METRIC_ALGOS, end_buffer_rows, resolve_axes)
 
 SCHEDULES = ("serial", "overlap", "interleave", "auto")
 
@@ -109,6 +109,13 @@ class Config:
     end_buffer_size: int = _f(0,
         "option-end rows kept for the end-paid discriminator and the prior; 0: auto (the newest"
         " max(64, 2 x num_envs); controller 10000)")
+    dual_lam: float = _f(30.0,
+        "algo=metra: initial dual variable λ of the constraint ||φ(s')-φ(s)||² <= 1 "
+        "(METRA: 30)")
+    dual_slack: float = _f(1e-3,
+        "algo=metra: slack ε; φ maximises r + λ min(ε, 1 - ||Δφ||²) (METRA: 1e-3)")
+    dads_alternatives: int = _f(100,
+        "algo=dads: L alternative skills drawn from the prior in the reward (DADS: 100)")
     fixed_skill: int = _f(0, "algo=sac: the skill whose one-hot the policy sees (finetuning)")
     skill_every: int = _f(0,
         "algo=sac: 0 holds --fixed-skill; k > 0 draws a uniformly random skill at every reset and"
@@ -286,7 +293,17 @@ def validate(cfg: Config) -> None:
          f"--skill-every must be >= 0 (0: hold --fixed-skill), got {cfg.skill_every}")
     need(cfg.switch_every >= 1, f"--switch-every must be >= 1 env steps, got {cfg.switch_every}")
     need(0 <= cfg.meta_epsilon <= 1, f"--meta-epsilon must be in [0, 1], got {cfg.meta_epsilon}")
-    _validate_axes(cfg, need)
+    need(cfg.dual_lam > 0, f"--dual-lam must be > 0, got {cfg.dual_lam}")
+    need(cfg.dual_slack > 0, f"--dual-slack must be > 0, got {cfg.dual_slack}")
+    need(cfg.dads_alternatives >= 1,
+         f"--dads-alternatives must be >= 1, got {cfg.dads_alternatives}")
+    if cfg.algo in METRIC_ALGOS:
+        given = [a for a in AXES if getattr(cfg, a) != "auto"]
+        flags = ", ".join("--" + a.replace("_", "-") for a in given)
+        need(not given, f"--algo {cfg.algo} takes none of the option switches (one skill an "
+             f"episode, no discriminator q); got {flags}")
+    else:
+        _validate_axes(cfg, need)
     if errs:
         raise ValueError("\n".join(errs))
 
