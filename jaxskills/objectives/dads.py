@@ -39,10 +39,10 @@ from jaxskills.objectives.skill_vectors import mlp_apply, mlp_init
 @dataclass(frozen=True)
 class DadsSpec:
     num_options: int
-    hidden: Sequence[int] = (1024, 1024)
-    lr: float = 1e-4
+    hidden: Sequence[int] = (1024, 1024)  # as METRA's code's networks
+    lr: float = 1e-4  # METRA's protocol's learning rate
     std: float = 1.0  # the model's fixed standard deviation (normalised Δ)
-    alternatives: int = 100  # L
+    alternatives: int = 100  # L (docs/REFERENCES.md §1, "METRA, LSD and DADS")
     momentum: float = 0.1  # running statistics (torch BatchNorm's default)
 
 

@@ -42,10 +42,11 @@ from jaxskills.objectives.skill_vectors import centred_one_hot, mlp_apply, mlp_i
 class MetraSpec:
     num_options: int
     constraint: str = "dual"  # dual (METRA) | spectral (LSD)
-    hidden: Sequence[int] = (1024, 1024)  # METRA's trajectory encoder
-    lr: float = 1e-4  # METRA's protocol: every network at 1e-4
-    eps: float = 1e-3  # METRA's slack ε
-    dual_lam: float = 30.0  # METRA's initial λ
+    # the METRA paper's and code's values (docs/REFERENCES.md §1, "METRA, LSD and DADS")
+    hidden: Sequence[int] = (1024, 1024)  # the trajectory encoder φ
+    lr: float = 1e-4  # their protocol's SAC learning rate, here for φ and log λ
+    eps: float = 1e-3  # the slack ε
+    dual_lam: float = 30.0  # the initial λ
     power_iters: int = 1  # LSD: power iterations per update
     init_power_iters: int = 20
 
