@@ -108,6 +108,8 @@ def load_skills(run_dir: str, seed_index: int = 0, log=None) -> Skills:
     if not os.path.isdir(run_dir):
         raise FileNotFoundError(f"{run_dir}: no such run dir")
     cfg, tr, step, ts, _ = load_run(run_dir, log or (lambda m: None))
+    if cfg.skills != "discrete":  # `Skills` indexes integer skills
+        raise ValueError(f"{run_dir}: load_skills reads discrete skills; this run trained --skills {cfg.skills}")
     if not 0 <= int(seed_index) < cfg.num_seeds:
         raise ValueError(f"seed_index {seed_index}: {run_dir} trained {cfg.num_seeds} seed(s)")
     if cfg.num_seeds > 1:

@@ -435,6 +435,9 @@ def make_report(run_dir, **opts):
                           + ("" if o["out"] else f"; give --out ELSEWHERE to write the report there"))
     t0 = time.time()
     cfg, tr, step, ts, notes = load_run(run_dir, log)
+    if cfg.skills != "discrete":  # its figures and tables index integer skills
+        raise ReportError(f"{run_dir}: the report reads discrete skills; this run trained --skills "
+                          f"{cfg.skills} (its eval.json holds the fixed skill set's numbers)")
     ev_step = eval_step(run_dir)
     if ev_step is not None and ev_step != step:
         notes.append(f"eval.json evaluates the checkpoint at env step {ev_step:,}; this report the one at "

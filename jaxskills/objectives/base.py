@@ -26,7 +26,7 @@ from flax import struct
 class OptionState:
     """Per-env option bookkeeping, carried in the training state next to the env state."""
 
-    z: jax.Array  # [n] int32 current option Ω
+    z: jax.Array  # [n] int32 current option Ω (a continuous skill space: [n, D] float32 vectors)
     s0: jax.Array  # [n, obs] observation where the option started
     t: jax.Array  # [n] int32 steps taken in the current option
     memory: Any  # objective-defined PyTree (e.g. VALOR's sampled trajectory); () if unused
@@ -88,7 +88,12 @@ class Objective:
     def option_ends(self, state, opt: OptionState, next_obs: jax.Array, action=None) -> jax.Array:
         """The option's own termination after `opt.t` steps (already counting this one);
         `action` is the full policy output, env action ⊕ `extra_action_size` extra dims."""
-        return jnp.zeros(opt.z.shape, bool)
+        return jnp.zeros(opt.t.shape, bool)
+
+    def eval_skills(self, episodes: int) -> jax.Array:
+        """The skills an evaluation rolls out, `episodes` times over: every option id 0..K−1
+        ([episodes·K] int32); a continuous skill space returns fixed skill vectors [episodes·K, D]."""
+        return jnp.tile(jnp.arange(self.num_options, dtype=jnp.int32), episodes)
 
     def init_memory(self, s0: jax.Array):
         return ()

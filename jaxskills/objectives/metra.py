@@ -13,9 +13,13 @@ far a skill moves along its direction z in φ-space (docs/REFERENCES.md §1, "ME
   from a left-singular vector carried in the state (one iteration per update, as torch's
   `spectral_norm`; 20 at init so the first estimates are converged). φ maximises r alone.
 
-Skills: discrete, D = --num-skills, z the centred one-hot (`skill_vectors.centred_one_hot`). The
-policy sees obs ⊕ one-hot(Ω) as DIAYN's does (the base `policy_input`). The reward is
-recomputed at sample time from the raw transition (s, s', Ω) with the current φ, as DIAYN's is.
+Skills (`skills`): discrete, D = --num-skills, Ω an integer and z its centred one-hot
+(`skill_vectors.centred_one_hot`), the policy seeing obs ⊕ one-hot(Ω) as DIAYN's does; or
+continuous, D = --skill-dim, z ~ N(0, I) scaled to unit length, drawn at every reset and held for
+the episode, the policy seeing obs ⊕ z. A continuous run is evaluated on --num-skills fixed unit
+vectors (`eval_skills`: for D = 2 the 8 compass directions first, the rest drawn from a fixed
+key). The reward is recomputed at sample time from the raw transition (s, s', z) with the
+current φ, as DIAYN's is.
 φ is a ReLU MLP on the full observation (METRA's code: 2 × 1024; here --disc-hidden), trained
 with Adam at --disc-lr on the SAC batch; log λ has its own Adam at the same rate.
 
@@ -40,8 +44,10 @@ from jaxskills.objectives.skill_vectors import centred_one_hot, mlp_apply, mlp_i
 
 @dataclass(frozen=True)
 class MetraSpec:
-    num_options: int
+    num_options: int  # discrete: the skills; continuous: the skills evaluated (`eval_skills`)
     constraint: str = "dual"  # dual (METRA) | spectral (LSD)
+    skills: str = "discrete"  # discrete | continuous
+    skill_dim: int = 0  # continuous: D (discrete: D = num_options)
     # the METRA paper's and code's values (docs/REFERENCES.md §1, "METRA, LSD and DADS")
     hidden: Sequence[int] = (1024, 1024)  # the trajectory encoder φ
     lr: float = 1e-4  # their protocol's SAC learning rate, here for φ and log λ
@@ -106,7 +112,8 @@ class MetraObjective(Objective):
         if spec.constraint not in ("dual", "spectral"):
             raise ValueError(f"constraint: 'dual' (METRA) or 'spectral' (LSD), got {spec.constraint!r}")
         self.spec, self.obs_size, self.num_options = spec, obs_size, spec.num_options
-        self.skill_dim = spec.num_options
+        self.continuous = spec.skills == "continuous"
+        self.skill_dim = spec.skill_dim if self.continuous else spec.num_options
         self.spectral = spec.constraint == "spectral"
         self.sizes = (obs_size,) + tuple(spec.hidden) + (self.skill_dim,)
         self.opt = optax.adam(spec.lr)
@@ -142,7 +149,28 @@ class MetraObjective(Objective):
         return [l["w"] / s for l, s in zip(state.phi, sc)]
 
     def skill_vectors(self, z):
-        return centred_one_hot(z, self.skill_dim)
+        """z as METRA's reward reads it: the centred one-hot of an integer Ω, or z itself."""
+        return z if self.continuous else centred_one_hot(z, self.skill_dim)
+
+    # --- skills ----------------------------------------------------------------------------
+    def sample_option(self, state, key, s0):
+        if not self.continuous:
+            return super().sample_option(state, key, s0)
+        return unit_normal(key, s0.shape[:-1] + (self.skill_dim,))
+
+    def policy_input(self, obs, z, t):
+        if not self.continuous:
+            return super().policy_input(obs, z, t)
+        return jnp.concatenate([obs, z.astype(obs.dtype)], -1)
+
+    @property
+    def policy_input_size(self):
+        return self.obs_size + self.skill_dim
+
+    def eval_skills(self, episodes: int):
+        if not self.continuous:
+            return super().eval_skills(episodes)
+        return jnp.tile(fixed_skill_set(self.num_options, self.skill_dim), (episodes, 1))
 
     # --- learning --------------------------------------------------------------------------
     def reward(self, state, batch: Transition, key=None):
@@ -191,15 +219,37 @@ class MetraObjective(Objective):
     # --- evaluation ------------------------------------------------------------------------
     def eval_accuracy(self, state, obs, z, valid):
         """1 where the skill's φ-displacement φ(s_last) − φ(s_1) over its valid states has the
-        largest inner product with its own z among the D skill vectors (obs [K, T, obs])."""
+        largest inner product with its own z among the skills' vectors (obs [K, T, obs]; the
+        D skills if discrete, the K evaluated if continuous)."""
         last = jnp.maximum(jnp.sum(valid, 1) - 1, 0)
         s_f = jnp.take_along_axis(obs, last[:, None, None], 1)[:, 0]
         d = self.phi(state, s_f) - self.phi(state, obs[:, 0])
-        all_z = self.skill_vectors(jnp.arange(self.skill_dim))
-        return (jnp.argmax(d @ all_z.T, -1) == z).astype(jnp.float32)
+        if not self.continuous:
+            all_z = self.skill_vectors(jnp.arange(self.skill_dim))
+            return (jnp.argmax(d @ all_z.T, -1) == z).astype(jnp.float32)
+        return (jnp.argmax(d @ z.T, -1) == jnp.arange(z.shape[0])).astype(jnp.float32)
+
+
+def unit_normal(key, shape):
+    """z ~ N(0, I) scaled to unit length along the last axis."""
+    z = jax.random.normal(key, shape)
+    return z / jnp.maximum(jnp.linalg.norm(z, axis=-1, keepdims=True), 1e-12)
+
+
+def fixed_skill_set(n: int, d: int):
+    """n unit skill vectors [n, d] to evaluate a continuous skill space on: for d = 2 the 8
+    compass directions (E, NE, N, ...) first, the rest (all of them for d != 2) drawn from the
+    fixed key PRNGKey(0)."""
+    fixed = jnp.zeros((0, d))
+    if d == 2:
+        a = jnp.arange(8) * (jnp.pi / 4)
+        fixed = jnp.stack([jnp.cos(a), jnp.sin(a)], -1)[:n]
+    rest = unit_normal(jax.random.PRNGKey(0), (n - fixed.shape[0], d))
+    return jnp.concatenate([fixed, rest], 0)
 
 
 def from_config(cfg, obs_size: int, constraint: str) -> MetraObjective:
-    spec = MetraSpec(num_options=cfg.num_skills, constraint=constraint, hidden=tuple(cfg.disc_hidden),
+    spec = MetraSpec(num_options=cfg.num_skills, constraint=constraint, skills=cfg.skills,
+                     skill_dim=cfg.skill_dim or 2, hidden=tuple(cfg.disc_hidden),
                      lr=cfg.disc_lr, eps=cfg.dual_slack, dual_lam=cfg.dual_lam)
     return MetraObjective(spec, obs_size)

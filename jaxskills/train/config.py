@@ -65,7 +65,12 @@ class Config:
         "overlap")
     # sizes
     num_envs: int = _f(1, "parallel environments")
-    num_skills: int = _f(50, "number of skills (options)")
+    num_skills: int = _f(50,
+        "number of skills (options); --skills continuous: the skills evaluated")
+    skills: str = _f("discrete",
+        "discrete | continuous: integer skills, or unit vectors z ~ N(0, I)/|.| of --skill-dim "
+        "(metra, lsd)")
+    skill_dim: int = _f(0, "--skills continuous: the dimension D of z (0: 2)")
     total_steps: int = _f(10_000_000, "env steps (all envs together)")
     batch_size: int = _f(128, "SAC / discriminator minibatch")
     utd: float = _f(1.0, "gradient updates per env step (all envs together)")
@@ -297,6 +302,14 @@ def validate(cfg: Config) -> None:
     need(cfg.dual_slack > 0, f"--dual-slack must be > 0, got {cfg.dual_slack}")
     need(cfg.dads_alternatives >= 1,
          f"--dads-alternatives must be >= 1, got {cfg.dads_alternatives}")
+    need(cfg.skills in ("discrete", "continuous"),
+         f"--skills: unknown '{cfg.skills}'; choose one of: discrete, continuous")
+    need(not (cfg.skills == "continuous" and cfg.algo not in ("metra", "lsd")),
+         f"--skills continuous: --algo {cfg.algo} takes discrete skills only "
+         "(continuous: metra, lsd)")
+    need(cfg.skill_dim >= 0, f"--skill-dim must be >= 0 (0: 2), got {cfg.skill_dim}")
+    need(not (cfg.skill_dim and cfg.skills == "discrete"),
+         f"--skill-dim {cfg.skill_dim} needs --skills continuous (discrete: D = --num-skills)")
     if cfg.algo in METRIC_ALGOS:
         given = [a for a in AXES if getattr(cfg, a) != "auto"]
         flags = ", ".join("--" + a.replace("_", "-") for a in given)

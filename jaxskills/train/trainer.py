@@ -310,7 +310,7 @@ class Trainer:
         z = obj.sample_option(ts.obj, k_z, s0)
         sel = lambda m, a, b: jnp.where(m.reshape(m.shape + (1,) * (a.ndim - 1)), a, b)
         opt = OptionState(
-            jnp.where(new, z, o.z), sel(new, s0, o.s0), jnp.where(new, 0, t),
+            sel(new, z, o.z), sel(new, s0, o.s0), jnp.where(new, 0, t),
             jax.tree.map(partial(sel, new), jax.vmap(obj.init_memory)(s0), mem))
         return env, opt, tr, out
 
@@ -567,7 +567,7 @@ class Trainer:
 
     def _evaluate(self, policy, episodes, obj_state, key, metrics=None):
         K = self.objective.num_options
-        z = jnp.tile(jnp.arange(K, dtype=jnp.int32), episodes)
+        z = self.objective.eval_skills(episodes)
         r = self.rollout_options(policy, obj_state, key, z)
         valid = r["valid"]
         ret = jnp.sum(r["reward"] * valid, 1)
