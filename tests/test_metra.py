@@ -192,3 +192,45 @@ def test_the_new_algos_refuse_the_option_switches_in_one_line():
         validate(make_config("demo", "maze_square_bottleneck", algo="metra", prior="learned"))
     assert str(e.value) == ("--algo metra takes none of the option switches (one skill an episode, no "
                             "discriminator q); got --prior")
+
+
+# --- continuous skills ------------------------------------------------------------------------
+def test_continuous_skills_are_unit_vectors_and_the_eval_set_starts_with_the_compass():
+    from jaxskills.objectives.metra import fixed_skill_set
+
+    o = MetraObjective(MetraSpec(10, skills="continuous", skill_dim=2, hidden=(8,)), 3)
+    st = o.init(jax.random.PRNGKey(0))
+    z = o.sample_option(st, jax.random.PRNGKey(1), jnp.zeros((64, 3)))
+    assert z.shape == (64, 2)
+    np.testing.assert_allclose(np.linalg.norm(z, axis=-1), 1.0, rtol=1e-5)
+    assert o.policy_input(jnp.zeros((64, 3)), z, jnp.zeros(64, jnp.int32)).shape == (64, 5) == (64, o.policy_input_size)
+    ev = np.asarray(o.eval_skills(2))
+    assert ev.shape == (20, 2)
+    np.testing.assert_allclose(ev[:3], [[1, 0], [np.sqrt(.5), np.sqrt(.5)], [0, 1]], atol=1e-6)
+    np.testing.assert_array_equal(ev[:10], ev[10:])  # the same set each episode
+    np.testing.assert_allclose(np.linalg.norm(fixed_skill_set(5, 4), axis=-1), 1.0, rtol=1e-5)
+    # the reward reads z itself: φ = identity, a move of z pays |z|² = 1
+    st = st.replace(phi=[{"w": jnp.eye(3)[:, :2], "b": jnp.zeros(2)}])
+    s = jnp.zeros((2, 3))
+    b = batch(s, jnp.concatenate([ev[:2], jnp.zeros((2, 1))], 1), [0, 0]).replace(z=jnp.asarray(ev[:2]))
+    np.testing.assert_allclose(o.reward(st, b), [1.0, 1.0], rtol=1e-5)
+
+
+def test_continuous_metra_runs_end_to_end_and_the_others_refuse_it(tmp_path):
+    from jaxskills.train.config import make_config, validate
+
+    d = str(tmp_path / "run")
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    r = subprocess.run([sys.executable, "-m", "experiments.run", "--algo", "metra", *TINY, "--skills", "continuous",
+                        "--skill-dim", "2", "--run-dir", d], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ev = json.load(open(os.path.join(d, "eval.json")))
+    assert len(ev["disc_acc"]) == 4 and 0.0 <= ev["frac_outside_start_room"] <= 1.0
+    for algo in ("diayn", "dads", "vic"):
+        with pytest.raises(ValueError) as e:
+            validate(make_config("demo", "maze_square_bottleneck", algo=algo, skills="continuous"))
+        assert str(e.value) == (f"--skills continuous: --algo {algo} takes discrete skills only "
+                                "(continuous: metra, lsd)")
+    with pytest.raises(ValueError, match="^--skill-dim 3 needs --skills continuous"):
+        validate(make_config("demo", "maze_square_bottleneck", algo="metra", skill_dim=3))

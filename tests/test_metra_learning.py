@@ -1,0 +1,43 @@
+"""A CI-sized learning check of METRA against DIAYN on `maze_square_bottleneck` (issue 43, claim
+7's metric: the share of skills whose final state is outside the start room), at the same env
+steps, sizes and seed. CPU, about a minute for the two runs."""
+import numpy as np
+import pytest
+
+from jaxskills.train.config import make_config
+
+STEPS = 16_000
+SIZES = dict(num_envs=16, total_steps=STEPS, batch_size=128, utd=0.25, buffer_size=20_000, min_replay=512,
+             hidden=(64, 64), disc_hidden=(64, 64), log_every=STEPS // 4, seed=0)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    from jaxskills.train.loop import train
+
+    out = {}
+    for algo in ("diayn", "metra"):
+        cfg = make_config("demo", "maze_square_bottleneck", algo=algo, **SIZES)
+        _, _, rows, ev = train(cfg, quiet=True, evaluate=True)
+        out[algo] = rows, ev
+    return out
+
+
+def test_metra_learns_skills_that_move_apart_in_phi(runs):
+    """METRA's own signal: its reward rises over the run, and each skill's φ-displacement over
+    its evaluation rollout points closest to its own direction for most skills (chance: 1/10)."""
+    rows, ev = runs["metra"]
+    r = [row["metra_reward"] for row in rows if row["updates"]]
+    assert r[-1] > 2 * r[0], r
+    assert float(np.mean(ev["disc_acc"])) >= 0.3, ev["disc_acc"]
+    assert all(np.isfinite(row["dual_lambda"]) and row["phi_dist_sq"] < 1.5 for row in rows if row["updates"])
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "measured on the CPU at these sizes (16k env steps, seed 0): METRA's share outside the start "
+    "room 0.0, DIAYN's 0.2; at 96k steps 0.1 against 0.2. METRA's skills spread to the start "
+    "room's walls in different directions; the gap to the upper room is rarely explored at this "
+    "budget. strict: the day METRA leaves the room more often, this XPASS fails and the marker goes"))
+def test_metra_skills_end_outside_the_start_room_more_often_than_diayns(runs):
+    out = {a: float(ev["frac_outside_start_room"]) for a, (_, ev) in runs.items()}
+    assert out["metra"] > out["diayn"], out
