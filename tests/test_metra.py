@@ -183,6 +183,12 @@ def test_each_new_algo_runs_end_to_end_from_the_command_line(algo, key, tmp_path
     assert rows and all(np.isfinite(row[key]) for row in rows), rows
     ev = json.load(open(os.path.join(d, "eval.json")))
     assert 0.0 <= ev["frac_outside_start_room"] <= 1.0 and len(ev["disc_acc"]) == 4
+    if algo == "lsd":  # the objective's state (φ, the singular vectors, Adam) checkpoints and resumes
+        r = subprocess.run([sys.executable, "-m", "experiments.run", "--resume", d, "--total-steps", "720",
+                            "--quiet"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        more = [json.loads(l) for l in open(os.path.join(d, "metrics.jsonl"))]
+        assert len(more) > len(rows) and all(np.isfinite(row[key]) for row in more)
 
 
 def test_the_new_algos_refuse_the_option_switches_in_one_line():
