@@ -15,7 +15,9 @@ import sys
 
 import numpy as np
 
+from jaxskills.cli import Parser
 from jaxskills.jsonio import read_json, write_json
+from jaxskills.train.rundir import read_metrics
 
 # final training metrics shown (those a run logs), and the curves' panels: (title, keys), the first
 # key a run logs is drawn (VIC / VALOR / the proposal log the end-paid fresh_log_q)
@@ -32,8 +34,6 @@ class CompareError(ValueError):
 
 def read_run(path: str) -> dict:
     """config, metric rows and eval.json of the run dir `path` (CompareError if it is not one)."""
-    from jaxskills.analysis.report import read_metrics
-
     if not os.path.isdir(path):
         raise CompareError(f"{path}: no such directory")
     cfg = read_json(os.path.join(path, "config.json"))
@@ -144,8 +144,8 @@ def compare(paths, out=None, final=FINAL) -> dict:
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="python -m jaxskills.compare", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(prog="python -m jaxskills.compare", description=__doc__,
+               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run dirs (config.json, metrics.jsonl, eval.json)")
     p.add_argument("--out", default=None, metavar="DIR", help="also write compare.md, compare.json, curves.png here")
     p.add_argument("--metrics", default=None,

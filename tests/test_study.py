@@ -2,6 +2,7 @@
 and `experiments.study --budget smoke` end to end on the maze cells (table, skip, resume, failure)."""
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -197,7 +198,7 @@ def test_proposal_fewer_static_options():
 
 
 def test_bad_input_is_one_line_before_compiling(tmp_path):
-    from experiments import study
+    from jaxskills.analysis.study import matrix
 
     for argv, needle in ((["--budget", "huge"], "invalid choice"), (["--only", "nowhere"], "matches no cell"),
                          (["--set", "not_a_field=1"], "not a Config field"), (["--seeds", "0"], "--seeds"),
@@ -209,29 +210,29 @@ def test_bad_input_is_one_line_before_compiling(tmp_path):
         assert r.returncode == 2, (argv, r.stderr)
         assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (argv, r.stderr)
         assert not (tmp_path / "s").exists()
-    assert study.select("hopper") == ["hopper/diayn"]
-    assert study.select("halfcheetah/vic") == ["halfcheetah/vic"]
-    assert "maze_square_bottleneck/valor" in study.select("maze*")
+    assert matrix.select("hopper") == ["hopper/diayn"]
+    assert matrix.select("halfcheetah/vic") == ["halfcheetah/vic"]
+    assert "maze_square_bottleneck/valor" in matrix.select("maze*")
 
 
 def test_a_cell_whose_report_failed_is_analysed_again(tmp_path):
     """A finished cell counts as analysed only where every seed's report ran: one that failed
     (a bug in the report, say) is redone by the next run of the study."""
-    from experiments import study
+    from jaxskills.analysis.study import matrix
 
-    cell, _ = study.make_cells(study.BUDGETS["smoke"], str(tmp_path), 1, "mountain_car")[0]
+    cell, _ = matrix.make_cells(matrix.BUDGETS["smoke"], str(tmp_path), 1, "mountain_car")[0]
     os.makedirs(cell.run_dir)
     for name, obj in (("run_info.json", {"sessions": [{"status": "finished"}]}), ("eval.json", {})):
-        study.write_json(os.path.join(cell.run_dir, name), obj)
+        matrix.write_json(os.path.join(cell.run_dir, name), obj)
     with open(os.path.join(cell.run_dir, "metrics.jsonl"), "w") as f:
         f.write(json.dumps({"env_steps": 160}) + "\n")
-    assert study.cell_state(cell) == "trained"
+    assert matrix.cell_state(cell) == "trained"
     os.makedirs(tmp_path / "analysis")
     path = tmp_path / "analysis" / f"{cell.slug}.json"
-    study.write_json(str(path), {"env_steps": 160, "report_errors": {"0": "ConcretizationTypeError: ..."}})
-    assert study.cell_state(cell) == "trained"
-    study.write_json(str(path), {"env_steps": 160, "report_errors": {}})
-    assert study.cell_state(cell) == "analysed"
+    matrix.write_json(str(path), {"env_steps": 160, "report_errors": {"0": "ConcretizationTypeError: ..."}})
+    assert matrix.cell_state(cell) == "trained"
+    matrix.write_json(str(path), {"env_steps": 160, "report_errors": {}})
+    assert matrix.cell_state(cell) == "analysed"
 
 
 def test_x_speed_is_the_mean_step_length_of_the_interval():
@@ -375,9 +376,9 @@ def test_smoke_rerun_skips_finished_cells(smoke):
 def test_smoke_export_copies_the_table_and_small_figures(smoke, tmp_path):
     from PIL import Image
 
-    from experiments import study
+    from jaxskills.analysis.study import tables
 
-    files = study.export(str(smoke["out"]), str(tmp_path / "docs"), max_px=300)
+    files = tables.export(str(smoke["out"]), str(tmp_path / "docs"), max_px=300)
     names = {os.path.relpath(f, tmp_path / "docs") for f in files}
     assert {"study.md", "study.json"} <= names and any(n.startswith("img/dynamics_") for n in names)
     for f in files:
@@ -388,6 +389,72 @@ def test_smoke_export_copies_the_table_and_small_figures(smoke, tmp_path):
     md = (tmp_path / "docs" / "study.md").read_text()
     assert "](runs/" in (smoke["out"] / "study.md").read_text() and "](runs/" not in md
     assert "`runs/maze_square_bottleneck__diayn/report.html` (study dir)" in md
+
+
+def test_smoke_export_carries_finished_cells_to_a_new_study_dir(smoke, tmp_path):
+    """A study continued on another machine from a committed export (no checkpoints): its
+    analysed cells count as analysed there (nothing trained or analysed again, the same claims),
+    and an export of other settings is refused in one line."""
+    from jaxskills.analysis.study import tables
+
+    docs = tmp_path / "docs"
+    tables.export(str(smoke["out"]), str(docs), max_px=300)
+    assert (docs / "cells" / "mountain_car__diayn" / "metrics.jsonl").exists()
+    assert not (docs / "cells" / "maze_square_bottleneck__vic").exists()  # failed: not carried
+    assert not list(docs.rglob("checkpoints"))
+    new = tmp_path / "elsewhere"
+    p = _study(new, "--only", "mountain_car,maze_square_bottleneck/diayn", "--set", "total_steps=400",
+               "--continue-from", str(docs))
+    _, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err[-2000:]
+    assert "carried 2 analysed cell(s)" in err and "analysing" not in err and "seed(s) x" not in err, err
+    got, want = _strict(new / "study.json"), _strict(smoke["out"] / "study.json")
+    cells = {c["cell"]: c["state"] for c in got["cells"]}
+    assert cells["mountain_car/diayn"] == cells["maze_square_bottleneck/diayn"] == "analysed"
+    assert got["claims"] == want["claims"]
+    assert "`" + want["trained_on"][0] + "`" in (new / "study.md").read_text()  # each cell's commit
+    q = _study(tmp_path / "other", "--continue-from", str(docs))  # no --set: other settings
+    _, err = q.communicate(timeout=120)
+    assert q.returncode == 2 and "--continue-from" in err and len(err.strip().splitlines()) == 1, err
+
+
+def _hashes(root):
+    import hashlib
+
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("name", ["study_spec.json", "study.json", "analysis/mountain_car__diayn.json",
+                                  "runs/mountain_car__diayn/run_info.json"])
+def test_smoke_a_corrupt_study_file_is_one_line_or_redone(smoke, tmp_path, name):
+    """Each file of a study dir corrupted in turn, then the study run again: a one-line refusal
+    with nothing changed, or the same table; every other cell's files keep their bytes."""
+    out = tmp_path / "s"
+    shutil.copytree(smoke["out"], out)
+    (out / name).write_text("{garbage")
+    keep = {k: v for k, v in _hashes(out / "runs" / "maze_square_bottleneck__diayn").items() if k != "report.html"}
+    before = _hashes(out)
+    p = _study(out, "--only", "mountain_car,maze_square_bottleneck/diayn", "--set", "total_steps=400")
+    _, err = p.communicate(timeout=900)
+    if name == "study_spec.json":
+        assert p.returncode == 2 and len(err.strip().splitlines()) == 1 and "study_spec.json: unreadable" in err, err
+        assert _hashes(out) == before
+        return
+    assert p.returncode == 0 and "Traceback" not in err, err[-2000:]
+    after = _hashes(out / "runs" / "maze_square_bottleneck__diayn")
+    assert {k: after.get(k) for k in keep} == keep
+    study = _strict(out / "study.json")
+    cells = {c["cell"]: c for c in study["cells"]}
+    if name.endswith("run_info.json"):  # not a run's record: the cell refused in one line, its files kept
+        assert cells["mountain_car/diayn"]["state"] == "failed"
+        assert "not a run's record" in cells["mountain_car/diayn"]["reason"]
+        assert (out / name).read_text() == "{garbage"
+        assert _hashes(out / "runs" / "mountain_car__diayn") == {
+            k[len("runs/mountain_car__diayn/"):]: v for k, v in before.items() if k.startswith("runs/mountain_car__diayn/")}
+    else:  # the table written again, or the cell analysed again: the same claims
+        assert cells["mountain_car/diayn"]["state"] == "analysed"
+        assert study["claims"] == _strict(smoke["out"] / "study.json")["claims"]
 
 
 def test_smoke_study_page_in_headless_chromium(smoke, tmp_path):
