@@ -8,7 +8,8 @@ The trainer never branches on the algorithm: it asks the objective
 - `option_ends(state, opt, next_obs)`: the option's own termination (never / every k / learned);
 - `observe(state, transition)`: once per env step, sees the new transitions (end-row buffers);
 - `init_memory`, `update_memory`: per-env memory carried with the option (VALOR's trajectory);
-- `reward(state, batch)`: r_I recomputed at sample time from raw transitions;
+- `reward(state, batch, key=None)`: r_I recomputed at sample time from raw transitions (`key`:
+  randomness the reward may draw, e.g. DADS's alternative skills; `reward_and_update` passes it);
 - `bootstrap_mask(batch)`: where the intra-option critic may bootstrap;
 - `update(state, batch, key)`: one gradient step of the discriminator / decoder / prior.
 """
@@ -25,7 +26,7 @@ from flax import struct
 class OptionState:
     """Per-env option bookkeeping, carried in the training state next to the env state."""
 
-    z: jax.Array  # [n] int32 current option Ω
+    z: jax.Array  # [n] int32 current option Ω (a continuous skill space: [n, D] float32 vectors)
     s0: jax.Array  # [n, obs] observation where the option started
     t: jax.Array  # [n] int32 steps taken in the current option
     memory: Any  # objective-defined PyTree (e.g. VALOR's sampled trajectory); () if unused
@@ -87,7 +88,12 @@ class Objective:
     def option_ends(self, state, opt: OptionState, next_obs: jax.Array, action=None) -> jax.Array:
         """The option's own termination after `opt.t` steps (already counting this one);
         `action` is the full policy output, env action ⊕ `extra_action_size` extra dims."""
-        return jnp.zeros(opt.z.shape, bool)
+        return jnp.zeros(opt.t.shape, bool)
+
+    def eval_skills(self, episodes: int) -> jax.Array:
+        """The skills an evaluation rolls out, `episodes` times over: every option id 0..K−1
+        ([episodes·K] int32); a continuous skill space returns fixed skill vectors [episodes·K, D]."""
+        return jnp.tile(jnp.arange(self.num_options, dtype=jnp.int32), episodes)
 
     def init_memory(self, s0: jax.Array):
         return ()
@@ -104,7 +110,9 @@ class Objective:
         return self.obs_size + self.num_options
 
     # --- learning -----------------------------------------------------------------------
-    def reward(self, state, batch: Transition) -> jax.Array:
+    def reward(self, state, batch: Transition, key=None) -> jax.Array:
+        """r_I of each row; an objective whose reward draws random numbers takes them from `key`
+        (and a fixed key where None), and splits it from the one `reward_and_update` receives."""
         raise NotImplementedError
 
     def bootstrap_mask(self, batch: Transition) -> jax.Array:

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
 from jaxskills.objectives.presets import (  # noqa: F401 (the config's names for them)
-    ALGO_AXES, ALGO_DEFAULTS, AXES, end_buffer_rows, resolve_axes)
+    ALGO_AXES, ALGO_DEFAULTS, AXES, METRIC_ALGOS, end_buffer_rows, resolve_axes)
 from jaxskills.train.errors import ConfigError
 
 SCHEDULES = ("serial", "overlap", "interleave", "auto")
@@ -66,7 +66,12 @@ class Config:
         "overlap")
     # sizes
     num_envs: int = _f(1, "parallel environments")
-    num_skills: int = _f(50, "number of skills (options)")
+    num_skills: int = _f(50,
+        "number of skills (options); --skills continuous: the skills evaluated")
+    skills: str = _f("discrete",
+        "discrete | continuous: integer skills, or unit vectors z ~ N(0, I)/|.| of --skill-dim "
+        "(metra, lsd)")
+    skill_dim: int = _f(0, "--skills continuous: the dimension D of z (0: 2)")
     total_steps: int = _f(10_000_000, "env steps (all envs together)")
     batch_size: int = _f(128, "SAC / discriminator minibatch")
     utd: float = _f(1.0, "gradient updates per env step (all envs together)")
@@ -110,6 +115,13 @@ class Config:
     end_buffer_size: int = _f(0,
         "option-end rows kept for the end-paid discriminator and the prior; 0: auto (the newest"
         " max(64, 2 x num_envs); controller 10000)")
+    dual_lam: float = _f(30.0,
+        "algo=metra: initial dual variable λ of the constraint ||φ(s')-φ(s)||² <= 1 "
+        "(METRA: 30)")
+    dual_slack: float = _f(1e-3,
+        "algo=metra: slack ε; φ maximises r + λ min(ε, 1 - ||Δφ||²) (METRA: 1e-3)")
+    dads_alternatives: int = _f(100,
+        "algo=dads: L alternative skills drawn from the prior in the reward (DADS: 100)")
     fixed_skill: int = _f(0, "algo=sac: the skill whose one-hot the policy sees (finetuning)")
     skill_every: int = _f(0,
         "algo=sac: 0 holds --fixed-skill; k > 0 draws a uniformly random skill at every reset and"
@@ -304,7 +316,25 @@ def validate(cfg: Config) -> None:
          f"--skill-every must be >= 0 (0: hold --fixed-skill), got {cfg.skill_every}")
     need(cfg.switch_every >= 1, f"--switch-every must be >= 1 env steps, got {cfg.switch_every}")
     need(0 <= cfg.meta_epsilon <= 1, f"--meta-epsilon must be in [0, 1], got {cfg.meta_epsilon}")
-    _validate_axes(cfg, need)
+    need(cfg.dual_lam > 0, f"--dual-lam must be > 0, got {cfg.dual_lam}")
+    need(cfg.dual_slack > 0, f"--dual-slack must be > 0, got {cfg.dual_slack}")
+    need(cfg.dads_alternatives >= 1,
+         f"--dads-alternatives must be >= 1, got {cfg.dads_alternatives}")
+    need(cfg.skills in ("discrete", "continuous"),
+         f"--skills: unknown '{cfg.skills}'; choose one of: discrete, continuous")
+    need(not (cfg.skills == "continuous" and cfg.algo not in ("metra", "lsd")),
+         f"--skills continuous: --algo {cfg.algo} takes discrete skills only "
+         "(continuous: metra, lsd)")
+    need(cfg.skill_dim >= 0, f"--skill-dim must be >= 0 (0: 2), got {cfg.skill_dim}")
+    need(not (cfg.skill_dim and cfg.skills == "discrete"),
+         f"--skill-dim {cfg.skill_dim} needs --skills continuous (discrete: D = --num-skills)")
+    if cfg.algo in METRIC_ALGOS:
+        given = [a for a in AXES if getattr(cfg, a) != "auto"]
+        flags = ", ".join("--" + a.replace("_", "-") for a in given)
+        need(not given, f"--algo {cfg.algo} takes none of the option switches (one skill an "
+             f"episode, no discriminator q); got {flags}")
+    else:
+        _validate_axes(cfg, need)
     if errs:
         raise ConfigError("\n".join(errs))
 

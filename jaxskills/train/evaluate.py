@@ -60,7 +60,7 @@ def evaluate(spec, policy, episodes: int, obj_state, key, metrics=None):
     (rollout is `rollout_options`' dict over all options and episodes). Jit it with `episodes`
     and `metrics` static."""
     K = spec.objective.num_options
-    z = jnp.tile(jnp.arange(K, dtype=jnp.int32), episodes)
+    z = spec.objective.eval_skills(episodes)
     r = rollout_options(spec, policy, obj_state, key, z)
     valid = r["valid"]
     ret = jnp.sum(r["reward"] * valid, 1)

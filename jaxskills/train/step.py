@@ -156,7 +156,7 @@ def option_bookkeeping(spec: Spec, ts: TrainState, a, env: VecState, out, key):
     z = obj.sample_option(ts.obj, key, s0)
     sel = lambda m, a, b: jnp.where(m.reshape(m.shape + (1,) * (a.ndim - 1)), a, b)
     opt = OptionState(
-        jnp.where(new, z, o.z), sel(new, s0, o.s0), jnp.where(new, 0, t),
+        sel(new, z, o.z), sel(new, s0, o.s0), jnp.where(new, 0, t),
         jax.tree.map(partial(sel, new), jax.vmap(obj.init_memory)(s0), mem))
     return opt, tr
 
