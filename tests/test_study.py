@@ -215,6 +215,20 @@ def test_bad_input_is_one_line_before_compiling(tmp_path):
     assert "maze_square_bottleneck/valor" in matrix.select("maze*")
 
 
+def test_a_budget_caps_the_seeds_of_its_costly_cells(tmp_path):
+    from jaxskills.analysis.study import matrix
+
+    gpu = matrix.BUDGETS["gpu"]
+    seeds = {c.id: cfg.num_seeds for c, cfg in matrix.make_cells(gpu, str(tmp_path), 3)}
+    assert seeds["halfcheetah/diayn"] == 3 and seeds["maze_square_bottleneck/vic"] == 3
+    assert seeds["halfcheetah/proposal"] == 2 and seeds["ant/diayn"] == 2
+    assert min(n for pat, n in gpu.cell_seeds) >= 2  # never fewer than 2 (issue 44)
+    one = {c.id: cfg.num_seeds for c, cfg in matrix.make_cells(gpu, str(tmp_path), 1)}
+    assert set(one.values()) == {1}  # a cap, never more seeds than asked for
+    rows, _ = matrix.plan(gpu, matrix.make_cells(gpu, str(tmp_path), 3, "halfcheetah/proposal"))
+    assert rows[0]["seeds"] == 2
+
+
 def test_a_cell_whose_report_failed_is_analysed_again(tmp_path):
     """A finished cell counts as analysed only where every seed's report ran: one that failed
     (a bug in the report, say) is redone by the next run of the study."""

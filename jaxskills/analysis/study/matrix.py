@@ -44,6 +44,16 @@ class Budget:
     report_seconds: float = 45.0  # the analysis per seed (three times this where it classifies)
     cells: tuple = ()  # the cells this budget trains (patterns as --only takes them); (): all
     cell_overrides: tuple = ()  # ((pattern, {Config field: value}), ...) beyond `overrides`
+    # ((pattern, n), ...): at most n seeds for these cells, whatever --seeds says. The costly cells
+    # of a budget whose matrix does not fit the machine time get fewer seeds, never fewer than 2,
+    # rather than fewer env steps (a deviation the table states).
+    cell_seeds: tuple = ()
+
+    def seeds_for(self, cell_id: str, seeds: int) -> int:
+        for pat, n in self.cell_seeds:
+            if cell_id in select(pat):
+                return min(seeds, n)
+        return seeds
 
     def total_steps(self, env: str) -> int:
         return int(self.steps.get(env, self.steps["*"]))
@@ -62,9 +72,14 @@ BUDGETS = {
         "gpu", "fast", _PAPER_STEPS, {}, {"gif_skills": 0},
         ("`fast` preset: 512 envs, batch 512, 0.125 updates per env step (the paper: 1 env, batch "
          "128, 1 update per env step), replay 1e6 (the paper: 1e7 on HalfCheetah)",
-         "the maze (no budget in the seed paper) trains 1M steps"),
+         "the maze (no budget in the seed paper) trains 1M steps",
+         "2 seeds (not 3) on the 10M cells after halfcheetah/diayn: 3 seeds of one take ~33 min of "
+         "GPU, past the 30 device-minutes a working session gets, and a partial cell lives only on "
+         "the warm machine"),
         # measured: halfcheetah/diayn, 3 seeds vmapped, 16.4k env steps/s per seed on an H200
-        seed_steps_per_sec=16_000.0, compile_seconds=60.0),
+        seed_steps_per_sec=16_000.0, compile_seconds=60.0,
+        cell_seeds=(("hopper/diayn,halfcheetah/proposal,halfcheetah/vic,ant/diayn,halfcheetah/valor,"
+                     "halfcheetah/diayn-utd1", 2),)),
     "cpu": Budget(
         "cpu", "demo",
         {"inverted_pendulum": 200_000, "mountain_car": 200_000, MAZE: 100_000, "*": 100_000},
@@ -191,7 +206,8 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
         for pat, cov in budget.cell_overrides:
             if cid in select(pat):
                 kw.update(cov)
-        kw.update({**ov, "algo": algo, "seed": 0, "num_seeds": seeds,  # the cell's own axis wins
+        kw.update({**ov, "algo": algo, "seed": 0,  # the cell's own axis wins
+                   "num_seeds": budget.seeds_for(cid, seeds),
                    "total_steps": budget.total_steps(env)})
         for pat, k, v in sets:
             if pat is None or cid in select(pat):
