@@ -4,7 +4,7 @@
 # so it stays on a warm machine between calls; on a fresh machine it starts from the analysed
 # cells committed in docs/study/<budget>), then export the table, the figures and each analysed
 # cell's small files (never checkpoints or reports) to $OUT/export: copy that over
-# docs/study/<budget> and commit it.
+# docs/study/<budget> and commit it (it comes back as $OUT/export.tgz).
 #   bash benchmarks/device_study.sh BUDGET MAX_MINUTES [study flags ...]
 set -uo pipefail
 budget=$1; minutes=$2; shift 2
@@ -29,4 +29,5 @@ for d in sorted(os.listdir(os.path.join(sys.argv[1], "runs"))):
             print(d, {k: r.get(k) for k in ("env_steps", "steps_per_sec", "disc_acc", "x_speed")})
 PY
 python3 -m experiments.study --budget "$budget" --out "$out" --export "$OUT/export" "$@" 2>&1 | tee -a "$OUT/study.log"
-du -sh "$OUT/export"
+# the device tool brings back few files and shallow folders: one archive
+tar czf "$OUT/export.tgz" -C "$OUT/export" . && rm -rf "$OUT/export" && du -sh "$OUT/export.tgz"
