@@ -287,6 +287,10 @@ def test_unique_cells_hand_built():
     # a straight line over 10 cells, traced densely across skills and time
     line = np.stack([np.linspace(0, 9.9, 500), np.full(500, 4.2)], 1).reshape(5, 100, 2)
     assert int(metrics.unique_cells(line)) == 10
+    # x cells: (0,0) and (0,9.99) are one x cell; y is ignored
+    assert int(metrics.unique_x_cells(xy)) == 4  # x in [0,1), [1,2), [9,10), [-1,0)
+    assert int(metrics.unique_x_cells(np.array([[0.5, 0.0], [0.6, 9.0], [0.7, -3.0]]))) == 1
+    assert int(metrics.unique_x_cells(xy, valid=valid)) == 3
 
 
 def test_skill_traces_and_plot(tmp_path):

@@ -158,6 +158,30 @@ def _classes(counts):
     return sum(([c] * n for c, n in counts.items()), [])
 
 
+def test_beyond_the_paper_rows_compare_metra_and_lsd_with_diayn_without_a_verdict(tmp_path):
+    from jaxskills.analysis.study import tables
+
+    v = np.linspace(-3.0, 2.0, K)
+    by_cell = {"halfcheetah/diayn": [rec(static=True, coverage_x_cells=3)] * 2,
+               "halfcheetah/metra": [rec(x_velocity=v, static=[False] * K, coverage_x_cells=40),
+                                     rec(x_velocity=v / 3, static=[True] + [False] * (K - 1), coverage_x_cells=20)],
+               "maze_square_bottleneck/lsd": [rec(frac_outside_start_room=0.3, coverage_cells=50)]}
+    rows = {r["cell"]: r for r in claims.beyond_paper(by_cell)}
+    assert set(rows) == set(by_cell)  # only the cells with data, no verdict
+    m = rows["halfcheetah/metra"]["values"]
+    assert m["static"]["per_seed"] == [0.0, 0.1] and m["best_abs_velocity"]["per_seed"] == [3.0, 1.0]
+    assert m["coverage_x_cells"]["mean"] == 30
+    assert rows["halfcheetah/diayn"]["values"]["static"]["mean"] == 1.0
+    assert rows["maze_square_bottleneck/lsd"]["measured"]["outside_start_room"] == "30%"
+    assert all("verdict" not in r for r in rows.values())
+    # the paper's claims do not read them: the same verdicts with or without the new cells
+    base = {"halfcheetah/diayn": by_cell["halfcheetah/diayn"]}
+    assert [r["verdict"] for r in claims.evaluate_claims(base)] == \
+        [r["verdict"] for r in claims.evaluate_claims(by_cell)]
+    md = "\n".join(tables._beyond_markdown(claims.beyond_paper(by_cell)))
+    assert "## Beyond the paper" in md and "| metra | 2 |" in md and "coverage (x cells)" in md
+
+
 def test_supplementary_counts():
     paper = _classes({"unrecoverable": 9, "semi-recoverable": 6, "recoverable": 5})
     reach = [True] * 11 + [False] * 9
@@ -263,7 +287,7 @@ def test_x_speed_is_the_mean_step_length_of_the_interval():
 
 
 # --- end to end ------------------------------------------------------------------------------
-CELLS = "maze_square_bottleneck/diayn,maze_square_bottleneck/vic,mountain_car"
+CELLS = "maze_square_bottleneck/diayn,maze_square_bottleneck/vic,mountain_car,maze_square_bottleneck/metra"
 
 
 def _study(out, *extra, env=None, **kw):
@@ -361,6 +385,19 @@ def test_smoke_failed_cell_is_reported_and_others_run(smoke):
     assert "| maze_square_bottleneck/vic | failed |" in md
 
 
+def test_smoke_beyond_the_paper_row_reads_metras_run_dir(smoke):
+    study = _strict(smoke["out"] / "study.json")
+    rows = {r["cell"]: r for r in study["beyond"]}
+    assert set(rows) == {"maze_square_bottleneck/diayn", "maze_square_bottleneck/metra"}
+    ev = _strict(smoke["out"] / "runs" / "maze_square_bottleneck__metra" / "eval.json")
+    got = rows["maze_square_bottleneck/metra"]["values"]
+    assert got["coverage_cells"]["per_seed"] == pytest.approx([p["coverage_cells"] for p in ev["per_seed"]])
+    assert got["outside_start_room"]["per_seed"] == pytest.approx(
+        [p["frac_outside_start_room"] for p in ev["per_seed"]])
+    assert "## Beyond the paper" in (smoke["out"] / "study.md").read_text()
+    assert all("metra" not in c for r in study["claims"] for c in r["cells"])  # outside the verdicts
+
+
 def test_smoke_verdicts_come_from_the_run_dirs(smoke):
     study = _strict(smoke["out"] / "study.json")
     r7 = row(study["claims"], 7)
@@ -421,7 +458,8 @@ def test_smoke_export_carries_finished_cells_to_a_new_study_dir(smoke, tmp_path)
                "--continue-from", str(docs))
     _, err = p.communicate(timeout=600)
     assert p.returncode == 0, err[-2000:]
-    assert "carried 2 analysed cell(s)" in err and "analysing" not in err and "seed(s) x" not in err, err
+    # carried: every analysed cell of the export (the maze's diayn and metra, MountainCar)
+    assert "carried 3 analysed cell(s)" in err and "analysing" not in err and "seed(s) x" not in err, err
     got, want = _strict(new / "study.json"), _strict(smoke["out"] / "study.json")
     cells = {c["cell"]: c["state"] for c in got["cells"]}
     assert cells["mountain_car/diayn"] == cells["maze_square_bottleneck/diayn"] == "analysed"

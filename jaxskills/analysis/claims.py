@@ -133,7 +133,8 @@ def seed_record(summary: dict | None, eval_seed: dict, rows: list, seed_index: i
            "length": list(eval_seed["length"]), "x_velocity": list(eval_seed["x_velocity"]),
            "return": list(eval_seed["return"]), "disc_acc": list(eval_seed["disc_acc"]),
            "frac_outside_start_room": eval_seed.get("frac_outside_start_room"),
-           "coverage_cells": eval_seed.get("coverage_cells")}
+           "coverage_cells": eval_seed.get("coverage_cells"),
+           "coverage_x_cells": eval_seed.get("coverage_x_cells")}
     if summary is not None:
         ps = summary["per_skill"]
         rec["static"] = [bool(p["static"]) for p in ps]
@@ -415,3 +416,46 @@ def evaluate_claims(by_cell: dict) -> list:
         claim_maze(by_cell),
         claim_proposal(by_cell),
     ]
+
+
+# --- beyond the paper ------------------------------------------------------------------------
+# Issue 43's question, asked of the methods that came after the paper: do metric-aware skills
+# (METRA, LSD: paid for how far a skill moves) avoid DIAYN's static poses? Measured beside DIAYN
+# with the same metrics, and kept out of the paper's verdicts: no threshold, no vote.
+BEYOND_ALGOS = ("diayn", "metra", "lsd")
+BEYOND_ENVS = {  # env -> (what is compared, METRA's coverage metric there)
+    "halfcheetah": (("static", "best_abs_velocity", "coverage_x_cells"), "x cells"),
+    "ant": (("static", "best_abs_velocity", "coverage_cells"), "x-y cells"),
+    "maze_square_bottleneck": (("outside_start_room", "coverage_cells"), "x-y cells"),
+}
+BEYOND_LABELS = {"static": "static", "best_abs_velocity": "best |v| (m/s)",
+                 "coverage_x_cells": "coverage (x cells)", "coverage_cells": "coverage (x-y cells)",
+                 "outside_start_room": "outside the start room"}
+
+
+def _beyond_value(rec, key):
+    if key == "static":
+        return frac_true(rec.get("static"))
+    if key == "best_abs_velocity":
+        return float(np.max(np.abs(np.asarray(rec["x_velocity"], np.float64))))
+    if key == "outside_start_room":
+        return rec.get("frac_outside_start_room")
+    v = rec.get(key)
+    return None if v is None else float(v)
+
+
+def beyond_paper(by_cell: dict) -> list:
+    """One row per (env, algorithm) of `BEYOND_ENVS` x `BEYOND_ALGOS` that has data: the env's
+    metrics (mean [min, max] over seeds, and per seed), no verdict."""
+    rows = []
+    for env, (keys, _) in BEYOND_ENVS.items():
+        for algo in BEYOND_ALGOS:
+            recs = by_cell.get(f"{env}/{algo}", [])
+            if not recs:
+                continue
+            vals = {k: _stats([_beyond_value(r, k) for r in recs]) for k in keys}
+            pct = lambda k: k in ("static", "outside_start_room")  # noqa: E731
+            rows.append({"env": env, "algo": algo, "cell": f"{env}/{algo}", "seeds": len(recs),
+                         "env_steps": min(r["env_steps"] for r in recs), "values": vals,
+                         "measured": {k: _fmt(vals[k], pct(k)) for k in keys}})
+    return rows

@@ -21,6 +21,13 @@ def unique_cells(xy, cell: float = 1.0, valid=None):
     return jnp.sum(new & v)
 
 
+def unique_x_cells(xy, cell: float = 1.0, valid=None):
+    """Number of distinct `cell`-long x intervals visited: METRA's coverage metric on HalfCheetah
+    (x cells), where y carries no information. Same arguments as `unique_cells`."""
+    x = jnp.asarray(xy)[..., :1]
+    return unique_cells(jnp.concatenate([x, jnp.zeros_like(x)], axis=-1), cell, valid)
+
+
 def grid_cells(xy, valid=None):
     """EDL's maze coverage: distinct unit grid cells visited, in the maze frame (cells [i, i+1))."""
     return unique_cells(xy, 1.0, valid)
@@ -38,13 +45,14 @@ def frac_outside_start_room(final_xy, room_fn=in_lower_room):
 
 def position_metrics(env, rollout) -> dict:
     """Evaluation metrics of an env with a position (`Trainer.evaluate`'s `metrics`): LSD/METRA's
-    coverage, the unique 1x1 x-y cells visited by all skills, and where the env has a start room,
+    coverage, the unique 1x1 x-y cells visited by all skills (`coverage_cells`) and the unique 1-long
+    x cells (`coverage_x_cells`, METRA's HalfCheetah metric), and where the env has a start room,
     EDL's fraction of skills that end (at their last valid position) outside it. rollout:
     `train.evaluate.rollout_options`' dict."""
     if not env.has_position:
         return {}
     pos, valid = rollout["pos"], rollout["valid"]
-    out = {"coverage_cells": unique_cells(pos, valid=valid)}
+    out = {"coverage_cells": unique_cells(pos, valid=valid), "coverage_x_cells": unique_x_cells(pos, valid=valid)}
     room = getattr(env, "in_start_room", lambda xy: None)(last_valid(pos, valid))
     if room is not None:
         out["frac_outside_start_room"] = jnp.mean(~room)

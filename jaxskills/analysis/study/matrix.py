@@ -25,7 +25,11 @@ MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("diayn", "vic"
           + [(f"{e}/diayn", e, "diayn", {}) for e in DIAYN_ENVS[:4]]
           + [(f"halfcheetah/{a}", "halfcheetah", a, {}) for a in ("proposal", "vic")]
           + [("ant/diayn", "ant", "diayn", {}), ("halfcheetah/valor", "halfcheetah", "valor", {}),
-             ("halfcheetah/diayn-utd1", "halfcheetah", "diayn", {"utd": 1.0})])
+             ("halfcheetah/diayn-utd1", "halfcheetah", "diayn", {"utd": 1.0})]
+          # beyond the paper (claims.beyond_paper, no verdict): METRA and LSD beside DIAYN, with
+          # METRA's discrete skill count on HalfCheetah (16; its Ant uses 2-D continuous skills)
+          + [(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("metra", "lsd")]
+          + [(f"{e}/{a}", e, a, {"num_skills": 16}) for e in ("halfcheetah", "ant") for a in ("metra", "lsd")])
 # cells whose claims need the recoverability classification (the escape tests of the report)
 CLASSIFY_ENVS = ("halfcheetah", "ant")
 
@@ -79,7 +83,7 @@ BUDGETS = {
         # measured: halfcheetah/diayn, 3 seeds vmapped, 16.4k env steps/s per seed on an H200
         seed_steps_per_sec=16_000.0, compile_seconds=60.0,
         cell_seeds=(("hopper/diayn,halfcheetah/proposal,halfcheetah/vic,ant/diayn,halfcheetah/valor,"
-                     "halfcheetah/diayn-utd1", 2),)),
+                     "halfcheetah/diayn-utd1,halfcheetah/metra,halfcheetah/lsd,ant/metra,ant/lsd", 2),)),
     "cpu": Budget(
         "cpu", "demo",
         {"inverted_pendulum": 200_000, "mountain_car": 200_000, MAZE: 100_000, "*": 100_000},
@@ -106,13 +110,14 @@ BUDGETS = {
         ("`demo` preset at 50 skills: 32 envs, batch 256, 0.125 updates per env step, 2x256 nets "
          "(the paper: 1 env, batch 128, 1 update per env step, 2x300); replay 1e6 as the paper's",
          "only the cells that fit a 2-core CPU: InvertedPendulum, MountainCar and the maze at the "
-         "paper's 1M env steps; HalfCheetah DIAYN and proposal at 2M of the paper's 10M",
+         "paper's 1M env steps; HalfCheetah DIAYN and proposal at 2M of the paper's 10M; beyond the "
+         "paper, METRA and LSD on the maze at 1M",
          "HalfCheetah at the peer sizes: 256 envs, batch 256, 0.25 updates per env step, 2x256",
          "recoverability from random policies only (the paper's judgement; `gpu` and `paper` also "
          "try every skill from each settled state)"),
         seed_steps_per_sec=800.0, compile_seconds=60.0,
         cells=(f"{MAZE}/diayn", "mountain_car/diayn", "inverted_pendulum/diayn", f"{MAZE}/vic",
-               f"{MAZE}/valor", "halfcheetah/diayn", "halfcheetah/proposal"),
+               f"{MAZE}/valor", "halfcheetah/diayn", "halfcheetah/proposal", f"{MAZE}/metra", f"{MAZE}/lsd"),
         cell_overrides=(("halfcheetah/*", {"num_envs": 256, "batch_size": 256, "utd": 0.25,
                                            "hidden": (256, 256)}),)),
     "smoke": Budget(
@@ -124,7 +129,7 @@ BUDGETS = {
          "frame_width": 64, "untrained_episodes": 2, "untrained_steps": 5, "escape_steps": 5,
          "escape_random": 1, "escape_skills": False},
         ("a check of the study's machinery (the tests use it), no claim decided: the pure-JAX cells "
-         "only (the maze's three, MountainCar), 4 skills, 4 envs, 40-step episodes, 160 env steps; a "
+         "only (the maze's, MountainCar), 4 skills, 4 envs, 40-step episodes, 160 env steps; a "
          "Brax cell's compiles alone take minutes on a 2-core CPU",),
         seed_steps_per_sec=200.0, compile_seconds=60.0, report_seconds=25.0,
         cells=(f"{MAZE}/*", "mountain_car/diayn")),

@@ -63,12 +63,41 @@ def build_tables(budget, cell_cfgs, out, seeds, commit):
     sets = "".join(f" --set {p + ':' if p else ''}{k}={v}" for p, k, v in spec.get("set", []))
     return {"budget": dataclasses.asdict(budget), "seeds": seeds, "commit": commit, "trained_on": trained_on,
             "command": f"python -m experiments.study --budget {budget.name} --seeds {seeds} --out {out}{sets}",
-            "cells": cells_out, "claims": rows, "per_cell": by_cell,
+            "cells": cells_out, "claims": rows, "beyond": claims.beyond_paper(by_cell), "per_cell": by_cell,
             "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
 def _md_escape(s):
     return str(s).replace("|", "\\|")
+
+
+BEYOND_TEXT = ("Beyond the paper: do metric-aware skills avoid DIAYN's static poses? METRA (Park et al., "
+               "2024) and LSD (Park et al., 2022) pay a skill for how far it moves in a learned "
+               "representation, not for how recognisable its states are. The same budget and metrics "
+               "as DIAYN's cells; no threshold and no verdict: the paper makes no claim about them.")
+
+
+def _beyond_table(rows):
+    """[header, row, ...] per env: algorithm, seeds, env steps, then the env's metrics."""
+    from jaxskills.analysis.claims import BEYOND_ENVS, BEYOND_LABELS
+
+    out = {}
+    for r in rows:
+        keys = BEYOND_ENVS[r["env"]][0]
+        t = out.setdefault(r["env"], [["algorithm", "seeds", "env steps"] + [BEYOND_LABELS[k] for k in keys]])
+        t.append([r["algo"], r["seeds"], f"{r['env_steps']:,}"] + [r["measured"][k] for k in keys])
+    return out
+
+
+def _beyond_markdown(rows):
+    if not rows:
+        return []
+    lines = ["", "## Beyond the paper: METRA and LSD beside DIAYN", "", BEYOND_TEXT]
+    for env, table in _beyond_table(rows).items():
+        lines += ["", f"**{env}** (mean [min, max] over seeds)", "",
+                  "| " + " | ".join(table[0]) + " |", "|" + "---|" * len(table[0])]
+        lines += ["| " + " | ".join(_md_escape(x) for x in row) + " |" for row in table[1:]]
+    return lines
 
 
 def write_markdown(study, path):
@@ -84,6 +113,7 @@ def write_markdown(study, path):
         lines.append("| " + " | ".join(_md_escape(x) for x in (r["claim"], r["section"], r["text"], r["metric"],
                                                                 r["threshold"], r["measured"],
                                                                 f"**{r['verdict']}**")) + " |")
+    lines += _beyond_markdown(study.get("beyond") or [])
     lines += ["", "## Budget and deviations from the paper's settings", "",
               f"Preset `{b['preset']}`; env steps per seed: "
               + ", ".join(f"{k} {v:,}" for k, v in b["steps"].items()) + "; overrides: "
@@ -116,6 +146,8 @@ def write_html(study, out):
     sections = [{"title": "Claims", "text": f"Budget {b['name']} (preset {b['preset']}), {study['seeds']} "
                  f"seed(s) per cell, commit {study['commit']}. Command: {study['command']}",
                  "table": [["#", "section", "claim", "measured", "threshold", "verdict"]] + verdicts},
+                *[{"title": f"Beyond the paper: {env}", "text": BEYOND_TEXT, "table": table}
+                  for env, table in _beyond_table(study.get("beyond") or []).items()],
                 {"title": "Deviations from the paper's settings", "text": "\n\n".join(b["deviations"])},
                 {"title": "Cells", "table": [["cell", "state", "env steps", "seeds", "note"]]
                  + [[c["cell"], c["state"], f"{c['env_steps']:,} / {c['total_steps']:,}", c["seeds"],
@@ -143,7 +175,7 @@ def write_outputs(budget, cell_cfgs, out, seeds):
                 fs.append(os.path.relpath(p, out))
         for c in cells:
             f = os.path.join(img, f"skills_{c.slug}.png")
-            if os.path.exists(f) and c.algo == "diayn" and not c.id.endswith("-utd1"):
+            if os.path.exists(f) and c.algo in ("diayn", "metra", "lsd") and not c.id.endswith("-utd1"):
                 fs.append(os.path.relpath(f, out))
         if fs:
             figures[env] = fs
@@ -234,6 +266,7 @@ def rejudge(dest: str) -> dict:
     if not study or "per_cell" not in study:
         raise StudyError(f"--rejudge: {dest} has no study.json with per-seed records")
     study["claims"] = claims.evaluate_claims(study["per_cell"])
+    study["beyond"] = claims.beyond_paper(study["per_cell"])
     study["judged_on"] = code_commit(short=True)
     write_json(os.path.join(dest, "study.json"), study)
     write_markdown(study, os.path.join(dest, "study.md"))
