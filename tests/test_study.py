@@ -470,6 +470,31 @@ def test_smoke_export_carries_finished_cells_to_a_new_study_dir(smoke, tmp_path)
     assert q.returncode == 2 and "--continue-from" in err and len(err.strip().splitlines()) == 1, err
 
 
+def test_smoke_rejudge_an_export_keeps_its_claims_and_names_the_reports_in_the_study_dir(smoke, tmp_path):
+    """--rejudge on an export (no reports beside it) and on the study dir itself: the same claims
+    (nothing changed in claims.py since they were judged), the commit it judged on, the
+    beyond-the-paper section; report links only where the report is beside the table."""
+    from jaxskills.analysis.study import tables
+
+    docs = tmp_path / "docs"
+    tables.export(str(smoke["out"]), str(docs), max_px=300)
+    want = _strict(smoke["out"] / "study.json")
+    p = subprocess.run([sys.executable, "-m", "experiments.study", "--rejudge", str(docs)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    got = _strict(docs / "study.json")
+    assert got["claims"] == want["claims"] and got["judged_on"]
+    md = (docs / "study.md").read_text()
+    assert "claims judged on `" + got["judged_on"] + "`" in md
+    assert "## Beyond the paper" in md and "| metra |" in md
+    assert "[report](runs/" not in md and "report.html` (study dir)" in md
+    study_dir = tmp_path / "study"
+    shutil.copytree(smoke["out"], study_dir)
+    assert tables.rejudge(str(study_dir))["claims"] == want["claims"]
+    reports = [c for c in want["cells"] if c.get("report")]
+    assert reports and "[report](" + reports[0]["report"] + ")" in (study_dir / "study.md").read_text()
+
+
 def _hashes(root):
     import hashlib
 

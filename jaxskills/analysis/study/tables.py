@@ -270,13 +270,17 @@ def rejudge(dest: str) -> dict:
     study["judged_on"] = code_commit(short=True)
     write_json(os.path.join(dest, "study.json"), study)
     write_markdown(study, os.path.join(dest, "study.md"))
-    if not os.path.exists(os.path.join(dest, "study_spec.json")):  # an export: its reports stay behind
-        _unlink_reports(os.path.join(dest, "study.md"))
+    _unlink_reports(os.path.join(dest, "study.md"))  # an export's reports stayed in the study dir
     return study
 
 
 def _unlink_reports(md):
+    """The table's report links whose file is not beside it (an export's: the reports stay in
+    the study dir) written as the study-dir path they had."""
+    root = os.path.dirname(md)
     with open(md) as f:
-        text = re.sub(r"\[report\]\((runs/[^)]+)\)", r"`\1` (study dir)", f.read())
+        text = re.sub(r"\[report\]\((runs/[^)]+)\)",
+                      lambda m: m.group(0) if os.path.exists(os.path.join(root, m.group(1)))
+                      else f"`{m.group(1)}` (study dir)", f.read())
     with open(md, "w") as f:
         f.write(text)
