@@ -51,6 +51,18 @@ def _tuple(s: str):
         raise argparse.ArgumentTypeError(f"expected layer widths like 256,256, got '{s}'")
 
 
+def _floats(s: str):
+    try:
+        return tuple(float(x) for x in s.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers like 0.6,0.8, got '{s}'")
+
+
+def _tuple_type(hint):
+    """The parser of a tuple field's flag: numbers (Tuple[float, ...]) or layer widths."""
+    return _floats if hint == typing.Tuple[float, ...] else _tuple
+
+
 def _flag(name):
     return "--" + name.replace("_", "-")
 
@@ -102,6 +114,9 @@ def build_parser(defaults: Config, description: str, fixed=()) -> argparse.Argum
             kw.update(help=argparse.SUPPRESS)  # brax's pipeline: nothing to choose for this env
         elif t is bool or t == typing.Optional[bool]:
             kw.update(action=argparse.BooleanOptionalAction)
+        elif t == typing.Tuple[float, ...]:
+            kw.update(type=_floats, metavar="X,Y")
+            kw["default"] = ",".join(map(str, d))  # shown as 0.6,0.8; parsed by type
         elif "Tuple" in str(t) or "tuple" in str(t):
             kw.update(type=_tuple, metavar="W,W")
             kw["default"] = ",".join(map(str, d))  # shown as 256,256; parsed by type
@@ -175,7 +190,8 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
     from jaxskills.train.rundir import check_resume, load_config, require_run_dir
 
     vals = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if f.name not in fixed}
-    vals = {k: (_tuple(v) if isinstance(v, str) and isinstance(getattr(defaults, k), tuple) else v)
+    hints = typing.get_type_hints(Config)
+    vals = {k: (_tuple_type(hints[k])(v) if isinstance(v, str) and isinstance(getattr(defaults, k), tuple) else v)
             for k, v in vals.items()}
     if env is not None:
         vals["env"] = env

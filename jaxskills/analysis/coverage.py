@@ -38,29 +38,35 @@ def _draw_layout(ax, layout):
             ax.plot([x0, x1], [y0, y1], color="k", lw=2)
 
 
-def plot_traces(traces, layout=None, path=None, ax=None, title=None):
+def plot_traces(traces, layout=None, path=None, ax=None, title=None, colors=None):
     """Plot skill traces (from `skill_traces`), one colour per skill, over the maze walls.
 
     layout: an env with `.segments` (point maze) or `.walls` (grid world), or the array
-    itself. Saves to `path` if given; returns the figure.
+    itself. colors: one colour per skill (e.g. `plots.direction_colors` of skill vectors; then
+    no legend: the colours say the skill), else a qualitative colour map. Saves to `path` if
+    given; returns the figure.
     """
     import matplotlib.pyplot as plt
 
     fig, ax = (plt.subplots(figsize=(5, 5)) if ax is None else (ax.figure, ax))
     if layout is not None:
         _draw_layout(ax, layout)
-    cmap = plt.get_cmap("tab10" if len(traces) <= 10 else "tab20" if len(traces) <= 20
-                        else "viridis", max(len(traces), 1))
+    if colors is None:
+        cmap = plt.get_cmap("tab10" if len(traces) <= 10 else "tab20" if len(traces) <= 20
+                            else "viridis", max(len(traces), 1))
+        colour, legend = cmap, 0 < len(traces) <= 10
+    else:
+        colour, legend = (lambda z: colors[z]), False
     for z, tr in enumerate(traces):
         for i, t in enumerate(np.asarray(tr)):
-            ax.plot(t[:, 0], t[:, 1], color=cmap(z), alpha=0.6, lw=1.2,
-                    label=f"skill {z}" if i == 0 and len(traces) <= 10 else None)
+            ax.plot(t[:, 0], t[:, 1], color=colour(z), alpha=0.6 if colors is None else 0.9, lw=1.2,
+                    label=f"skill {z}" if i == 0 and legend else None)
             end = t[~np.isnan(t[:, 0])][-1:]  # final valid position
-            ax.plot(end[:, 0], end[:, 1], "o", color=cmap(z), ms=3)
+            ax.plot(end[:, 0], end[:, 1], "o", color=colour(z), ms=3)
     ax.set_aspect("equal")
     if title:
         ax.set_title(title)
-    if 0 < len(traces) <= 10:
+    if legend:
         ax.legend(fontsize=6, loc="upper right")
     if path is not None:
         fig.savefig(path, dpi=120, bbox_inches="tight")

@@ -85,11 +85,13 @@ def plot_per_skill_bars(values, ylabel, path, labels=None, title=None) -> str:
 
 
 def plot_xy_traces(traces, path, segments=None, layout=None, extent=None, labels=None,
-                   title=None, xlabel="x", ylabel="y") -> str:
+                   title=None, xlabel="x", ylabel="y", colors=None, wheel=None) -> str:
     """x-y traces, one colour per skill, start o / end x markers.
 
     `traces`: one [T, 2] array or a sequence of them. Optional walls: `segments` [S, 2, 2];
-    `layout` 2-D occupancy array (nonzero = wall, row 0 at the top) over `extent`.
+    `layout` 2-D occupancy array (nonzero = wall, row 0 at the top) over `extent`. `colors`:
+    one per trace (else a qualitative map); `wheel`: skill vectors [K, D] whose direction colour
+    wheel (`add_direction_wheel`) is drawn right of the plot.
     """
     if np.ndim(traces[0]) == 1:  # a single [T, 2] trace
         traces = [traces]
@@ -105,7 +107,7 @@ def plot_xy_traces(traces, path, segments=None, layout=None, extent=None, labels
     cmap = plt.get_cmap("tab20" if len(traces) > 10 else "tab10")
     for i, tr in enumerate(traces):
         tr = np.asarray(tr, np.float64)
-        c = cmap(i % cmap.N)
+        c = cmap(i % cmap.N) if colors is None else colors[i]
         ax.plot(tr[:, 0], tr[:, 1], color=c, lw=1, label=labels[i] if labels else None)
         ax.plot(*tr[0], "o", color=c, ms=4)
         ax.plot(*tr[-1], "x", color=c, ms=6)
@@ -115,7 +117,58 @@ def plot_xy_traces(traces, path, segments=None, layout=None, extent=None, labels
         ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
+    if wheel is not None:
+        if title:
+            ax.set_title(title)
+        fig.tight_layout()
+        add_direction_wheel(fig, wheel, ax)
+        fig.savefig(path, dpi=100, bbox_inches="tight")
+        plt.close(fig)
+        return str(path)
     return _finish(fig, ax, title, path)
+
+
+# --- continuous skills: colour by direction (METRA's x-y figures) --------------------------------
+def skill_angles(z) -> np.ndarray:
+    """The angle (rad, in [0, 2π)) of each skill vector's first two components: z [K, D], D >= 2."""
+    z = np.asarray(z, np.float64)
+    return np.mod(np.arctan2(z[:, 1], z[:, 0]), 2 * np.pi)
+
+
+def direction_colors(z) -> np.ndarray:
+    """RGBA [K, 4] of skill vectors z [K, D]: hue = the angle of (z_1, z_2) on an HSV wheel
+    (0 = +x, red), full saturation and value. For D = 2 that is z's direction; for D > 2 the
+    direction of its projection on the first two axes."""
+    from matplotlib.colors import hsv_to_rgb
+
+    h = skill_angles(z) / (2 * np.pi)
+    rgb = hsv_to_rgb(np.stack([h, np.full_like(h, 0.9), np.full_like(h, 0.85)], -1))
+    return np.concatenate([rgb, np.ones((len(h), 1))], -1)
+
+
+def add_direction_wheel(fig, z, anchor=None, size=1.1):
+    """A small colour wheel (`size` inches) on `fig`, its top at the top of the axes `anchor`
+    and just right of it (default: the figure's first axes; save with bbox_inches="tight"): each
+    direction in the colour `direction_colors` paints it, the skills z [K, D] dots inside its ring."""
+    box = (anchor or fig.axes[0]).get_position()
+    fw, fh = fig.get_size_inches()
+    w, h = size / fw, size / fh
+    ax = fig.add_axes((box.x1 + 0.35 / fw, box.y1 - h, w, h), projection="polar")
+    th = np.linspace(0, 2 * np.pi, 121)
+    mid = (th[:-1] + th[1:]) / 2
+    ax.bar(mid, 0.45, width=np.diff(th), bottom=0.55, lw=0,
+           color=direction_colors(np.stack([np.cos(mid), np.sin(mid)], -1)))
+    a = skill_angles(z)
+    ax.plot(a, np.full_like(a, 0.42), "k.", ms=3)
+    ax.set_ylim(0, 1.0)
+    two = np.asarray(z).shape[1] == 2
+    ax.set_xticks(np.arange(4) * np.pi / 2, ["+x", "+y", "−x", "−y"] if two else ["+z1", "+z2", "−z1", "−z2"],
+                  fontsize=6)
+    ax.tick_params(pad=-2)
+    ax.set_yticks([])
+    ax.grid(False)
+    ax.spines["polar"].set_visible(False)
+    return ax
 
 
 def _finish(fig, ax, title, path):

@@ -19,6 +19,13 @@ rolls out every skill for one episode with the deterministic policy (vmapped), a
 Frames come from MuJoCo offscreen rendering for brax envs (MUJOCO_GL=egl by default) and
 from matplotlib for envs without a renderer (mazes, grid worlds, MountainCar).
 
+The skills are the objective's evaluated ones (`eval_skills`): every integer skill 0..K−1, or for
+a continuous skill space (--skills continuous) its K fixed unit vectors (for D = 2 the 8 compass
+directions first); "skill k" is then the k-th vector, and every part below works with the
+vectors: the agent's skills in the escape tests are those K vectors, and the x-y traces are
+coloured by each vector's direction (hue = the angle of z for D = 2, of its first two components
+for D > 2), with a colour wheel, as METRA's figures show them.
+
 The per-skill classification (the paper's supplementary text, automated):
   static              the observation barely changes over the last --static-frac of the
                       episode (`classify.is_static`: mean RMS step < --static-step and max RMS
@@ -118,8 +125,9 @@ def _np(tree):
     return jax.tree.map(np.asarray, jax.device_get(tree))
 
 
-def _untrained_obs(tr, roller, o, key, T):
-    """Observations [N, D] of the untrained controllers' first --untrained-steps steps."""
+def _untrained_obs(tr, roller, o, key, T, zs):
+    """Observations [N, D] of the untrained controllers' first --untrained-steps steps (the
+    freshly initialised policy holding each evaluated skill of `zs`)."""
     import jax
     import jax.numpy as jnp
 
@@ -131,11 +139,11 @@ def _untrained_obs(tr, roller, o, key, T):
     if o["untrained"] in ("random", "both"):
         parts.append(classify.untrained_states(env, k1, int(o["untrained_episodes"]), k))
     if o["untrained"] in ("init", "both"):
-        K = tr.objective.num_options
+        K = len(zs)
         # the policy SACState.init would draw from k2 (only the policy: no critics/optimisers)
         policy0 = jax.jit(lambda k: tr.sac.policy_net.init(
             jax.random.split(k)[0], jnp.zeros((1, tr.sac.obs_size))))(k2)
-        z = jnp.arange(K, dtype=jnp.int32)
+        z = zs
         # run as long as the main rollout (T steps: the same compiled function), keep k steps
         rec, _ = roller.skills(policy0, z, roller.reset_states(k3, K), T)
         obs, valid = np.asarray(rec["obs"])[:, :k + 1], np.asarray(rec["state_valid"])[:, :k + 1]
@@ -180,8 +188,10 @@ def untrained_steps(o, cfg) -> int:
     return int(o["untrained_steps"]) if o["untrained_steps"] is not None else min(100, cfg.episode_length)
 
 
-def escape_tests(roller, policy, last, o, key, K):
-    """For each settled state k: changes by every skill [K, K] and by random policies [K, M]."""
+def escape_tests(roller, policy, last, o, key, K, zs=None):
+    """For each settled state k: changes by every skill [K, K] and by random policies [K, M].
+    zs: the K skills the agent tries (default: the integer skills 0..K−1; a continuous run's
+    evaluated vectors [K, D])."""
     import jax
     import jax.numpy as jnp
 
@@ -194,9 +204,10 @@ def escape_tests(roller, policy, last, o, key, K):
         n = K * K
         start_of = np.repeat(np.arange(K), K)  # row r: settled state r // K, skill r % K
         z_of = np.tile(np.arange(K), K)
+        zs = np.arange(K, dtype=np.int32) if zs is None else np.asarray(zs)
 
         def run(idx):
-            rec, _ = roller.skills(policy, jnp.asarray(z_of[idx]), take_states(last, start_of[idx]),
+            rec, _ = roller.skills(policy, jnp.asarray(zs[z_of[idx]]), take_states(last, start_of[idx]),
                                    T, light=True)
             return _changes(_np(rec), torso)
 
@@ -277,15 +288,27 @@ def paper_text(counts, K, o, torso, has_esc):
     return " ".join(s)
 
 
-def _per_skill_rows(K, ret, xvel, length, acc, static, st_step, st_dev, reach, reach_d, esc, classes, torso):
-    """One dict per skill: its rollout's numbers, its classification and its escape tests."""
+def _per_skill_rows(K, ret, xvel, length, acc, static, st_step, st_dev, reach, reach_d, esc, classes, torso,
+                    zs=None):
+    """One dict per skill: its rollout's numbers, its classification and its escape tests; for
+    skill vectors zs [K, D] (continuous) also the vector and its direction (degrees, of the first
+    two components)."""
+    from jaxskills.analysis.plots import skill_angles
+
+    vec = zs is not None and np.ndim(zs) == 2
+    deg = np.degrees(skill_angles(zs)) if vec and np.shape(zs)[1] >= 2 else None
     per_skill = []
     for k in range(K):
-        row = {"skill": k, "return": float(ret[k]), "x_velocity": float(xvel[k]),
+        row = {"skill": k}
+        if vec:
+            row["skill_vector"] = [round(float(v), 4) for v in zs[k]]
+            if deg is not None:
+                row["direction_deg"] = round(float(deg[k]), 1)
+        row.update({"return": float(ret[k]), "x_velocity": float(xvel[k]),
                "length": int(length[k]), "disc_acc": float(acc[k]),
                "static": bool(static[k]), "static_step": float(st_step[k]),
                "static_dev": float(st_dev[k]), "reachable_untrained": bool(reach[k]),
-               "untrained_dist": float(reach_d[k])}
+               "untrained_dist": float(reach_d[k])})
         for name, ch in esc.items():
             for m in ("position", "height", "orientation") if torso else ("position",):
                 row[f"{name}_max_{m}"] = float(np.asarray(ch[m][k]).max())
@@ -322,7 +345,16 @@ def _coverage(env, rec, settled_idx, o, per_skill):
     return coverage
 
 
-def _frames(env, rec, settled_idx, o, K, P):
+def skill_labels(zs) -> list:
+    """"skill k" for each skill; for 2-D skill vectors with their direction, "skill k (45°)"."""
+    if np.ndim(zs) == 2 and np.shape(zs)[1] == 2:
+        from jaxskills.analysis.plots import skill_angles
+
+        return [f"skill {k} ({d:.0f}°)" for k, d in enumerate(np.degrees(skill_angles(zs)))]
+    return [f"skill {k}" for k in range(len(zs))]
+
+
+def _frames(env, rec, settled_idx, o, K, P, labels=None):
     """The skills' frames (MuJoCo's renderer, or matplotlib for envs without one): one row per
     skill (skills.png), the final poses of sampled skills, and GIFs. Returns (images, GIFs by
     skill, which skills each shows)."""
@@ -335,6 +367,7 @@ def _frames(env, rec, settled_idx, o, K, P):
     grid_sk = sorted(rng.choice(K, min(K, int(o["grid_skills"])), replace=False).tolist())
     gif_sk = list(range(min(K, int(o["gif_skills"]))))
     drawer = None if env.has_renderer else StateDrawer(env, H, W)
+    labels = labels or [f"skill {k}" for k in range(K)]
     rows_f, rows_t, final_f, imgs, frame_files = {}, {}, {}, {}, {}
     for k in sorted(set(row_sk) | set(grid_sk) | set(gif_sk)):
         n_valid = int(settled_idx[k]) + 1
@@ -342,7 +375,7 @@ def _frames(env, rec, settled_idx, o, K, P):
                 "final": [n_valid - 1],
                 "gif": frame_indices(n_valid, int(o["gif_frames"])) if k in gif_sk else []}
         idx = np.unique(np.concatenate([np.asarray(v, int) for v in want.values()]))
-        fr = skill_frames(env, rec, k, idx, H, W, drawer, label=f"skill {k}")
+        fr = skill_frames(env, rec, k, idx, H, W, drawer, label=labels[k])
         pick = lambda ii: fr[np.searchsorted(idx, ii)]  # noqa: E731
         if k in row_sk:
             rows_f[k], rows_t[k] = pick(want["row"]), want["row"]
@@ -352,22 +385,31 @@ def _frames(env, rec, settled_idx, o, K, P):
                                              int(o["gif_fps"]))
     imgs["skills"] = render.skill_rows_figure(
         [rows_f[k] for k in row_sk], P("skills.png"), max(len(rows_t[k]) for k in row_sk),
-        labels=[f"skill {k}" for k in row_sk], times=[rows_t[k] for k in row_sk])
+        labels=[labels[k] for k in row_sk], times=[rows_t[k] for k in row_sk])
     imgs["final_poses"] = render.final_pose_grid(np.stack([final_f[k] for k in grid_sk]),
                                                  P("final_poses.png"), min(5, len(grid_sk)),
-                                                 labels=[f"skill {k}" for k in grid_sk])
+                                                 labels=[labels[k] for k in grid_sk])
     return imgs, frame_files, {"row_skills": row_sk, "grid_skills": grid_sk, "gif_skills": gif_sk}
 
 
-def _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P):
-    """training.png (metrics.jsonl's curves), the per-skill bars, x-y traces and escape.png."""
+# training.png's curves, those the run logs: the option objectives', then METRA / LSD / DADS's and
+# the controller's (`objectives/metra.py`, `dads.py`, `controller.py`), then the env's return
+TRAINING_KEYS = ("disc_loss", "disc_acc", "fresh_acc", "fresh_prior_acc", "mi_bits", "fresh_mi_bits",
+                 "prior_loss", "prior_entropy", "valor_k", "metra_reward", "phi_dist_sq", "dual_lambda",
+                 "phi_sigma_max", "dyn_loss", "dads_reward", "meta_q_loss", "segment_return", "ep_return")
+
+
+def _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P, zs=None):
+    """training.png (metrics.jsonl's curves), the per-skill bars, x-y traces and escape.png. zs:
+    the skill vectors [K, D] of a continuous run: its traces are coloured by their direction."""
     from jaxskills.analysis import plots
     from jaxskills.analysis.coverage import plot_traces
     from jaxskills.analysis.frames import state_xy
 
     imgs, sv = {}, rec["state_valid"]
-    keys = [k for k in ("disc_loss", "disc_acc", "fresh_acc", "fresh_prior_acc", "mi_bits", "fresh_mi_bits",
-                        "prior_loss", "prior_entropy", "valor_k", "ep_return")
+    vec = zs is not None and np.ndim(zs) == 2 and np.shape(zs)[1] >= 2
+    colors = plots.direction_colors(zs) if vec else None
+    keys = [k for k in TRAINING_KEYS
             if any(k in r for r in rows)]  # (fresh_*: on the interval's option ends, before q trains on them)
     if rows and keys:
         imgs["training"] = plots.plot_training_curves(rows, keys, P("training.png"))
@@ -386,16 +428,43 @@ def _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P):
             tr_xy = [state_xy(env, rec, k)[sv[k]] for k in range(K)]
             imgs["xy"] = plots.plot_xy_traces(tr_xy, P("xy.png"), title="position-velocity traces",
                                               xlabel="position", ylabel="velocity",
-                                              labels=[f"skill {k}" for k in range(K)] if K <= 20 else None)
+                                              labels=[f"skill {k}" for k in range(K)] if K <= 20 and not vec else None,
+                                              colors=colors, wheel=zs if vec else None)
         else:
             tr_xy = [np.where(sv[k][:, None], rec["pos"][k], np.nan)[None] for k in range(K)]
             lay = env if (hasattr(env, "segments") or hasattr(env, "walls")) else None
-            fig = plot_traces(tr_xy, lay, P("xy.png"), title="x-y traces (torso)" if torso else "x-y traces")
+            title = "x-y traces (torso)" if torso else "x-y traces"
+            if vec:
+                title += ", coloured by skill direction"
+            fig = plot_traces(tr_xy, lay, None, title=title, colors=colors)
+            if vec:
+                fig.tight_layout()
+                plots.add_direction_wheel(fig, zs, fig.axes[0])
+            fig.savefig(P("xy.png"), dpi=120, bbox_inches="tight")
             plt.close(fig)
             imgs["xy"] = P("xy.png")
     if esc:
         imgs["escape"] = _escape_plot(esc, o, P("escape.png"), torso)
     return imgs
+
+
+def skill_space(zs) -> dict:
+    """What the report's "skill k" is: {"space": "discrete"} for integer skills; for skill
+    vectors zs [K, D] the space, D, the vectors and the sentence the page shows."""
+    if np.ndim(zs) != 2:
+        return {"space": "discrete"}
+    K, D = np.shape(zs)
+    hue = ("the angle of z" if D == 2 else f"the angle of z's first two components (z₁, z₂) of its {D}: "
+           "the direction of its projection on them")
+    which = ("the compass directions E, NE, N, ... first, any others from a fixed key" if D == 2
+             else "drawn from a fixed key")
+    text = (f"Continuous skills (D = {D}): z ~ N(0, I) at unit length, held for the episode. The report "
+            f"rolls out the run's {K} evaluated unit vectors ({which}; eval.json's skill_vectors); "
+            f"skill k is the k-th of them (its vector and direction in the per-skill table), and the escape "
+            f"tests try those {K} vectors as the agent's skills. The x-y traces are coloured by skill "
+            f"direction: hue = {hue} (the wheel).")
+    return {"space": "continuous", "dim": int(D), "vectors": np.round(np.asarray(zs, np.float64), 6).tolist(),
+            "text": text}
 
 
 def make_report(run_dir, **opts):
@@ -424,9 +493,6 @@ def make_report(run_dir, **opts):
                           + ("" if o["out"] else f"; give --out ELSEWHERE to write the report there"))
     t0 = time.time()
     cfg, tr, step, ts, notes = load_run(run_dir, log)
-    if cfg.skills != "discrete":  # its figures and tables index integer skills
-        raise ReportError(f"{run_dir}: the report reads discrete skills; this run trained --skills "
-                          f"{cfg.skills} (its eval.json holds the fixed skill set's numbers)")
     ev_step = eval_step(run_dir)
     if ev_step is not None and ev_step != step:
         notes.append(f"eval.json evaluates the checkpoint at env step {ev_step:,}; this report the one at "
@@ -451,9 +517,13 @@ def make_report(run_dir, **opts):
     key = jax.random.PRNGKey(int(o["seed"]))
     k_roll, k_untr, k_esc = jax.random.split(key, 3)
     policy = ts.sac.policy
-    z = jnp.arange(K, dtype=jnp.int32)
+    z = tr.objective.eval_skills(1)  # the K integer skills, or a continuous space's K fixed vectors [K, D]
+    zs = np.asarray(z)
+    skills = skill_space(zs)
+    if skills["space"] == "continuous":
+        notes.append(skills["text"])
     log(f"report of {run_dir}: {cfg.algo} on {cfg.env}, checkpoint at env step {step:,}, "
-        f"{K} skills x {T} steps")
+        f"{K} {'evaluated skill vectors' if skills['space'] == 'continuous' else 'skills'} x {T} steps")
 
     # 1. every skill, one deterministic episode
     t0 = time.time()
@@ -476,19 +546,19 @@ def make_report(run_dir, **opts):
     for k in range(K):
         st_step[k], st_dev[k] = classify.static_scores(obs[k, :settled_idx[k] + 1], o["static_frac"])
     static = (st_step < o["static_step"]) & (st_dev < o["static_dev"])
-    ref = _untrained_obs(tr, roller, o, k_untr, T)
+    ref = _untrained_obs(tr, roller, o, k_untr, T, z)
     reach, reach_d, reach_thr = classify.reachable_untrained(
         settled_obs, ref, o["untrained_threshold"], o["untrained_quantile"])
     tick("static+untrained", t0)
 
     # 3. recoverability
     t0 = time.time()
-    esc = escape_tests(roller, policy, last, o, k_esc, K)
+    esc = escape_tests(roller, policy, last, o, k_esc, K, zs)
     classes = classify_escapes(esc, o, torso) if esc else {}
     tick("escape", t0)
 
     per_skill = _per_skill_rows(K, ret, xvel, length, acc, static, st_step, st_dev, reach, reach_d,
-                                esc, classes, torso)
+                                esc, classes, torso, zs)
 
     cls_in = {"static": static, "reachable_untrained": reach}
     if "all" in classes:
@@ -508,20 +578,20 @@ def make_report(run_dir, **opts):
     rows = read_metrics(run_dir, bad)
     if bad:
         notes.append(f"metrics.jsonl line(s) {', '.join(map(str, bad))}: not rows, left out of the curves")
-    imgs = _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P)
+    imgs = _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P, zs)
     tick("plots", t0)
 
     t0 = time.time()
     frame_files, summary_frames = {}, {}
     if not o["no_frames"]:
-        shown, frame_files, summary_frames = _frames(env, rec, settled_idx, o, K, P)
+        shown, frame_files, summary_frames = _frames(env, rec, settled_idx, o, K, P, skill_labels(zs))
         imgs.update(shown)
     tick("frames", t0)
 
     # 6. summary + page
     summary = {
         "run_dir": os.path.abspath(run_dir), "algo": cfg.algo, "env": cfg.env,
-        "checkpoint_step": int(step), "num_skills": K, "rollout_steps": T,
+        "checkpoint_step": int(step), "num_skills": K, "rollout_steps": T, "skills": skills,
         "renderer": "mujoco" if env.has_renderer else "matplotlib",
         "options": o, "notes": notes,
         "totals": {"mean_return": float(ret.mean()), "mean_x_velocity": float(xvel.mean()),
@@ -592,11 +662,20 @@ def escape_figure(esc, o, torso):
 
 
 def _sections(s, imgs, gifs, cfg, rows):
-    cap = {"training": "discriminator loss and accuracy over training (metrics.jsonl)",
+    vec = s.get("skills", {}).get("space") == "continuous"
+    xy_cap = "traces"
+    if vec:
+        d = s["skills"]["dim"]
+        xy_cap = ("traces of the evaluated skill vectors, coloured by direction: hue = the angle of z (wheel: "
+                  "the colour of each direction, dots: the skills)" if d == 2 else
+                  f"traces of the evaluated skill vectors, coloured by direction: hue = the angle of z's first "
+                  f"two components (of D = {d}), the direction of z projected on them (wheel: the colour of "
+                  f"each direction, dots: the skills)")
+    cap = {"training": "the objective's losses and accuracy over training (metrics.jsonl)",
            "skills": "one row per skill: frames across its deterministic episode (paper Fig. 1)",
            "final_poses": "final poses of sampled skills (paper supplementary figure)",
            "return": "per-skill return (env reward)", "velocity": "per-skill forward velocity",
-           "accuracy": "per-skill discriminator accuracy", "xy": "traces",
+           "accuracy": "per-skill discriminator accuracy", "xy": xy_cap,
            "escape": f"largest {'torso' if s['classification']['has_torso'] else 'position'} change "
                      f"from each settled state"}
     img = lambda *ks: [(cap[k], imgs[k]) for k in ks if k in imgs]  # noqa: E731
@@ -606,6 +685,8 @@ def _sections(s, imgs, gifs, cfg, rows):
            "skills": s["num_skills"], "rollout steps": s["rollout_steps"],
            "renderer": s["renderer"], "preset": cfg.preset, "total_steps": cfg.total_steps,
            "num_envs": cfg.num_envs}
+    if vec:
+        run["skill space"] = f"continuous, D = {s['skills']['dim']} ({s['num_skills']} evaluated vectors)"
     from jaxskills.analysis.plots import curve_points
 
     for k in ("disc_loss", "disc_acc", "mi_bits", "fresh_acc", "fresh_prior_acc", "fresh_mi_bits"):
@@ -642,16 +723,20 @@ def _sections(s, imgs, gifs, cfg, rows):
         fig = os.path.join(s["run_dir"], "comparison.png")
         tab = {f"{who} {k}": v for who in ("finetune", "scratch") for k, v in comp.get(who, {}).items()
                if not isinstance(v, list)}
-        out.append({"title": f"Finetuning skill {comp.get('skill')} vs SAC from scratch",
+        vec = comp.get("skill_vector")  # over continuous skills: the vector held
+        which = f"skill {comp.get('skill')}" + (f" (z = {', '.join(f'{v:.3g}' for v in vec)})" if vec else "")
+        out.append({"title": f"Finetuning {which} vs SAC from scratch",
                     "table": tab, "images": [("training return, finetuned skill vs SAC from scratch "
                                               "(same config, seed and budget)", fig)]
                     if os.path.exists(fig) else []})
     ev = s.get("eval_json") or {}
     if "controller_return" in ev:  # experiments.controller
-        out.append({"title": "Skill controller", "table": {k: ev[k] for k in (
-            "switch_every", "controller_return", "random_skills_return", "best_skill", "best_skill_return")
-            if k in ev}, "text": "greedy meta-policy vs a uniformly random skill every k steps vs the "
-                                 "best single skill held for the whole episode"})
+        keys = ("switch_every", "controller_return", "random_skills_return", "best_skill", "best_skill_return",
+                "mean_skill_vector", "mean_skill_vector_length")  # (the last two: over skill vectors)
+        out.append({"title": "Skill controller", "table": {
+            k: np.asarray(ev[k]) if isinstance(ev[k], list) else ev[k] for k in keys if k in ev},
+            "text": "greedy meta-policy vs a random skill every k steps (uniform, or over skill vectors from "
+                    "their prior) vs the best single skill held for the whole episode"})
     out.append({"title": "Classification", "text": txt, "table": counts,
                 "images": img("escape")})
     cols = [k for k in s["per_skill"][0] if k not in ("static_dev",)]

@@ -82,11 +82,12 @@ class Roller:
 
     # --- public -----------------------------------------------------------------------------
     def skills(self, policy, z, start, steps: int, light: bool = False):
-        """Deterministic rollouts of skills `z` [n] from batched EnvStates `start` [n] for
-        `steps` steps (t counts from 0: a fresh option). The skill is held throughout; where its
-        option stops by itself (a fixed length, or a learned stop) t restarts from 0, as after an
-        option end in training. light: record only pos/torso."""
-        return self._skills(policy, jnp.asarray(z, jnp.int32), start, int(steps), bool(light))
+        """Deterministic rollouts of skills `z` from batched EnvStates `start` [n] for `steps`
+        steps (t counts from 0: a fresh option): z [n] integer skills, or [n, D] skill vectors of
+        a continuous skill space. The skill is held throughout; where its option stops by itself
+        (a fixed length, or a learned stop) t restarts from 0, as after an option end in
+        training. light: record only pos/torso."""
+        return self._skills(policy, skill_array(z), start, int(steps), bool(light))
 
     def random(self, start, key, steps: int, light: bool = False):
         """Uniform-random-action rollouts from batched EnvStates `start` [n]."""
@@ -95,6 +96,12 @@ class Roller:
     def skills_from_reset(self, policy, z, key, steps: int):
         """Every skill in `z` from fresh initial states (as `rollout_options` draws them)."""
         return self.skills(policy, z, self.reset_states(key, len(z)), steps)
+
+
+def skill_array(z):
+    """z as a rollout holds it: int32 skill ids, or float32 skill vectors [n, D]."""
+    z = jnp.asarray(z)
+    return z.astype(jnp.int32) if jnp.issubdtype(z.dtype, jnp.integer) else z.astype(jnp.float32)
 
 
 def tile_states(states, reps: int):

@@ -20,8 +20,24 @@ segment is reused, no importance weights needed for old segments), it bootstraps
 (the worth of a k-step choice depends on the choices after it, which a per-segment REINFORCE
 ignores or must wait a whole episode for), and ε-greedy does not depend on the reward's scale
 (a softmax over returns would need a temperature tuned per env).
+
+Over a continuous skill space (the skills of a `--skills continuous` run: `VectorController`) the
+meta-policy's action is the skill vector itself, a D-dim continuous action, so it is learned by
+SAC (Haarnoja et al. 2018; `rl/sac.py`) on the same segments: the actor is a tanh-Gaussian
+π(a|s0) on (−1, 1)^D, and the skill fed to the frozen policy, obs ⊕ z, held for the k steps, is
+z = a / ‖a‖. Normalised rather than a tanh-squashed a fed as it is: the skill policy trained only
+on unit vectors (z ~ N(0, I) at unit length), so a shorter z is an input it never saw (and
+METRA's reward (φ(s') − φ(s))ᵀ z pays a skill in proportion to ‖z‖: the length carries no
+behaviour of its own), while every direction of the sphere is reachable from (−1, 1)^D. The
+critic Q(s0, a) learns the SMDP target R + γ^len (1 − terminated)(min Q̄(s_f, a') − α log π(a'|s_f))
+(SAC's one-step target with γ · mask = γ^len); the temperature is tuned to SAC's target entropy
+−D (auto-α from --alpha: a segment return's scale varies with the env and k, which a fixed α
+would have to be tuned to). --meta-epsilon is the probability that a new skill is drawn from the
+skills' prior instead of from π while training; evaluation takes π's mean, z = tanh(μ)/‖tanh(μ)‖.
 """
 from __future__ import annotations
+
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -33,8 +49,10 @@ from jaxskills.envs.rollout import rollout as env_rollout
 from jaxskills.objectives.base import Objective, Transition
 from jaxskills.objectives.extrinsic import skill_inputs
 from jaxskills.objectives.presets import end_buffer_rows
+from jaxskills.objectives.skill_vectors import ContinuousSkills, unit
 from jaxskills.rl import replay
 from jaxskills.rl.networks import MLP
+from jaxskills.rl.sac import SAC, Batch, SACConfig
 
 
 @struct.dataclass
@@ -125,33 +143,118 @@ class Controller(Objective):
         return state.replace(q=q, q_target=qt, opt=opt), m
 
     def eval_accuracy(self, state, obs, z, valid):
-        return jnp.full(z.shape, jnp.nan)
+        return jnp.full(z.shape[:1], jnp.nan)
+
+    # --- evaluation (`rollout`) ------------------------------------------------------------------
+    def greedy_skill(self, state, obs):
+        """The skill the greedy meta-policy picks at obs [n, obs]: argmax Q."""
+        return jnp.argmax(self.q_values(state, obs), -1).astype(jnp.int32)
+
+    def random_skill(self, key, obs):
+        """A uniformly random skill per row (the baseline of `rollout`)."""
+        return jax.random.randint(key, obs.shape[:1], 0, self.num_options)
+
+    def skill_template(self, n):
+        return jnp.zeros(n, jnp.int32)
+
+
+@struct.dataclass
+class VectorControllerState:
+    meta: Any  # the meta-policy's SACState (actor π(a|s0), twin critic Q(s0, a), targets, α)
+    acc: jax.Array  # [num_envs] discounted env return of each env's current segment
+    segs: replay.ReplayState  # finished segments, z the meta action a
+
+
+class VectorController(Controller):
+    """The controller over a continuous skill space: SAC on the segments, the skill z = a/‖a‖ of
+    the meta action a (module docstring). OptionState.z holds a; `policy_input` normalises it."""
+
+    def __init__(self, num_options, obs_size, num_envs, switch_every, inputs: ContinuousSkills, hidden=(300, 300),
+                 lr=3e-4, gamma=0.99, tau=0.01, epsilon=0.1, batch_size=128, segment_buffer=10_000, alpha=0.1):
+        super().__init__(num_options, obs_size, num_envs, switch_every, inputs, hidden, lr, gamma, tau, epsilon,
+                         batch_size, segment_buffer)
+        self.skill_dim = inputs.skill_dim
+        self.meta = SAC(SACConfig(hidden=tuple(hidden), lr=lr, gamma=gamma, tau=tau, alpha=alpha, auto_alpha=True),
+                        obs_size, self.skill_dim)
+
+    def init(self, key):
+        o = jnp.zeros(self.obs_size)
+        row = Segment(o, jnp.zeros(self.skill_dim), jnp.zeros(()), o, jnp.zeros((), jnp.int32),
+                      jnp.zeros((), bool))
+        return VectorControllerState(self.meta.init(key), jnp.zeros(self.num_envs),
+                                     replay.init(row, self.segment_buffer))
+
+    # --- the meta-policy over skill vectors ---------------------------------------------------------
+    def prior_logits(self, state, s0):
+        raise TypeError("a controller over skill vectors has no discrete prior: sample_option draws z")
+
+    def sample_option(self, state, key, s0):
+        """a ~ π(·|s0), or with probability ε a skill from the prior (a unit vector)."""
+        k_pi, k_prior, k_eps = jax.random.split(key, 3)
+        a = self.meta.act(state.meta.policy, s0, k_pi)
+        prior = self.inputs.sample_option((), k_prior, s0)
+        take = jax.random.uniform(k_eps, s0.shape[:-1] + (1,)) < self.epsilon
+        return jnp.where(take, prior, a)
+
+    def policy_input(self, obs, z, t):
+        return self.inputs.policy_input(obs, unit(z), t)
+
+    def eval_skills(self, episodes: int):
+        return self.inputs.eval_skills(episodes)
+
+    def update(self, state, batch, key):
+        seg = replay.sample(state.segs, key, self.batch_size)
+        k = jax.random.fold_in(key, 1)
+        # SAC's target r + γ m V(s'): m = γ^(len−1)(1 − terminated) makes it the SMDP's γ^len
+        mask = self.gamma ** (seg.length.astype(jnp.float32) - 1.0) * (1.0 - seg.terminated.astype(jnp.float32))
+        meta, m = self.meta.update(state.meta, Batch(seg.s0, seg.z, seg.ret, mask, seg.s_f), k)
+        have = state.segs.size > 0  # no segment has finished yet: nothing to learn from
+        meta = jax.tree.map(lambda new, old: jnp.where(have, new, old), meta, state.meta)
+        m = {"meta_q_loss": jnp.where(have, m["q_loss"], 0.0), "meta_q_mean": m["q_mean"],
+             "meta_pi_loss": m["pi_loss"], "meta_entropy": m["entropy"], "meta_alpha": m["alpha"],
+             "segment_return": jnp.mean(seg.ret), "segments": state.segs.size.astype(jnp.float32)}
+        return state.replace(meta=meta), m
+
+    def greedy_skill(self, state, obs):
+        """z = tanh(μ)/‖tanh(μ)‖ of π's mean at obs [n, obs]: [n, D] (a unit vector)."""
+        return unit(self.meta.act(state.meta.policy, obs, None, deterministic=True))
+
+    def random_skill(self, key, obs):
+        """A skill vector per row from the skills' prior."""
+        return self.inputs.sample_option((), key, obs)
+
+    def skill_template(self, n):
+        return jnp.zeros((n, self.skill_dim))
 
 
 def from_config(cfg, obs_size):
-    return Controller(cfg.num_skills, obs_size, cfg.num_envs, cfg.switch_every, skill_inputs(cfg, obs_size),
-                      tuple(cfg.disc_hidden), cfg.prior_lr, cfg.gamma, cfg.tau, cfg.meta_epsilon,
-                      cfg.batch_size, end_buffer_rows(cfg))
+    inputs = skill_inputs(cfg, obs_size)
+    args = (cfg.num_skills, obs_size, cfg.num_envs, cfg.switch_every, inputs, tuple(cfg.disc_hidden), cfg.prior_lr,
+            cfg.gamma, cfg.tau, cfg.meta_epsilon, cfg.batch_size, end_buffer_rows(cfg))
+    if isinstance(inputs, ContinuousSkills):
+        return VectorController(*args, alpha=cfg.alpha)
+    return Controller(*args)
 
 
 def rollout(trainer, ts, key, episodes: int, mode: str = "greedy"):
     """Deterministic skills, one episode each of `episodes` envs (from `envs.rollout.eval_states(env,
     key, episodes)`); the skill re-chosen every k steps by the greedy meta-policy (`greedy`) or
-    uniformly at random (`uniform`, the baseline).
-    Returns return [E], z [E, T] (the skill followed at each step), valid [E, T]."""
+    at random (`uniform`, the baseline: a uniformly random skill, or a skill vector from the prior).
+    Returns return [E], z [E, T] (the skill followed at each step; [E, T, D] skill vectors over a
+    continuous skill space), valid [E, T]."""
     obj = trainer.objective
 
     def act(s, carry, k):
         z, t = carry
         k_z, _ = jax.random.split(k)
-        pick = jnp.argmax(obj.q_values(ts.obj, s.obs), -1) if mode == "greedy" else \
-            jax.random.randint(k_z, (episodes,), 0, obj.num_options)
-        z = jnp.where(t % obj.k == 0, pick.astype(jnp.int32), z)
+        pick = obj.greedy_skill(ts.obj, s.obs) if mode == "greedy" else obj.random_skill(k_z, s.obs)
+        new = (t % obj.k == 0).reshape((1,) * z.ndim)
+        z = jnp.where(new, pick.astype(z.dtype), z)
         a = trainer.sac.act(ts.sac.policy, obj.policy_input(s.obs, z, t % obj.k), None, deterministic=True)
         return a[..., :trainer.act_size], (z, t + 1), {"z": z}
 
     keys = jax.random.split(jax.random.split(key)[1], trainer.venv.episode_length)
-    carry = (jnp.zeros(episodes, jnp.int32), jnp.zeros((), jnp.int32))
+    carry = (obj.skill_template(episodes), jnp.zeros((), jnp.int32))
     rec, _ = env_rollout(trainer.venv.env, eval_states(trainer.venv.env, key, episodes), act, lambda s: {}, keys,
                          carry=carry)
     return jnp.sum(rec["reward"] * rec["valid"], 1), rec["z"], rec["valid"]

@@ -1,25 +1,36 @@
-"""DADS (Sharma et al., ICLR 2020): skills paid for predictable, distinguishable dynamics
-(docs/REFERENCES.md §1, "METRA, LSD and DADS").
+"""DADS (Sharma, Gu, Levine, Kumar, Hausman: "Dynamics-Aware Unsupervised Discovery of Skills",
+ICLR 2020): skills paid for predictable, distinguishable dynamics (docs/REFERENCES.md §1, "METRA,
+LSD and DADS").
 
 A skill-dynamics model q(Δ | s, z), Δ = s' − s, Gaussian with a fixed std (1) around a learned
 mean μ(s, z); the model's inputs are normalised (s by running mean and variance, batch
 normalisation's running statistics without a learned affine, momentum 0.1, updated from each
 training batch). The target Δ is normalised by the same kind of running statistics, so that the
 fixed std is on the scale of the env's steps (this project's choice; the issue's facts name the
-inputs only). The reward compares the skill followed with L alternatives z_i drawn from the
-prior:
+inputs only). The reward is DADS's estimate of I(s'; z | s): q(Δ|s) is approximated by the mean
+of q(Δ|s, z_i) over L alternatives z_i drawn from the skill prior p(z), and
 
     r = log(L + 1) − log(1 + Σ_i exp(log q(Δ|s, z_i) − log q(Δ|s, z)))
 
 0 where q ignores the skill, up to log(L + 1) where Δ is impossible under every alternative.
-L = 100 (`--dads-alternatives`). Discrete skills: z one-hot of D = --num-skills, the prior
-uniform; the model is evaluated once for each of the D skills and the L alternatives gather from
-those D values (the same numbers as evaluating each alternative). The reward is recomputed at
-sample time from the raw transition with the current model; its alternatives are drawn from the
-key the trainer hands `reward_and_update`.
+L = 100 (`--dads-alternatives`). The reward is recomputed at sample time from the raw transition
+with the current model; its alternatives are drawn from the key the trainer hands
+`reward_and_update`.
+
+Skills (`skills`):
+- discrete: z one-hot of D = --num-skills, the prior uniform; the model is evaluated once for each
+  of the D skills and the L alternatives gather from those D values (the same numbers as
+  evaluating each alternative);
+- continuous: z a unit vector of D = --skill-dim, drawn from this project's continuous prior
+  (N(0, I) scaled to unit length, METRA's; `skill_vectors`) at every reset and held for the
+  episode, the policy seeing obs ⊕ z. The L alternatives of each row are drawn from that same
+  prior, as DADS's estimate draws them from p(z), and the model is evaluated on each (L forward
+  passes a row). A continuous run is evaluated on --num-skills fixed unit vectors (for D = 2 the
+  8 compass directions first).
 
 Metrics: dyn_loss (−E log q(Δn|s, z) of the normalised Δ, before the step), dads_reward (E[r]).
-`eval_accuracy`: 1 where Σ_t log q(Δ_t|s_t, j) over a skill's rollout is largest at its own j.
+`eval_accuracy`: 1 where Σ_t log q(Δ_t|s_t, z_j) over a skill's rollout is largest at its own
+z_j, among the D skills (discrete) or the evaluated vectors (continuous).
 """
 from __future__ import annotations
 
@@ -33,7 +44,7 @@ import optax
 from flax import struct
 
 from jaxskills.objectives.base import Objective, Transition
-from jaxskills.objectives.skill_vectors import mlp_apply, mlp_init
+from jaxskills.objectives.skill_vectors import fixed_skill_set, mlp_apply, mlp_init, unit_normal
 
 
 @dataclass(frozen=True)
@@ -44,6 +55,8 @@ class DadsSpec:
     std: float = 1.0  # the model's fixed standard deviation (normalised Δ)
     alternatives: int = 100  # L (docs/REFERENCES.md §1, "METRA, LSD and DADS")
     momentum: float = 0.1  # running statistics (torch BatchNorm's default)
+    skills: str = "discrete"  # discrete | continuous
+    skill_dim: int = 0  # continuous: D (discrete: D = num_options)
 
 
 @struct.dataclass
@@ -88,7 +101,9 @@ def dads_reward(log_q_z, log_q_alt):
 class DadsObjective(Objective):
     def __init__(self, spec: DadsSpec, obs_size: int):
         self.spec, self.obs_size, self.num_options = spec, obs_size, spec.num_options
-        self.sizes = (obs_size + spec.num_options,) + tuple(spec.hidden) + (obs_size,)
+        self.continuous = spec.skills == "continuous"
+        self.skill_dim = spec.skill_dim if self.continuous else spec.num_options
+        self.sizes = (obs_size + self.skill_dim,) + tuple(spec.hidden) + (obs_size,)
         self.opt = optax.adam(spec.lr)
 
     def init(self, key):
@@ -98,24 +113,64 @@ class DadsObjective(Objective):
         return DadsState(p, self.opt.init(p), unit(), unit())
 
     # --- the skill-dynamics model ------------------------------------------------------------
-    def log_q_all(self, params, s_norm, d_norm, obs, next_obs):
-        """log q(Δ|s, j) for every skill j: [..., D]."""
-        D = self.num_options
-        s = jnp.broadcast_to(s_norm(obs)[..., None, :], obs.shape[:-1] + (D, self.obs_size))
-        onehot = jnp.broadcast_to(jnp.eye(D, dtype=obs.dtype), obs.shape[:-1] + (D, D))
-        mu = mlp_apply(params, jnp.concatenate([s, onehot], -1))
+    def skill_vectors(self, z, dtype=jnp.float32):
+        """What the model reads of z: the one-hot of an integer skill, or the vector itself."""
+        return z.astype(dtype) if self.continuous else jax.nn.one_hot(z, self.num_options, dtype=dtype)
+
+    def log_q_of(self, params, s_norm, d_norm, obs, next_obs, zs):
+        """log q(Δ|s, z_j) for each of the skill vectors zs [..., J, D] of each row: [..., J]."""
+        J = zs.shape[-2]
+        s = jnp.broadcast_to(s_norm(obs)[..., None, :], obs.shape[:-1] + (J, self.obs_size))
+        zs = jnp.broadcast_to(zs.astype(obs.dtype), obs.shape[:-1] + zs.shape[-2:])
+        mu = mlp_apply(params, jnp.concatenate([s, zs], -1))
         return gaussian_log_q(d_norm(next_obs - obs)[..., None, :], mu, self.spec.std)
 
+    def log_q_all(self, params, s_norm, d_norm, obs, next_obs):
+        """log q(Δ|s, j) for every discrete skill j: [..., D]."""
+        return self.log_q_of(params, s_norm, d_norm, obs, next_obs, jnp.eye(self.num_options, dtype=obs.dtype))
+
     def log_q(self, params, s_norm, d_norm, obs, next_obs, z):
-        x = jnp.concatenate([s_norm(obs), jax.nn.one_hot(z, self.num_options, dtype=obs.dtype)], -1)
+        x = jnp.concatenate([s_norm(obs), self.skill_vectors(z, obs.dtype)], -1)
         return gaussian_log_q(d_norm(next_obs - obs), mlp_apply(params, x), self.spec.std)
+
+    def alternatives(self, key, z):
+        """The L alternative skills of each row, drawn from the prior: [..., L] integer skills
+        (discrete, uniform) or [..., L, D] unit vectors (continuous)."""
+        L = self.spec.alternatives
+        if self.continuous:
+            return unit_normal(key, z.shape[:-1] + (L, self.skill_dim))
+        return jax.random.randint(key, z.shape + (L,), 0, self.num_options)
+
+    # --- skills ------------------------------------------------------------------------------
+    def sample_option(self, state, key, s0):
+        if not self.continuous:
+            return super().sample_option(state, key, s0)
+        return unit_normal(key, s0.shape[:-1] + (self.skill_dim,))
+
+    def policy_input(self, obs, z, t):
+        if not self.continuous:
+            return super().policy_input(obs, z, t)
+        return jnp.concatenate([obs, z.astype(obs.dtype)], -1)
+
+    @property
+    def policy_input_size(self):
+        return self.obs_size + self.skill_dim
+
+    def eval_skills(self, episodes: int):
+        if not self.continuous:
+            return super().eval_skills(episodes)
+        return jnp.tile(fixed_skill_set(self.num_options, self.skill_dim), (episodes, 1))
 
     # --- learning ----------------------------------------------------------------------------
     def reward(self, state, batch: Transition, key=None):
         """r on each row, its L alternatives drawn uniformly from `key` (a fixed key if None)."""
         key = jax.random.PRNGKey(0) if key is None else key
+        alt = self.alternatives(key, batch.z)
+        if self.continuous:
+            p, sn, dn = state.params, state.s_norm, state.d_norm
+            own = self.log_q(p, sn, dn, batch.obs, batch.next_obs, batch.z)
+            return dads_reward(own, self.log_q_of(p, sn, dn, batch.obs, batch.next_obs, alt))
         lq = self.log_q_all(state.params, state.s_norm, state.d_norm, batch.obs, batch.next_obs)
-        alt = jax.random.randint(key, batch.z.shape + (self.spec.alternatives,), 0, self.num_options)
         own = jnp.take_along_axis(lq, batch.z[..., None], -1)[..., 0]
         return dads_reward(own, jnp.take_along_axis(lq, alt, -1))
 
@@ -140,12 +195,22 @@ class DadsObjective(Objective):
 
     # --- evaluation ----------------------------------------------------------------------------
     def eval_accuracy(self, state, obs, z, valid):
-        lq = self.log_q_all(state.params, state.s_norm, state.d_norm, obs[:, :-1], obs[:, 1:])  # [K, T-1, D]
+        """obs [n, T, obs], valid [n, T]; z [n] skills (discrete: scored among the D skills) or
+        [n, D] vectors (continuous: among the K evaluated ones; z is `eval_skills`' K vectors
+        repeated per episode, so row i's own is vector i mod K)."""
+        s, s1 = obs[:, :-1], obs[:, 1:]
+        if self.continuous:
+            K = min(self.num_options, z.shape[0])
+            lq = self.log_q_of(state.params, state.s_norm, state.d_norm, s, s1, z[:K])  # [n, T-1, K]
+            own = jnp.arange(z.shape[0]) % K
+        else:
+            lq = self.log_q_all(state.params, state.s_norm, state.d_norm, s, s1)  # [K, T-1, D]
+            own = z
         w = valid[:, 1:].astype(lq.dtype)[..., None]
-        return (jnp.argmax(jnp.sum(lq * w, 1), -1) == z).astype(jnp.float32)
+        return (jnp.argmax(jnp.sum(lq * w, 1), -1) == own).astype(jnp.float32)
 
 
 def from_config(cfg, obs_size: int) -> DadsObjective:
     spec = DadsSpec(num_options=cfg.num_skills, hidden=tuple(cfg.disc_hidden), lr=cfg.disc_lr,
-                    alternatives=cfg.dads_alternatives)
+                    alternatives=cfg.dads_alternatives, skills=cfg.skills, skill_dim=cfg.skill_dim or 2)
     return DadsObjective(spec, obs_size)

@@ -39,7 +39,8 @@ import optax
 from flax import struct
 
 from jaxskills.objectives.base import Objective, Transition
-from jaxskills.objectives.skill_vectors import centred_one_hot, mlp_apply, mlp_init
+from jaxskills.objectives.skill_vectors import (  # noqa: F401 (fixed_skill_set: the eval set, also from here)
+    centred_one_hot, fixed_skill_set, mlp_apply, mlp_init, unit_normal)
 
 
 @dataclass(frozen=True)
@@ -219,33 +220,17 @@ class MetraObjective(Objective):
     # --- evaluation ------------------------------------------------------------------------
     def eval_accuracy(self, state, obs, z, valid):
         """1 where the skill's φ-displacement φ(s_last) − φ(s_1) over its valid states has the
-        largest inner product with its own z among the skills' vectors (obs [K, T, obs]; the
-        D skills if discrete, the K evaluated if continuous)."""
+        largest inner product with its own z among the skills' vectors (obs [n, T, obs]; the
+        D skills if discrete, the K evaluated if continuous: z [n, D] is `eval_skills`' K vectors
+        repeated per episode, so row i's own is vector i mod K)."""
         last = jnp.maximum(jnp.sum(valid, 1) - 1, 0)
         s_f = jnp.take_along_axis(obs, last[:, None, None], 1)[:, 0]
         d = self.phi(state, s_f) - self.phi(state, obs[:, 0])
         if not self.continuous:
             all_z = self.skill_vectors(jnp.arange(self.skill_dim))
             return (jnp.argmax(d @ all_z.T, -1) == z).astype(jnp.float32)
-        return (jnp.argmax(d @ z.T, -1) == jnp.arange(z.shape[0])).astype(jnp.float32)
-
-
-def unit_normal(key, shape):
-    """z ~ N(0, I) scaled to unit length along the last axis."""
-    z = jax.random.normal(key, shape)
-    return z / jnp.maximum(jnp.linalg.norm(z, axis=-1, keepdims=True), 1e-12)
-
-
-def fixed_skill_set(n: int, d: int):
-    """n unit skill vectors [n, d] to evaluate a continuous skill space on: for d = 2 the 8
-    compass directions (E, NE, N, ...) first, the rest (all of them for d != 2) drawn from the
-    fixed key PRNGKey(0)."""
-    fixed = jnp.zeros((0, d))
-    if d == 2:
-        a = jnp.arange(8) * (jnp.pi / 4)
-        fixed = jnp.stack([jnp.cos(a), jnp.sin(a)], -1)[:n]
-    rest = unit_normal(jax.random.PRNGKey(0), (n - fixed.shape[0], d))
-    return jnp.concatenate([fixed, rest], 0)
+        K = min(self.num_options, z.shape[0])
+        return (jnp.argmax(d @ z[:K].T, -1) == jnp.arange(z.shape[0]) % K).astype(jnp.float32)
 
 
 def from_config(cfg, obs_size: int, constraint: str) -> MetraObjective:

@@ -12,7 +12,8 @@ from jaxskills.objectives.presets import ALGO_AXES
 def _sac(cfg, obs_size):
     """Policy input and action size as the skills of `cfg`'s switches (obs ⊕ one-hot if all auto)."""
     return extrinsic.Extrinsic(cfg.num_skills, obs_size, cfg.fixed_skill, cfg.reward_scale,
-                               extrinsic.skill_inputs(cfg, obs_size), skill_every=cfg.skill_every)
+                               extrinsic.skill_inputs(cfg, obs_size), skill_every=cfg.skill_every,
+                               skill_vector=cfg.skill_vector)
 
 
 _FACTORIES = {**{name: options.from_config for name in ALGO_AXES},

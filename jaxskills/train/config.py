@@ -70,7 +70,7 @@ class Config:
         "number of skills (options); --skills continuous: the skills evaluated")
     skills: str = _f("discrete",
         "discrete | continuous: integer skills, or unit vectors z ~ N(0, I)/|.| of --skill-dim "
-        "(metra, lsd)")
+        "(metra, lsd, dads; sac and controller runs over such skills)")
     skill_dim: int = _f(0, "--skills continuous: the dimension D of z (0: 2)")
     total_steps: int = _f(10_000_000, "env steps (all envs together)")
     batch_size: int = _f(128, "SAC / discriminator minibatch")
@@ -122,7 +122,13 @@ class Config:
         "algo=metra: slack ε; φ maximises r + λ min(ε, 1 - ||Δφ||²) (METRA: 1e-3)")
     dads_alternatives: int = _f(100,
         "algo=dads: L alternative skills drawn from the prior in the reward (DADS: 100)")
-    fixed_skill: int = _f(0, "algo=sac: the skill whose one-hot the policy sees (finetuning)")
+    fixed_skill: int = _f(0,
+        "algo=sac: the skill whose one-hot the policy sees (finetuning); --skills continuous: "
+        "the row of the evaluated skill vectors held")
+    skill_vector: Tuple[float, ...] = _f((),
+        "algo=sac, --skills continuous: the skill vector held, its --skill-dim components, e.g. "
+        "0.6,0.8 (scaled to unit length, as the skills trained); empty: row --fixed-skill of the "
+        "evaluated vectors (finetune: the best of them)")
     skill_every: int = _f(0,
         "algo=sac: 0 holds --fixed-skill; k > 0 draws a uniformly random skill at every reset and"
         " every k steps instead (URLB's fine-tuning of skill agents, k = 50)")
@@ -322,9 +328,10 @@ def validate(cfg: Config) -> None:
          f"--dads-alternatives must be >= 1, got {cfg.dads_alternatives}")
     need(cfg.skills in ("discrete", "continuous"),
          f"--skills: unknown '{cfg.skills}'; choose one of: discrete, continuous")
-    need(not (cfg.skills == "continuous" and cfg.algo not in ("metra", "lsd")),
+    need(not (cfg.skills == "continuous" and cfg.algo not in CONTINUOUS_ALGOS),
          f"--skills continuous: --algo {cfg.algo} takes discrete skills only "
-         "(continuous: metra, lsd)")
+         "(continuous: metra, lsd, dads)")
+    _validate_skill_vector(cfg, need)
     need(cfg.skill_dim >= 0, f"--skill-dim must be >= 0 (0: 2), got {cfg.skill_dim}")
     need(not (cfg.skill_dim and cfg.skills == "discrete"),
          f"--skill-dim {cfg.skill_dim} needs --skills continuous (discrete: D = --num-skills)")
@@ -337,6 +344,31 @@ def validate(cfg: Config) -> None:
         _validate_axes(cfg, need)
     if errs:
         raise ConfigError("\n".join(errs))
+
+
+# the algorithms that take --skills continuous: the objectives that learn such skills, and those
+# that use a continuous run's skills (finetuning, the controller)
+CONTINUOUS_ALGOS = ("metra", "lsd", "dads", "sac", "controller")
+
+
+def _validate_skill_vector(cfg, need) -> None:
+    """--skill-vector: a held continuous skill of --skill-dim finite components, not all zero."""
+    v = cfg.skill_vector
+    if not v:
+        return
+    import math
+
+    d = cfg.skill_dim or 2
+    need(cfg.algo == "sac" and cfg.skills == "continuous",
+         "--skill-vector is the skill an --algo sac run holds over --skills continuous; got "
+         f"--algo {cfg.algo} --skills {cfg.skills}")
+    need(len(v) == d, f"--skill-vector has {len(v)} components; --skill-dim is {d}")
+    need(cfg.skill_every == 0,
+         f"--skill-vector holds one skill; --skill-every {cfg.skill_every} draws random ones: "
+         "give one of them")
+    need(any(x != 0 for x in v) and all(math.isfinite(x) for x in v),
+         f"--skill-vector must be finite and not all zero (it is scaled to unit length), got "
+         f"{','.join(map(str, v))}")
 
 
 def _validate_axes(cfg, need) -> None:
@@ -413,6 +445,10 @@ def _validate_types(cfg, need) -> None:
             need(ok and math.isfinite(v), f"{flag} must be a finite number, got {v!r}")
         elif t is str:
             need(isinstance(v, str), f"{flag} must be a string, got {v!r}")
+        elif t == Tuple[float, ...]:  # components of a vector
+            nums = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) \
+                if isinstance(v, (tuple, list)) else False
+            need(nums, f"{flag} must be numbers like 0.6,0.8, got {v!r}")
         else:  # layer widths
             widths = all(isinstance(x, int) and not isinstance(x, bool) for x in v) \
                 if isinstance(v, (tuple, list)) else False

@@ -56,7 +56,8 @@ def evaluate(spec, policy, episodes: int, obj_state, key, metrics=None):
     """Every option for `episodes` episodes (`rollout_options`); numbers per option (the mean over
     the episodes): return, disc_acc, length, x_velocity; final_pos [K, 2] and pos [K, T, 2] of the
     first episode (final_pos: each option's last valid position, the terminal state's where the
-    episode terminated). metrics: the caller's own, `metrics(env, rollout) -> dict` of arrays
+    episode terminated); for a continuous skill space skill_vectors [K, D], the evaluated vectors
+    (`Objective.eval_skills`). metrics: the caller's own, `metrics(env, rollout) -> dict` of arrays
     (rollout is `rollout_options`' dict over all options and episodes). Jit it with `episodes`
     and `metrics` static."""
     K = spec.objective.num_options
@@ -69,6 +70,8 @@ def evaluate(spec, policy, episodes: int, obj_state, key, metrics=None):
     vel = jnp.sum(r["x_vel"] * valid, 1) / jnp.maximum(length, 1)
     per = lambda v: v.reshape(episodes, K).mean(0)
     extra = {} if metrics is None else metrics(spec.venv.env, r)
+    if z.ndim == 2:  # a continuous skill space: which vectors "option k" is
+        extra["skill_vectors"] = z[:K]
     return {**extra, "return": per(ret), "disc_acc": per(acc), "length": per(length.astype(jnp.float32)),
             "x_velocity": per(vel), "final_pos": last_valid(r["pos"][:K], valid[:K]), "pos": r["pos"][:K]}
 

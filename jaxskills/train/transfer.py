@@ -4,7 +4,9 @@ controller that switches between the frozen skills. Both are ordinary runs of th
 networks (`WarmStart`); the run's config.json names that run in `skills_from`.
 
 - `finetune`: every skill is rolled out deterministically on the target env (the trainer's
-  vmapped `evaluate`), the best by the env's own return is fixed (`algo=sac`, `fixed_skill`), and
+  vmapped `evaluate`), the best by the env's own return is fixed (`algo=sac`, `fixed_skill`; over
+  a continuous skill space the best of the K evaluated skill vectors, or the vector given as
+  `skill_vector`, which is then held without a choice), and
   SAC goes on from that skill's policy, critics and target critics. Optimiser state and α start
   fresh: the Adam moments belong to the intrinsic reward's losses, and a fresh Adam's bias-corrected
   first steps are well scaled for the new one. The replay buffer starts empty (the skill run's rows
@@ -79,10 +81,12 @@ class WarmStart(Trainer):
                         f"--env {cfg.env}: the skill run trained {src_cfg.env} (observation {src.observation_size}, "
                         f"action {src.action_size}); {cfg.env} has observation {self.obs_size}, action "
                         f"{self.act_size}: its skill networks do not fit; use the skill run's env or one of its sizes")
+                skills = (f"--skills continuous --skill-dim {cfg.skill_dim or 2}" if cfg.skills == "continuous"
+                          else f"--num-skills {cfg.num_skills}")
                 raise ConfigError(
                     f"the skill run's {part} network does not fit this run (policy input "
-                    f"{self.objective.policy_input_size}, --hidden {cfg.hidden}, --num-skills "
-                    f"{cfg.num_skills}): keep the skill run's sizes and option switches")
+                    f"{self.objective.policy_input_size}, --hidden {cfg.hidden}, {skills}): keep the skill "
+                    f"run's sizes, skills and option switches")
 
     def init(self, seed=None):
         ts = super().init(seed)
@@ -123,6 +127,7 @@ def _new_run(source, run_dir, overwrite, what, **changes):
     cfg = (controller_config(src_cfg, source, **changes) if what == "controller" else
            skill_config(src_cfg, algo="sac", skills_from=os.path.abspath(source), **changes))
     require_task_reward(cfg, what)
+    validate(cfg)  # (e.g. a --skill-vector that does not fit the skills) before the skill run loads
     return src_cfg, cfg
 
 
@@ -154,17 +159,26 @@ def _np(x):
 # --- finetune ----------------------------------------------------------------------------------
 def select_skill(cfg: Config, sac_src, src_cfg: Config | None = None):
     """Deterministic return of every skill on cfg's env -> (best skill, per-skill returns): the
-    rollouts of `Trainer.evaluate` (same key and episodes, so they equal the run's first evaluation)."""
+    rollouts of `Trainer.evaluate` (same key and episodes, so they equal the run's first evaluation).
+    The skills are the objective's evaluated ones with `fixed_skill` 0: the K integer skills, or a
+    continuous space's K evaluated vectors (row 0 the `skill_vector` where one is given)."""
     tr = WarmStart(dataclasses.replace(cfg, fixed_skill=0), sac_src, src_cfg)
     K, E = cfg.num_skills, cfg.eval_episodes
 
     @jax.jit
     def returns(policy):
-        r = rollout_options(tr.spec, policy, (), jax.random.PRNGKey(cfg.seed + 1), jnp.tile(jnp.arange(K), E))
+        r = rollout_options(tr.spec, policy, (), jax.random.PRNGKey(cfg.seed + 1), tr.objective.eval_skills(E))
         return jnp.sum(r["reward"] * r["valid"], 1).reshape(E, K).mean(0)
 
     ret = np.asarray(returns(sac_src.policy))
     return int(np.argmax(ret)), ret.tolist()
+
+
+def held_vector(cfg: Config) -> list:
+    """The skill vector a continuous finetune run holds (`Extrinsic.held_vector`)."""
+    from jaxskills.objectives.registry import make_objective
+
+    return _np(make_objective(cfg, 1).held_vector())
 
 
 def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = True, resume: bool = False,
@@ -190,14 +204,27 @@ def finetune(source: str | None, run_dir: str, changes: dict, baseline: bool = T
                                    f"reset (URLB)"}
             _say(train_kw, f"finetuning with a uniformly random skill every {cfg.skill_every} steps "
                            f"(URLB's choice; finetune.json)")
+        elif cfg.skill_vector:  # a continuous skill given: held, no choice
+            cfg = dataclasses.replace(cfg, fixed_skill=0)
+            rets = select_skill(cfg, sac, src_cfg)[1]
+            vec = held_vector(cfg)
+            sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env, "skill_vector": vec,
+                   "skill_choice": "given (--skill-vector, scaled to unit length)", "initial_return": rets[0]}
+            _say(train_kw, f"finetuning the given skill vector ({', '.join(f'{v:.3g}' for v in vec)}): its "
+                           f"deterministic return on {cfg.env} {rets[0]:.4g} (finetune.json)")
         else:
             best, rets = select_skill(cfg, sac, src_cfg)
             cfg = dataclasses.replace(cfg, fixed_skill=best)
             sel = {"skills_from": cfg.skills_from, "source_step": step, "env": cfg.env, "best_skill": best,
                    "skill_returns": rets, "initial_return": rets[best]}
+            what = f"skill {best} of {len(rets)}"
+            if cfg.skills == "continuous":  # row `best` of the evaluated vectors
+                sel["skill_vector"] = vec = held_vector(cfg)
+                what = (f"skill vector {best} of the {len(rets)} evaluated "
+                        f"({', '.join(f'{v:.3g}' for v in vec)})")
             others = [r for k, r in enumerate(rets) if k != best]
             tie = " (tied: the first of them)" if rets.count(rets[best]) > 1 else ""
-            _say(train_kw, f"finetuning skill {best} of {len(rets)}: the best deterministic return on "
+            _say(train_kw, f"finetuning {what}: the best deterministic return on "
                            f"{cfg.env}, {rets[best]:.4g}{tie}; the other skills {min(others):.4g} to "
                            f"{max(others):.4g} (finetune.json)")
         b_cfg = baseline_config(cfg)
@@ -241,6 +268,8 @@ def write_comparison(run_dir, skill, sel):
     """comparison.json: training return curves and deterministic returns of the finetuned skill and
     of SAC from scratch (same config, seed and budget); `analysis.plots.comparison_figure` draws it."""
     out = {"skill": skill}
+    if (sel or {}).get("skill_vector") is not None:
+        out["skill_vector"] = sel["skill_vector"]
     for name, d, init in (("finetune", run_dir, (sel or {}).get("initial_return")),
                           ("scratch", os.path.join(run_dir, "baseline"), None)):
         rows = read_metrics(d)
@@ -284,8 +313,9 @@ def control(source: str | None, run_dir: str, changes: dict, resume: bool = Fals
 
 
 def evaluate_controller(tr, ts, per_skill=None, episodes: int | None = None) -> dict:
-    """Greedy controller vs a uniformly random choice of skills (both every k steps), deterministic
-    skills, `eval_episodes` x K episodes each; and the best single skill from `evaluate`."""
+    """Greedy controller vs a uniformly random choice of skills (both every k steps; over skill
+    vectors, the random ones from the prior), deterministic skills, `eval_episodes` x K episodes
+    each; and the best single skill (of the evaluated ones) from `evaluate`."""
     from jaxskills.objectives.controller import rollout
 
     n = episodes or tr.cfg.eval_episodes * tr.cfg.num_skills
@@ -294,7 +324,13 @@ def evaluate_controller(tr, ts, per_skill=None, episodes: int | None = None) -> 
     g, z, _ = run(tr, ts, key, n, "greedy")
     u = run(tr, ts, key, n, "uniform")[0]
     per_skill = np.asarray(tr.evaluate(ts)["return"] if per_skill is None else per_skill)
-    usage = np.bincount(np.asarray(z).ravel(), minlength=tr.cfg.num_skills) / np.asarray(z).size
-    return {"controller_return": float(np.mean(g)), "random_skills_return": float(np.mean(u)),
-            "best_skill": int(np.argmax(per_skill)), "best_skill_return": float(per_skill.max()),
-            "switch_every": tr.cfg.switch_every, "skill_usage": _np(usage)}
+    z = np.asarray(z)
+    out = {"controller_return": float(np.mean(g)), "random_skills_return": float(np.mean(u)),
+           "best_skill": int(np.argmax(per_skill)), "best_skill_return": float(per_skill.max()),
+           "switch_every": tr.cfg.switch_every}
+    if z.ndim == 3:  # skill vectors [E, T, D]: the mean chosen vector (its length: 1 = always one direction)
+        mean = z.reshape(-1, z.shape[-1]).mean(0)
+        out.update(mean_skill_vector=_np(mean), mean_skill_vector_length=float(np.linalg.norm(mean)))
+    else:
+        out["skill_usage"] = _np(np.bincount(z.ravel(), minlength=tr.cfg.num_skills) / z.size)
+    return out
