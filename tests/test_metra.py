@@ -233,10 +233,11 @@ def test_continuous_metra_runs_end_to_end_and_the_others_refuse_it(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     ev = json.load(open(os.path.join(d, "eval.json")))
     assert len(ev["disc_acc"]) == 4 and 0.0 <= ev["frac_outside_start_room"] <= 1.0
-    for algo in ("diayn", "dads", "vic"):
+    for algo in ("diayn", "valor", "vic"):
         with pytest.raises(ValueError) as e:
             validate(make_config("demo", "maze_square_bottleneck", algo=algo, skills="continuous"))
         assert str(e.value) == (f"--skills continuous: --algo {algo} takes discrete skills only "
-                                "(continuous: metra, lsd)")
+                                "(continuous: metra, lsd, dads)")
+    validate(make_config("demo", "maze_square_bottleneck", algo="dads", skills="continuous", skill_dim=3))
     with pytest.raises(ValueError, match="^--skill-dim 3 needs --skills continuous"):
         validate(make_config("demo", "maze_square_bottleneck", algo="metra", skill_dim=3))
