@@ -51,6 +51,13 @@ def _tuple(s: str):
         raise argparse.ArgumentTypeError(f"expected layer widths like 256,256, got '{s}'")
 
 
+def _floats(s: str):
+    try:
+        return tuple(float(x) for x in s.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers like 0.5,-1.2, got '{s}'")
+
+
 def _flag(name):
     return "--" + name.replace("_", "-")
 
@@ -102,6 +109,9 @@ def build_parser(defaults: Config, description: str, fixed=()) -> argparse.Argum
             kw.update(help=argparse.SUPPRESS)  # brax's pipeline: nothing to choose for this env
         elif t is bool or t == typing.Optional[bool]:
             kw.update(action=argparse.BooleanOptionalAction)
+        elif t == typing.Tuple[float, ...]:
+            kw.update(type=_floats, metavar="X,X")
+            kw["default"] = ",".join(map(str, d))  # parsed by type
         elif "Tuple" in str(t) or "tuple" in str(t):
             kw.update(type=_tuple, metavar="W,W")
             kw["default"] = ",".join(map(str, d))  # shown as 256,256; parsed by type
@@ -175,7 +185,9 @@ def main(argv=None, *, env: str | None = None, algo: str | None = None, descript
     from jaxskills.train.rundir import check_resume, load_config, require_run_dir
 
     vals = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if f.name not in fixed}
-    vals = {k: (_tuple(v) if isinstance(v, str) and isinstance(getattr(defaults, k), tuple) else v)
+    floats = {k for k, t in typing.get_type_hints(Config).items() if t == typing.Tuple[float, ...]}
+    vals = {k: ((_floats if k in floats else _tuple)(v)
+                if isinstance(v, str) and isinstance(getattr(defaults, k), tuple) else v)
             for k, v in vals.items()}
     if env is not None:
         vals["env"] = env

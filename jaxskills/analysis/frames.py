@@ -106,7 +106,9 @@ def state_xy(env, rec, k: int) -> np.ndarray:
     """The 2-D sequence a `StateDrawer` draws for skill k: (position, velocity) for
     MountainCar (its obs), else `pos`."""
     if getattr(env, "name", "") == "mountain_car":
-        return np.asarray(rec["obs"][k], np.float64)[:, :2]
+        from jaxskills.envs.obs_norm import raw_obs
+
+        return np.asarray(raw_obs(env, rec["obs"][k]), np.float64)[:, :2]
     return np.asarray(rec["pos"][k], np.float64)
 
 

@@ -140,7 +140,9 @@ def _untrained_obs(tr, roller, o, key, T):
         rec, _ = roller.skills(policy0, z, roller.reset_states(k3, K), T)
         obs, valid = np.asarray(rec["obs"])[:, :k + 1], np.asarray(rec["state_valid"])[:, :k + 1]
         parts.append(obs[valid])
-    return np.concatenate(parts, 0)
+    from jaxskills.envs.obs_norm import raw_obs
+
+    return raw_obs(env, np.concatenate(parts, 0))  # in the env's units, as the thresholds are
 
 
 def _batched(fn, n_items, batch):
@@ -469,7 +471,9 @@ def make_report(run_dir, **opts):
 
     # 2. static, reachable untrained
     t0 = time.time()
-    obs = rec["obs"]
+    from jaxskills.envs.obs_norm import raw_obs
+
+    obs = raw_obs(env, rec["obs"])  # the static thresholds are in the env's units
     settled_idx = length  # s_L: the terminal state, or s_T
     settled_obs = obs[np.arange(K), settled_idx]
     st_step, st_dev = np.zeros(K), np.zeros(K)

@@ -23,6 +23,15 @@ current φ, as DIAYN's is.
 φ is a ReLU MLP on the full observation (METRA's code: 2 × 1024; here --disc-hidden), trained
 with Adam at --disc-lr on the SAC batch; log λ has its own Adam at the same rate.
 
+The policy's SAC, as METRA's code trains it on state-based Ant and HalfCheetah (the defaults of
+--algo metra and --algo lsd, `presets.ALGO_DEFAULTS`): α tuned to the target entropy −|A|/2
+(--auto-alpha, --target-entropy-per-dim -0.5; SAC's own target is −|A|). That protocol's other
+settings are flags with the presets' values as defaults, so that METRA, LSD and DIAYN compare at
+one SAC size: lr 1e-4 (--lr, --disc-lr), batch 256 (--batch-size; the demo preset's), 200-step
+episodes (--episode-length), and observations normalised by fixed per-env statistics
+(--obs-norm-episodes 10000: their 10000 random 50-step rollouts, envs/obs_norm.py; or given
+constants, --obs-mean / --obs-std).
+
 Metrics: phi_loss, metra_reward (E[r] on the batch), phi_dist_sq (E‖Δφ‖²), dual_penalty
 (E[min(ε, 1 − ‖Δφ‖²)]), dual_lambda (λ before the step); LSD: phi_sigma_max (the largest σ
 estimate of φ's raw kernels). `eval_accuracy` scores a skill by whether its displacement in

@@ -15,7 +15,13 @@ ALGO_AXES = {
 # Per-algorithm defaults beyond the switches (a flag given on the command line wins).
 # VALOR's reward is log P_D(c|τ) alone (Achiam et al. 2018; docs/REFERENCES.md §1), without the −log p(c)
 # of the MI form that the other presets pay.
-ALGO_DEFAULTS = {"valor": dict(add_log_p=False)}
+# METRA and LSD: their code's SAC on state-based Ant and HalfCheetah (docs/REFERENCES.md §1, "METRA,
+# LSD and DADS") tunes α to the target entropy −|A|/2. Its lr 1e-4 and batch 256 stay the preset's,
+# so that METRA, LSD and DIAYN compare at one SAC size and budget; its fixed observation
+# normalisation is --obs-norm-episodes (off by default: its 10000 random episodes cost minutes of a
+# brax env on the CPU, and the mazes' positions are already of order one cell).
+ALGO_DEFAULTS = {"valor": dict(add_log_p=False),
+                 **{a: dict(auto_alpha=True, target_entropy_per_dim=-0.5) for a in ("metra", "lsd")}}
 
 # Objectives outside the four switches (`metra.py`, `dads.py`): they take none of them.
 METRIC_ALGOS = ("metra", "lsd", "dads")

@@ -5,6 +5,7 @@ Every field is a command-line flag of every experiment (`--num-envs`, `--total-s
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
@@ -80,13 +81,27 @@ class Config:
         "env steps collected before the first update (a compiled fill-up before the first "
         "logging interval)")
     random_steps: int = _f(0, "env steps with uniform random actions at the start")
+    obs_norm_episodes: int = _f(0,
+        "normalise every network's observation by a fixed per-dimension mean and std, measured "
+        "once before training from this many 50-step episodes of uniform random actions, none "
+        "ending early (METRA's Ant and HalfCheetah: 10000; envs/obs_norm.py); the run's "
+        "config.json records them as --obs-mean / --obs-std. 0: none (unless those are given)")
+    obs_mean: Tuple[float, ...] = _f((),
+        "fixed observation mean, one number per dimension (empty: measured with "
+        "--obs-norm-episodes, or no normalisation)")
+    obs_std: Tuple[float, ...] = _f((), "fixed observation std, one number > 0 per dimension")
     # SAC (haarnoja/sac defaults as used by DIAYN)
     hidden: Tuple[int, ...] = _f((300, 300), "policy / Q layer widths, e.g. 256,256")
     lr: float = _f(3e-4, "SAC learning rate")
     gamma: float = _f(0.99, "discount")
     tau: float = _f(0.01, "target network update rate")
     alpha: float = _f(0.1, "SAC entropy temperature (initial value with --auto-alpha)")
-    auto_alpha: bool = _f(False, "tune alpha to a target entropy")
+    auto_alpha: bool = _f(False,
+        "tune alpha to the target entropy --target-entropy-per-dim x |A| (on for metra, lsd)")
+    target_entropy_per_dim: float = _f(-1.0,
+        "--auto-alpha: the target entropy is this x the policy's action dimension |A|: -1 is "
+        "SAC's -|A|, -0.5 METRA's -|A|/2 (the metra and lsd default); below log 2, a uniform "
+        "action's entropy per dimension")
     # objective
     disc_hidden: Tuple[int, ...] = _f((300, 300), "discriminator layer widths")
     disc_lr: float = _f(3e-4, "discriminator learning rate")
@@ -301,6 +316,13 @@ def validate(cfg: Config) -> None:
     need(0 < cfg.gamma <= 1, f"--gamma must be in (0, 1], got {cfg.gamma}")
     need(0 < cfg.tau <= 1, f"--tau must be in (0, 1], got {cfg.tau}")
     need(cfg.alpha > 0, f"--alpha must be > 0, got {cfg.alpha}")
+    need(cfg.target_entropy_per_dim < math.log(2),
+         f"--target-entropy-per-dim must be < log 2 = {math.log(2):.4f} (no tanh-squashed policy "
+         f"has more entropy per action dimension), got {cfg.target_entropy_per_dim}")
+    te_default = ALGO_DEFAULTS.get(cfg.algo, {}).get("target_entropy_per_dim", -1.0)
+    need(cfg.auto_alpha or cfg.target_entropy_per_dim == te_default,
+         f"--target-entropy-per-dim {cfg.target_entropy_per_dim:g} is auto-alpha's target: give "
+         f"--auto-alpha too (without it alpha stays at --alpha {cfg.alpha:g})")
     for name in ("lr", "disc_lr"):
         need(getattr(cfg, name) > 0,
              f"--{name.replace('_', '-')} must be > 0, got {getattr(cfg, name)}")
@@ -309,6 +331,14 @@ def validate(cfg: Config) -> None:
         need(len(h) >= 1 and all(int(x) >= 1 for x in h),
              f"--{name.replace('_', '-')} must be positive layer widths, got {h}")
     need(cfg.random_steps >= 0, f"--random-steps must be >= 0, got {cfg.random_steps}")
+    need(cfg.obs_norm_episodes >= 0,
+         "--obs-norm-episodes must be >= 0 (0: no measured normalisation), got "
+         f"{cfg.obs_norm_episodes}")
+    need(len(cfg.obs_mean) == len(cfg.obs_std),
+         f"--obs-mean and --obs-std need one number per observation dimension each, got "
+         f"{len(cfg.obs_mean)} and {len(cfg.obs_std)}")
+    need(all(x > 0 for x in cfg.obs_std),
+         f"--obs-std must be > 0 in every dimension, got {cfg.obs_std}")
     need(cfg.log_every >= cfg.num_envs,
          f"--log-every ({cfg.log_every}) must be >= --num-envs ({cfg.num_envs})")
     need(cfg.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {cfg.eval_episodes}")
@@ -413,6 +443,11 @@ def _validate_types(cfg, need) -> None:
             need(ok and math.isfinite(v), f"{flag} must be a finite number, got {v!r}")
         elif t is str:
             need(isinstance(v, str), f"{flag} must be a string, got {v!r}")
+        elif t == typing.Tuple[float, ...]:  # one number per dimension
+            num = lambda x: (isinstance(x, (int, float)) and not isinstance(x, bool)  # noqa: E731
+                             and math.isfinite(x))
+            nums = isinstance(v, (tuple, list)) and all(num(x) for x in v)
+            need(nums, f"{flag} must be finite numbers like 0.5,-1.2, got {v!r}")
         else:  # layer widths
             widths = all(isinstance(x, int) and not isinstance(x, bool) for x in v) \
                 if isinstance(v, (tuple, list)) else False

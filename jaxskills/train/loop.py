@@ -412,6 +412,8 @@ def train(cfg: Config, run_dir: str | None = None, *, resume: bool = False, over
     stop_after_chunks: test hook, stop (with a checkpoint) after that many intervals."""
     tr = trainer_for(cfg, run_dir, resume, checkpoints, trainer)
     own = resolve_auto(cfg) if trainer is not None else None  # a given trainer: its programs, this seed
+    if own is not None and tr.cfg.obs_mean:  # and the observation statistics it applies
+        own = dataclasses.replace(own, obs_mean=tr.cfg.obs_mean, obs_std=tr.cfg.obs_std)
     with Run(tr, run_dir, resume, overwrite, quiet, checkpoints, own) as run:
         run.start()
         run.fill()

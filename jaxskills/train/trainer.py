@@ -14,7 +14,8 @@ from functools import cached_property, partial
 
 import jax
 
-from jaxskills.envs import make_env
+from jaxskills.envs import VecEnv, make_env
+from jaxskills.envs.obs_norm import NormalizedObs, random_rollout_stats
 from jaxskills.objectives.registry import make_objective
 from jaxskills.rl.sac import SAC, SACConfig
 from jaxskills.train import evaluate, step
@@ -25,6 +26,21 @@ from jaxskills.train.step import TrainState, Tuning
 __all__ = ["Trainer", "TrainState", "Tuning"]
 
 
+def normalised_obs(venv: VecEnv, cfg: Config):
+    """(venv, cfg) with fixed observation statistics applied (envs/obs_norm.py): cfg's --obs-mean /
+    --obs-std, or, with --obs-norm-episodes and none given, measured here from random rollouts and
+    put into cfg. Unchanged where neither is set."""
+    if not cfg.obs_mean and cfg.obs_norm_episodes:
+        mean, std = random_rollout_stats(venv.env, cfg.obs_norm_episodes)
+        cfg = dataclasses.replace(cfg, obs_mean=tuple(map(float, mean)), obs_std=tuple(map(float, std)))
+    if not cfg.obs_mean:
+        return venv, cfg
+    if len(cfg.obs_mean) != venv.observation_size:
+        raise ValueError(f"--obs-mean / --obs-std: {len(cfg.obs_mean)} numbers each, but {cfg.env}'s "
+                         f"observation has {venv.observation_size} dimensions")
+    return VecEnv(NormalizedObs(venv.env, cfg.obs_mean, cfg.obs_std), venv.num_envs, venv.episode_length), cfg
+
+
 class Trainer:
     """Static description of a run (env, learner, objective, sizes, layout); state lives in `TrainState`."""
 
@@ -33,13 +49,16 @@ class Trainer:
         self.cfg, self.tuning = cfg, tuning
         # --- the parts
         self.venv = make_env(cfg.env, cfg.backend, cfg.episode_length, cfg.num_envs)
+        self.venv, cfg = normalised_obs(self.venv, cfg)
+        self.cfg = cfg  # with the observation statistics it measured, which config.json records
         self.obs_size = self.venv.observation_size
         self.act_size = self.venv.action_size
         self.objective = make_objective(cfg, self.obs_size)
-        sc = SACConfig(tuple(cfg.hidden), cfg.lr, cfg.gamma, cfg.tau, cfg.alpha, cfg.auto_alpha)
         # the policy may output more than the env's actions (a learned stop decision)
-        self.sac = SAC(sc, self.objective.policy_input_size, self.act_size + self.objective.extra_action_size,
-                       flat=cfg.flat_params)
+        sac_act = self.act_size + self.objective.extra_action_size
+        sc = SACConfig(tuple(cfg.hidden), cfg.lr, cfg.gamma, cfg.tau, cfg.alpha, cfg.auto_alpha,
+                       target_entropy=cfg.target_entropy_per_dim * sac_act)
+        self.sac = SAC(sc, self.objective.policy_input_size, sac_act, flat=cfg.flat_params)
         disc = getattr(self.objective, "disc", None)
         if disc is not None:  # one parameter vector per network (one Adam kernel each)
             disc.flat = cfg.flat_params
