@@ -18,6 +18,8 @@ Suites (GPU sizes; the peer config is halfcheetah `spring`, 256 envs, batch 256,
   sweep    env steps/s vs num_envs (1 ... 8192) and num_skills (5, 50, 100), as a `fast` run trains
   run-10m  the 10M-step DIAYN run at the peer sizes, 50 skills, as a user runs it (`--preset fast`)
   kernels  kernels and critical path per update of the compiled program (5 and 50 skills)
+  objectives  DIAYN, METRA, LSD and DADS in the same fused step at the peer config, 10 skills, as
+           env steps/s and ratios to DIAYN's (on the CPU: python -m benchmarks.objectives)
 The peers suite needs brax's SAC (installed with jaxskills) and, for QDax, $QDAX_PYTHON
 (benchmarks/requirements-peers.txt, benchmarks/qdax_wheels.sh).
 """
@@ -114,8 +116,17 @@ def suite_kernels(out, tiny):
             for k in ((4,) if tiny else (5, 50))]
 
 
+def suite_objectives(out, tiny):
+    """Each objective's fused step beside DIAYN's, in one process (benchmarks/objectives.py)."""
+    if tiny:
+        return [("objectives_tiny", ["benchmarks.objectives", *TINY, "--num-skills", "4", "--iters-per-chunk", "10",
+                                     "--chunks", "1", "--json", os.path.join(out, "objectives_tiny.json")], 300)]
+    return [("objectives_peer", ["benchmarks.objectives", *PEER, "--num-skills", "10", "--iters-per-chunk", "200",
+                                 "--chunks", "3", "--json", os.path.join(out, "objectives_peer.json")], 280)]
+
+
 SUITES = {"smoke": suite_smoke, "peers": suite_peers, "seeds": suite_seeds, "sweep": suite_sweep,
-          "run-10m": suite_run_10m, "kernels": suite_kernels}
+          "run-10m": suite_run_10m, "kernels": suite_kernels, "objectives": suite_objectives}
 
 
 def run_suite(name, out, tiny=False, timeout_scale=1.0):

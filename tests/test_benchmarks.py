@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -23,12 +25,28 @@ def test_smoke_suite_runs_tiny_on_the_cpu_and_writes_its_log(tmp_path):
 def test_every_suite_lists_its_steps():
     from benchmarks.run import SUITES
 
-    assert set(SUITES) == {"smoke", "peers", "seeds", "sweep", "run-10m", "kernels"}
+    assert set(SUITES) == {"smoke", "peers", "seeds", "sweep", "run-10m", "kernels", "objectives"}
     for name, fn in SUITES.items():
         for tiny in (False, True):
             steps = fn("DIR", tiny)
             assert steps and all(len(argv) > 1 and 0 < limit <= 600 for _, argv, limit in steps), name
         assert sum(limit for _, _, limit in fn("DIR", False)) <= 600, name  # one 10-minute GPU job
+
+
+def test_objectives_benchmark_runs_tiny_and_returns_a_row_per_objective_with_its_ratio_to_diayn(capsys):
+    from benchmarks.objectives import main, parse_algos
+
+    r = main(["--env", "maze_open", "--backend", "generalized", "--num-envs", "8", "--batch-size", "32",
+              "--utd", "0.25", "--hidden", "16,16", "--episode-length", "50", "--num-skills", "4",
+              "--iters-per-chunk", "5", "--chunks", "1"])
+    assert list(r["objectives"]) == ["diayn", "metra", "lsd", "dads"] and r["baseline"] == "diayn"
+    assert r["ratio_to_baseline"]["diayn"] == 1.0
+    for algo, row in r["objectives"].items():
+        assert row["algo"] == algo and row["env_steps_per_sec"] > 0 and row["finite"], row
+        assert r["ratio_to_baseline"][algo] > 0
+    assert "| metra |" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="^--algos: unknown or not a skill objective: sac, nope; choose from"):
+        parse_algos("diayn,sac,nope")
 
 
 def test_steps_per_sec_variants_are_config_fields_and_the_sac_pass():
