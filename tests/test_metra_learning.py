@@ -34,12 +34,16 @@ def test_metra_learns_skills_that_move_apart_in_phi(runs):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured on the CPU at these sizes, seed 0: METRA's share outside the start room 0.0, "
-    "DIAYN's 0.2 (at 96k steps 0.1 against 0.2). One seed moves by a skill (0.1) at a time: seeds "
-    "0-3 at 16k give METRA 0.0, 0.1, 0.1, 0.0 (mean 0.05) and DIAYN 0.2, 0.0, 0.1, 0.1 (mean 0.10); "
-    "seed 1 alone goes METRA's way. METRA's skills spread to the start room's walls in different "
-    "directions; the gap to the upper room is rarely explored at this budget. strict: an XPASS "
-    "fails, so a change that moves seed 0 past DIAYN is seen (then check more seeds first)"))
+    "measured on the CPU at these sizes (benchmarks/metra_maze_ab.py), the share of 10 skills "
+    "outside the start room, seeds 0-3: DIAYN 0.2, 0.0, 0.1, 0.1 (mean 0.10); METRA with its "
+    "defaults (auto-alpha to -|A|/2) 0.0, 0.1, 0.0, 0.1 (0.05), with alpha fixed at 0.1 0.0, 0.1, "
+    "0.1, 0.0 (0.05), with fixed observation statistics (--obs-norm-episodes 1000) 0.1 on each "
+    "seed (0.10), with phi's lr 1e-3 0.2, 0.1, 0.0, 0.1 (0.10). Seed 0 alone: phi lr 1e-4 0.1, "
+    "initial lambda 1 0.1, target -|A| 0.0, 2-D continuous skills 0.0; at UTD 1 (4x the gradient "
+    "steps) METRA 0.0, DIAYN 0.1. No setting beats DIAYN's 0.2 on seed 0, and none does on the "
+    "mean over seeds 0-3; one skill is 0.1. METRA's skills spread to the start room's walls in "
+    "different directions; the gap to the upper room is rarely explored at this budget. strict: "
+    "an XPASS fails, so a change that moves seed 0 past DIAYN is seen (then check more seeds first)"))
 def test_metra_skills_end_outside_the_start_room_more_often_than_diayns(runs):
     out = {a: float(ev["frac_outside_start_room"]) for a, (_, ev) in runs.items()}
     assert out["metra"] > out["diayn"], out
