@@ -55,7 +55,7 @@ def _floats(s: str):
     try:
         return tuple(float(x) for x in s.split(",") if x.strip())
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected numbers like 0.6,0.8, got '{s}'")
+        raise argparse.ArgumentTypeError(f"expected numbers like 0.6,0.8 or 0.5,-1.2, got '{s}'")
 
 
 def _tuple_type(hint):
