@@ -3,7 +3,7 @@
 same sizes and seeds: the share of skills whose final state is outside the start room (claim 7's
 metric), the skills' φ-direction accuracy and the run's seconds.
 
-    python -m benchmarks.metra_maze_ab --variants diayn,metra,metra_fixed_alpha --seeds 0,1,2,3
+    python -m benchmarks.metra_maze_ab --variants diayn,metra,metra+fixed_alpha --seeds 0,1,2,3
 
 Each variant is `--algo` plus Config fields over the test's sizes (VARIANTS; `+` joins them, e.g.
 metra+lam1). Prints one line per run, a table of the means, and one JSON object (--json PATH).
@@ -25,7 +25,7 @@ VARIANTS = {
     "diayn": dict(algo="diayn"),
     "metra": dict(algo="metra"),  # METRA's own defaults (ALGO_DEFAULTS)
     "lsd": dict(algo="lsd"),
-    # SAC as DIAYN's: the fixed α = 0.1 the METRA preset had before auto-α
+    # SAC as DIAYN's: a fixed α = 0.1 instead of auto-α
     "fixed_alpha": dict(auto_alpha=False),
     "te1": dict(target_entropy_per_dim=-1.0),  # SAC's own −|A| instead of METRA's −|A|/2
     "obsnorm": dict(obs_norm_episodes=1000),  # fixed statistics of 50-step random rollouts
@@ -68,7 +68,7 @@ def run_one(name: str, seed: int, steps: int = STEPS, sizes: dict | None = None)
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--variants", default="diayn,metra,fixed_alpha")
+    p.add_argument("--variants", default="diayn,metra,metra+fixed_alpha")
     p.add_argument("--seeds", default="0")
     p.add_argument("--steps", type=int, default=STEPS)
     p.add_argument("--json", default=None)

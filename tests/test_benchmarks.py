@@ -38,13 +38,14 @@ def test_objectives_benchmark_runs_tiny_and_returns_a_row_per_objective_with_its
 
     r = main(["--env", "maze_open", "--backend", "generalized", "--num-envs", "8", "--batch-size", "32",
               "--utd", "0.25", "--hidden", "16,16", "--episode-length", "50", "--num-skills", "4",
-              "--iters-per-chunk", "5", "--chunks", "1"])
-    assert list(r["objectives"]) == ["diayn", "metra", "lsd", "dads"] and r["baseline"] == "diayn"
+              "--iters-per-chunk", "5", "--chunks", "1", "--algos", "diayn,dads"])
+    # two objectives keep it small (each compiles its program); the ratios are to the first
+    assert list(r["objectives"]) == ["diayn", "dads"] and r["baseline"] == "diayn"
     assert r["ratio_to_baseline"]["diayn"] == 1.0
     for algo, row in r["objectives"].items():
         assert row["algo"] == algo and row["env_steps_per_sec"] > 0 and row["finite"], row
         assert r["ratio_to_baseline"][algo] > 0
-    assert "| metra |" in capsys.readouterr().out
+    assert "| dads |" in capsys.readouterr().out
     with pytest.raises(ValueError, match="^--algos: unknown or not a skill objective: sac, nope; choose from"):
         parse_algos("diayn,sac,nope")
 

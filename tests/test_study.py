@@ -14,6 +14,9 @@ import pytest
 from jaxskills.analysis import claims
 from jaxskills.analysis.classify import is_static
 
+# one worker for the module: its smoke study (a module fixture, minutes) is built once
+pytestmark = pytest.mark.xdist_group("study_smoke")
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 K, T = 10, 1000
 
