@@ -68,9 +68,12 @@ def compare(path):
     ref = json.load(open(path))
     for name in RUNS:
         want = {r["env_steps"]: r for r in ref[name]}
-        rows, n, same, worst = run(name), 0, 0, 0.0
+        rows, n, same, worst, new = run(name), 0, 0, 0.0, set()
         for row in rows:
             for k, v in row.items():
+                if k not in want.get(row["env_steps"], {}):  # a metric (or row) the file predates
+                    new.add(k)
+                    continue
                 w = want[row["env_steps"]][k]
                 if isinstance(v, float):
                     n += 1
@@ -78,7 +81,8 @@ def compare(path):
                         same += 1
                     else:
                         worst = max(worst, abs(v - w) / max(abs(w), 1e-12))
-        print(f"{name}: {len(rows)} rows, {same}/{n} values bit-equal, worst relative difference {worst:.2e}")
+        print(f"{name}: {len(rows)} rows, {same}/{n} values bit-equal, worst relative difference {worst:.2e}"
+              + (f"; not in the file: {', '.join(sorted(new))}" if new else ""))
 
 
 if __name__ == "__main__":
