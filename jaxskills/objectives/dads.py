@@ -44,7 +44,7 @@ import optax
 from flax import struct
 
 from jaxskills.objectives.base import Objective, Transition
-from jaxskills.objectives.skill_vectors import fixed_skill_set, mlp_apply, mlp_init, unit_normal
+from jaxskills.objectives.skill_vectors import EitherSkills, mlp_apply, mlp_init, unit_normal
 
 
 @dataclass(frozen=True)
@@ -98,7 +98,7 @@ def dads_reward(log_q_z, log_q_alt):
     return np.log(L + 1.0) - lse
 
 
-class DadsObjective(Objective):
+class DadsObjective(EitherSkills, Objective):
     def __init__(self, spec: DadsSpec, obs_size: int):
         self.spec, self.obs_size, self.num_options = spec, obs_size, spec.num_options
         self.continuous = spec.skills == "continuous"
@@ -140,26 +140,6 @@ class DadsObjective(Objective):
         if self.continuous:
             return unit_normal(key, z.shape[:-1] + (L, self.skill_dim))
         return jax.random.randint(key, z.shape + (L,), 0, self.num_options)
-
-    # --- skills ------------------------------------------------------------------------------
-    def sample_option(self, state, key, s0):
-        if not self.continuous:
-            return super().sample_option(state, key, s0)
-        return unit_normal(key, s0.shape[:-1] + (self.skill_dim,))
-
-    def policy_input(self, obs, z, t):
-        if not self.continuous:
-            return super().policy_input(obs, z, t)
-        return jnp.concatenate([obs, z.astype(obs.dtype)], -1)
-
-    @property
-    def policy_input_size(self):
-        return self.obs_size + self.skill_dim
-
-    def eval_skills(self, episodes: int):
-        if not self.continuous:
-            return super().eval_skills(episodes)
-        return jnp.tile(fixed_skill_set(self.num_options, self.skill_dim), (episodes, 1))
 
     # --- learning ----------------------------------------------------------------------------
     def reward(self, state, batch: Transition, key=None):

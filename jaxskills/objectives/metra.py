@@ -49,7 +49,7 @@ from flax import struct
 
 from jaxskills.objectives.base import Objective, Transition
 from jaxskills.objectives.skill_vectors import (  # noqa: F401 (fixed_skill_set: the eval set, also from here)
-    centred_one_hot, fixed_skill_set, mlp_apply, mlp_init, unit_normal)
+    EitherSkills, centred_one_hot, fixed_skill_set, mlp_apply, mlp_init, unit_normal)
 
 
 @dataclass(frozen=True)
@@ -117,7 +117,7 @@ def spectral_scales(layers, us, iters: int):
     return [s for s, _ in out], tuple(u for _, u in out)
 
 
-class MetraObjective(Objective):
+class MetraObjective(EitherSkills, Objective):
     def __init__(self, spec: MetraSpec, obs_size: int):
         if spec.constraint not in ("dual", "spectral"):
             raise ValueError(f"constraint: 'dual' (METRA) or 'spectral' (LSD), got {spec.constraint!r}")
@@ -161,26 +161,6 @@ class MetraObjective(Objective):
     def skill_vectors(self, z):
         """z as METRA's reward reads it: the centred one-hot of an integer Ω, or z itself."""
         return z if self.continuous else centred_one_hot(z, self.skill_dim)
-
-    # --- skills ----------------------------------------------------------------------------
-    def sample_option(self, state, key, s0):
-        if not self.continuous:
-            return super().sample_option(state, key, s0)
-        return unit_normal(key, s0.shape[:-1] + (self.skill_dim,))
-
-    def policy_input(self, obs, z, t):
-        if not self.continuous:
-            return super().policy_input(obs, z, t)
-        return jnp.concatenate([obs, z.astype(obs.dtype)], -1)
-
-    @property
-    def policy_input_size(self):
-        return self.obs_size + self.skill_dim
-
-    def eval_skills(self, episodes: int):
-        if not self.continuous:
-            return super().eval_skills(episodes)
-        return jnp.tile(fixed_skill_set(self.num_options, self.skill_dim), (episodes, 1))
 
     # --- learning --------------------------------------------------------------------------
     def reward(self, state, batch: Transition, key=None):

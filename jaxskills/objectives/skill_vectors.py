@@ -92,3 +92,28 @@ class ContinuousSkills(Objective):
 
     def eval_skills(self, episodes: int):
         return jnp.tile(fixed_skill_set(self.num_options, self.skill_dim), (episodes, 1))
+
+
+class EitherSkills:
+    """For an objective whose skills are discrete (the base class's) or, where `self.continuous`,
+    D-dim unit vectors (`self.skill_dim`) as `ContinuousSkills` has them; put before the base
+    class (METRA, LSD and DADS)."""
+
+    def sample_option(self, state, key, s0):
+        if not self.continuous:
+            return super().sample_option(state, key, s0)
+        return unit_normal(key, s0.shape[:-1] + (self.skill_dim,))
+
+    def policy_input(self, obs, z, t):
+        if not self.continuous:
+            return super().policy_input(obs, z, t)
+        return jnp.concatenate([obs, z.astype(obs.dtype)], -1)
+
+    @property
+    def policy_input_size(self):
+        return self.obs_size + self.skill_dim
+
+    def eval_skills(self, episodes: int):
+        if not self.continuous:
+            return super().eval_skills(episodes)
+        return jnp.tile(fixed_skill_set(self.num_options, self.skill_dim), (episodes, 1))
