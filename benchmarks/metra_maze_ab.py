@@ -42,12 +42,9 @@ VARIANTS = {
 
 def variant(name: str) -> dict:
     """The Config fields of a `+`-joined variant name; one line naming an unknown part."""
-    out = {}
-    for part in name.split("+"):
-        if part not in VARIANTS:
-            raise ValueError(f"unknown variant part '{part}'; choose from {', '.join(VARIANTS)}")
-        out.update(VARIANTS[part])
-    return out
+    from benchmarks.steps_per_sec import variant_fields
+
+    return variant_fields(name, VARIANTS)
 
 
 def run_one(name: str, seed: int, steps: int = STEPS, sizes: dict | None = None) -> dict:

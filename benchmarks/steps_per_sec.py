@@ -52,12 +52,14 @@ def with_fields(cfg, fields: dict):
     return dataclasses.replace(cfg, **fields)
 
 
-def variant_fields(name: str) -> dict:
+def variant_fields(name: str, variants: dict | None = None) -> dict:
+    """The fields of a `+`-joined variant name over a table of named fields (default VARIANTS)."""
+    table = VARIANTS if variants is None else variants
     out = {}
     for part in name.split("+"):
-        if part not in VARIANTS:
-            raise ValueError(f"--variants: unknown {part!r} (choose from {', '.join(VARIANTS)}; join with +)")
-        out.update(VARIANTS[part])
+        if part not in table:
+            raise ValueError(f"--variants: unknown {part!r} (choose from {', '.join(table)}; join with +)")
+        out.update(table[part])
     return out
 
 

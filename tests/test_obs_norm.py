@@ -105,7 +105,7 @@ def test_metra_and_lsd_tune_alpha_to_minus_half_the_action_dimension_and_diayn_d
     cfg = make_config("demo", "maze_square_bottleneck", algo="diayn", **TINY)
     assert not cfg.auto_alpha and cfg.target_entropy_per_dim == -1.0
     cfg = make_config("demo", "maze_square_bottleneck", algo="diayn", auto_alpha=True, **TINY)
-    assert Trainer(cfg).sac.target_entropy == -2.0  # SAC's −|A|, as before the flag existed
+    assert Trainer(cfg).sac.target_entropy == -2.0  # SAC's −|A|, the default
 
 
 @pytest.mark.parametrize("fields,msg", [
