@@ -90,6 +90,12 @@ def main(argv=None) -> int:
         run_cells = [(c, cfg) for c, cfg in all_cells if c.id in chosen]
         rows, total = matrix.plan(budget, run_cells)
         if args.plan:
+            if args.continue_from:  # what the run would carry counts as done, nothing written
+                carried = {c.id for c in tables.carried_cells(args.continue_from, spec, [c for c, _ in run_cells])}
+                for r in rows:
+                    if r["cell"] in carried:
+                        total -= r["est_minutes"] * 60
+                        r.update(est_minutes=0.0, state="analysed", speed_from=f"carried from {args.continue_from}")
             print_plan(budget, args, rows, total)
             return 0
         os.makedirs(args.out, exist_ok=True)

@@ -256,6 +256,15 @@ def test_a_budget_caps_the_seeds_of_its_costly_cells(tmp_path):
     assert rows[0]["seeds"] == 2
 
 
+def test_every_budget_draws_a_legible_skills_figure():
+    """The table's skills figure is the report's skills.png, shrunk to 900 px by the export: every
+    budget's report draws a bounded number of skill rows (row_skills 0 would draw all 50)."""
+    from jaxskills.analysis.study import matrix
+
+    for b in matrix.BUDGETS.values():
+        assert 1 <= b.report.get("row_skills", 0) <= 10, b.name
+
+
 def test_a_cell_whose_report_failed_is_analysed_again(tmp_path):
     """A finished cell counts as analysed only where every seed's report ran: one that failed
     (a bug in the report, say) is redone by the next run of the study."""
@@ -457,6 +466,15 @@ def test_smoke_export_carries_finished_cells_to_a_new_study_dir(smoke, tmp_path)
     assert not (docs / "cells" / "maze_square_bottleneck__vic").exists()  # failed: not carried
     assert not list(docs.rglob("checkpoints"))
     new = tmp_path / "elsewhere"
+    # --plan counts what the run would carry as done and writes nothing
+    plan = subprocess.run([sys.executable, "-m", "experiments.study", "--budget", "smoke", "--seeds", "2",
+                           "--out", str(new), "--set", "total_steps=400", "--continue-from", str(docs), "--plan"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert plan.returncode == 0, plan.stderr[-2000:]
+    states = {ln.split()[0]: ln for ln in plan.stdout.splitlines() if ln.startswith(("mountain_car/", "maze_"))}
+    assert "analysed (carried from" in states["mountain_car/diayn"], plan.stdout
+    assert "carried" not in states["maze_square_bottleneck/vic"]  # failed in the export: trained again
+    assert not new.exists()
     p = _study(new, "--only", "mountain_car,maze_square_bottleneck/diayn", "--set", "total_steps=400",
                "--continue-from", str(docs))
     _, err = p.communicate(timeout=600)

@@ -65,23 +65,28 @@ class Budget:
 
 _PAPER_STEPS = {"inverted_pendulum": 1_000_000, "mountain_car": 1_000_000, "*": 10_000_000,
                 MAZE: 1_000_000}
+# the table's skills figure (the report's skills.png) shows the first 10 skills' rows; all 50 make
+# a strip of 18-pixel rows once the export shrinks it to 900 px
+_FIGURE_SKILLS = {"row_skills": 10, "grid_skills": 10}
 BUDGETS = {
     "paper": Budget(
-        "paper", "paper", _PAPER_STEPS, {}, {},
+        "paper", "paper", _PAPER_STEPS, {}, _FIGURE_SKILLS,
         ("the maze (no budget in the seed paper) trains 1M steps",
          "halfcheetah/diayn-utd1 is the same run as halfcheetah/diayn here (the paper already makes "
          "one update per env step) and is skipped"),
         seed_steps_per_sec=100.0, compile_seconds=60.0),
     "gpu": Budget(
-        "gpu", "fast", _PAPER_STEPS, {}, {"gif_skills": 0},
+        "gpu", "fast", _PAPER_STEPS, {}, {**_FIGURE_SKILLS, "gif_skills": 0},
         ("`fast` preset: 512 envs, batch 512, 0.125 updates per env step (the paper: 1 env, batch "
          "128, 1 update per env step), replay 1e6 (the paper: 1e7 on HalfCheetah)",
          "the maze (no budget in the seed paper) trains 1M steps",
          "2 seeds (not 3) on the 10M cells after halfcheetah/diayn: 3 seeds of one take ~33 min of "
          "GPU, past the 30 device-minutes a working session gets, and a partial cell lives only on "
          "the warm machine"),
-        # measured: halfcheetah/diayn, 3 seeds vmapped, 16.4k env steps/s per seed on an H200
-        seed_steps_per_sec=16_000.0, compile_seconds=60.0,
+        # seed-steps/s measured in docs/study/gpu (env steps x seeds / train seconds, H200/H100):
+        # halfcheetah/diayn 49.6k (3 seeds), hopper/diayn 72k (2); VALOR on the maze runs at a third
+        # of DIAYN's speed there, so a 10M cell that has not run is planned a little below DIAYN's
+        seed_steps_per_sec=40_000.0, compile_seconds=60.0,
         cell_seeds=(("hopper/diayn,halfcheetah/proposal,halfcheetah/vic,ant/diayn,halfcheetah/valor,"
                      "halfcheetah/diayn-utd1,halfcheetah/metra,halfcheetah/lsd,ant/metra,ant/lsd", 2),)),
     "cpu": Budget(

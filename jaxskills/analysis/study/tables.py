@@ -227,21 +227,26 @@ def export(out: str, dest: str, max_px: int = 900) -> list:
     return written
 
 
-def continue_from(src: str, out: str, spec: dict, cells) -> list:
-    """The analysed cells of an export (`--export`'s cells/ and analysis/) put into the study dir
-    `out` where it has no run dir of theirs yet, with their skills figure: the study then counts
-    them as analysed and trains the rest. The export's settings must be this study's. Returns
-    the cell ids carried."""
+def carried_cells(src: str, spec: dict, cells) -> list:
+    """The cells `continue_from` would carry from the export `src`: its analysed cells where the
+    study dir has no run dir of theirs yet (what `--plan --continue-from` counts as done). The
+    export's settings must be this study's."""
     theirs = read_json(os.path.join(src, "study_spec.json"))
     if theirs is None:
         raise StudyError(f"--continue-from {src}: no study_spec.json there (not an --export of a study)")
     if theirs != spec:
         raise StudyError(f"--continue-from {src} holds a study with {theirs}; this command asks for {spec}")
+    return [c for c in cells if os.path.isdir(os.path.join(src, "cells", c.slug)) and not os.path.exists(c.run_dir)]
+
+
+def continue_from(src: str, out: str, spec: dict, cells) -> list:
+    """The analysed cells of an export (`--export`'s cells/ and analysis/) put into the study dir
+    `out` where it has no run dir of theirs yet, with their skills figure: the study then counts
+    them as analysed and trains the rest. The export's settings must be this study's. Returns
+    the cell ids carried."""
     carried = []
-    for cell in cells:
+    for cell in carried_cells(src, spec, cells):
         have = os.path.join(src, "cells", cell.slug)
-        if not os.path.isdir(have) or os.path.exists(cell.run_dir):
-            continue
         os.makedirs(cell.run_dir)
         for n in CELL_FILES:
             if os.path.exists(os.path.join(have, n)):
