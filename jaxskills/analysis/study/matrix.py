@@ -68,6 +68,12 @@ _PAPER_STEPS = {"inverted_pendulum": 1_000_000, "mountain_car": 1_000_000, "*": 
 # the table's skills figure (the report's skills.png) shows the first 10 skills' rows; all 50 make
 # a strip of 18-pixel rows once the export shrinks it to 900 px
 _FIGURE_SKILLS = {"row_skills": 10, "grid_skills": 10}
+# the CPU budgets' analysis: small frames, no GIFs, recoverability from random policies only
+_CPU_REPORT = {**_FIGURE_SKILLS, "escape_skills": False, "gif_skills": 0, "frame_height": 120, "frame_width": 160}
+_DEMO_AT_50 = ("`demo` preset at 50 skills: 32 envs, batch 256, 0.125 updates per env step, 2x256 nets "
+               "(the paper: 1 env, batch 128, 1 update per env step, 2x300)")
+_RANDOM_ONLY = ("recoverability from random policies only (the paper's judgement; `gpu` and `paper` also "
+                "try every skill from each settled state)")
 BUDGETS = {
     "paper": Budget(
         "paper", "paper", _PAPER_STEPS, {}, _FIGURE_SKILLS,
@@ -93,14 +99,11 @@ BUDGETS = {
         "cpu", "demo",
         {"inverted_pendulum": 200_000, "mountain_car": 200_000, MAZE: 100_000, "*": 100_000},
         {"num_skills": 50, "buffer_size": 200_000},
-        {"escape_skills": False, "gif_skills": 0, "grid_skills": 10, "row_skills": 10,
-         "frame_height": 120, "frame_width": 160},
-        ("`demo` preset at 50 skills: 32 envs, batch 256, 0.125 updates per env step, 2x256 nets "
-         "(the paper: 1 env, batch 128, 1 update per env step, 2x300)",
+        _CPU_REPORT,
+        (_DEMO_AT_50,
          "env steps cut to 2-10 % of the paper's (100k locomotion, 200k InvertedPendulum / "
          "MountainCar), so claims of failure stay inconclusive",
-         "recoverability from random policies only (the paper's judgement; `gpu` and `paper` also "
-         "try every skill from each settled state)", "replay 2e5 rows"),
+         _RANDOM_ONLY, "replay 2e5 rows"),
         seed_steps_per_sec=800.0, compile_seconds=60.0),  # 3 seeds: 885 (HalfCheetah), 1071 (maze) measured
     # The claims that fit a 2-core CPU at the paper's own totals (1M: InvertedPendulum, MountainCar,
     # the maze), and HalfCheetah DIAYN / proposal at the peer sizes for 2M of the paper's 10M (a
@@ -110,16 +113,13 @@ BUDGETS = {
         {"inverted_pendulum": 1_000_000, "mountain_car": 1_000_000, MAZE: 1_000_000,
          "halfcheetah": 2_000_000, "*": 10_000_000},
         {"num_skills": 50, "buffer_size": 1_000_000},
-        {"escape_skills": False, "gif_skills": 0, "grid_skills": 10, "row_skills": 10,
-         "frame_height": 120, "frame_width": 160},
-        ("`demo` preset at 50 skills: 32 envs, batch 256, 0.125 updates per env step, 2x256 nets "
-         "(the paper: 1 env, batch 128, 1 update per env step, 2x300); replay 1e6 as the paper's",
+        _CPU_REPORT,
+        (_DEMO_AT_50 + "; replay 1e6 as the paper's",
          "only the cells that fit a 2-core CPU: InvertedPendulum, MountainCar and the maze at the "
          "paper's 1M env steps; HalfCheetah DIAYN and proposal at 2M of the paper's 10M; beyond the "
          "paper, METRA and LSD on the maze at 1M",
          "HalfCheetah at the peer sizes: 256 envs, batch 256, 0.25 updates per env step, 2x256",
-         "recoverability from random policies only (the paper's judgement; `gpu` and `paper` also "
-         "try every skill from each settled state)"),
+         _RANDOM_ONLY),
         seed_steps_per_sec=800.0, compile_seconds=60.0,
         cells=(f"{MAZE}/diayn", "mountain_car/diayn", "inverted_pendulum/diayn", f"{MAZE}/vic",
                f"{MAZE}/valor", "halfcheetah/diayn", "halfcheetah/proposal", f"{MAZE}/metra", f"{MAZE}/lsd"),
