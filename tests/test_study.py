@@ -222,6 +222,15 @@ def test_proposal_fewer_static_options():
     assert row(with_valor, 8)["verdict"] == claims.REPRODUCED
     assert "for reference, valor: static 100%" in row(with_valor, 8)["measured"]
     assert "valor" not in row(good, 8)["measured"]
+    # where DIAYN has no unrecoverable option, the proposal meets that share by having none either
+    safe = dict(diayn, recoverability=["recoverable"] * K)
+    fewer_static = dict(better, recoverability=["recoverable"] * K)
+    zero = claims.evaluate_claims({"halfcheetah/diayn": [safe], "halfcheetah/proposal": [fewer_static],
+                                   "halfcheetah/vic": [fewer_static]})
+    assert row(zero, 8)["verdict"] == claims.REPRODUCED
+    some = claims.evaluate_claims({"halfcheetah/diayn": [safe], "halfcheetah/proposal": [better],
+                                   "halfcheetah/vic": [fewer_static]})
+    assert row(some, 8)["verdict"] == claims.NOT_REPRODUCED
 
 
 def test_bad_input_is_one_line_before_compiling(tmp_path):

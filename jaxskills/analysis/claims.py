@@ -355,7 +355,8 @@ def claim_proposal(by_cell):
             "unrecoverable states than with DIAYN, and the intrinsic reward is lower where they do")
     metric = ("share of static and of unrecoverable options; discriminator accuracy on the static "
               "options' rollouts (what DIAYN's reward log q - log p pays them)")
-    thr = "proposal and VIC below DIAYN on both shares, and on the static options' accuracy"
+    thr = ("proposal and VIC below DIAYN on both shares (none either where DIAYN has none), and on "
+           "the static options' accuracy")
     names = ("diayn", "proposal", "vic")
     cells = [f"halfcheetah/{a}" for a in names]
     # VALOR (fixed prior, no switching: the other design axis) is shown beside them, outside the verdict
@@ -375,6 +376,8 @@ def claim_proposal(by_cell):
     def lower(x, y, k):
         if x is None or y is None:
             return x is None and k == "static_acc"  # no static option: nothing is paid there
+        if k != "static_acc" and y == 0:  # DIAYN has none (a 10M HalfCheetah has no unrecoverable
+            return x == 0  # option): "fewer" cannot hold, so the share is met by having none either
         return x < y
 
     present = [a for a in names[1:] if vals[a]["static"] is not None]
