@@ -4,7 +4,11 @@
 # so it stays on a warm machine between calls; on a fresh machine it starts from the analysed
 # cells committed in docs/study/<budget>), then export the table, the figures and each analysed
 # cell's small files (never checkpoints or reports) to $OUT/export: copy that over
-# docs/study/<budget> and commit it (it comes back as $OUT/export.tgz).
+# docs/study/<budget> and commit it (it comes back as $OUT/export.tgz). A cell trained but not yet
+# analysed (--no-analysis, or --max-minutes reached in its analysis) comes back as trained.tgz.part*
+# with its checkpoint less the replay buffer: `cat trained.tgz.part* | tar xz -C studies/carry/<budget>`
+# (not for committing), then `--continue-from docs/study/<budget> --continue-from studies/carry/<budget>`
+# analyses it on this machine, and --export writes it into docs/study/<budget>.
 #   bash benchmarks/device_study.sh BUDGET MAX_MINUTES [study flags ...]
 set -uo pipefail
 budget=$1; minutes=$2; shift 2
@@ -28,6 +32,12 @@ for d in sorted(os.listdir(os.path.join(sys.argv[1], "runs"))):
             r = rows[-1]
             print(d, {k: r.get(k) for k in ("env_steps", "steps_per_sec", "disc_acc", "x_speed")})
 PY
-python3 -m experiments.study --budget "$budget" --out "$out" --export "$OUT/export" "$@" 2>&1 | tee -a "$OUT/study.log"
-# the device tool brings back few files and shallow folders: one archive
+python3 -m experiments.study --budget "$budget" --out "$out" --export "$OUT/export" \
+  --export-trained "$OUT/trained" "$@" 2>&1 | tee -a "$OUT/study.log"
+# the device tool brings back few files (16 MiB each) and shallow folders: archives, the trained
+# cells' (checkpoints less the replay buffer, to analyse elsewhere) in 15 MiB parts
 tar czf "$OUT/export.tgz" -C "$OUT/export" . && rm -rf "$OUT/export" && du -sh "$OUT/export.tgz"
+if [ -d "$OUT/trained" ]; then
+  tar czf "$OUT/trained.tgz" -C "$OUT/trained" . && rm -rf "$OUT/trained"
+  split -b 15M -d "$OUT/trained.tgz" "$OUT/trained.tgz.part" && rm "$OUT/trained.tgz" && du -sh "$OUT"/trained.tgz.part*
+fi

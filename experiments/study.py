@@ -50,9 +50,14 @@ def build_parser():
     p.add_argument("--export", metavar="DIR", default=None,
                    help="copy the table (study.md, study.json) and its figures, shrunk to small PNGs, to DIR "
                         "(e.g. docs/study/cpu); trains nothing")
-    p.add_argument("--continue-from", metavar="DIR", default=None,
+    p.add_argument("--export-trained", metavar="DIR", default=None,
+                   help="copy each trained cell that is not analysed yet to DIR with its newest checkpoint, "
+                        "less the replay buffer (~10 MB a seed at the gpu budget; not for committing): --continue-from DIR "
+                        "analyses it on another machine; trains nothing")
+    p.add_argument("--continue-from", metavar="DIR", action="append", default=[],
                    help="start from the analysed cells of an --export (e.g. docs/study/gpu, committed from "
-                        "another machine): they are copied into --out where it lacks them, the rest is trained")
+                        "another machine) and the trained ones of an --export-trained: they are copied into "
+                        "--out where it lacks them, the rest is trained (repeatable)")
     p.add_argument("--rejudge", metavar="DIR", default=None,
                    help="judge the claims of the table in DIR (a study dir or an export, e.g. docs/study/cpu) "
                         "again from its per-seed records under the current claims.py; trains nothing")
@@ -83,27 +88,40 @@ def main(argv=None) -> int:
         matrix.check_out(args.out, spec, planning=args.plan)
         all_cells = matrix.make_cells(budget, args.out, args.seeds, None, sets)
         chosen = set(matrix.select(args.only))
-        if args.export:
-            files = tables.export(args.out, args.export)
-            log(f"exported {len(files)} files to {args.export}")
+        if args.export or args.export_trained:
+            if args.export:
+                files = tables.export(args.out, args.export)
+                log(f"exported {len(files)} files to {args.export}")
+            if args.export_trained:
+                ids = tables.export_trained(args.out, args.export_trained)
+                log(f"exported {len(ids)} trained cell(s) with their checkpoints to {args.export_trained}"
+                    + (f": {', '.join(ids)}" if ids else ""))
             return 0
         run_cells = [(c, cfg) for c, cfg in all_cells if c.id in chosen]
-        rows, total = matrix.plan(budget, run_cells)
-        if args.plan:
-            if args.continue_from:  # what the run would carry counts as done, nothing written
-                carried = {c.id for c in tables.carried_cells(args.continue_from, spec, [c for c, _ in run_cells])}
-                for r in rows:
-                    if r["cell"] in carried:
-                        total -= r["est_minutes"] * 60
-                        r.update(est_minutes=0.0, state="analysed", speed_from=f"carried from {args.continue_from}")
+        if args.plan:  # what --continue-from would carry counts as such; nothing is written
+            carried = {}
+            for src in args.continue_from:
+                for c in tables.carried_cells(src, spec, [c for c, _ in run_cells]):
+                    carried.setdefault(c.id, (src, os.path.isdir(os.path.join(src, "cells", c.slug, "checkpoints"))))
+            rows, total = matrix.plan(budget, run_cells, {k: "trained" if t else "analysed" for k, (_, t) in carried.items()})
+            for r in rows:
+                if r["cell"] in carried:
+                    r["speed_from"] = f"carried from {carried[r['cell']][0]}"
             print_plan(budget, args, rows, total)
             return 0
+        rows, total = matrix.plan(budget, run_cells)
         os.makedirs(args.out, exist_ok=True)
         matrix.write_json(os.path.join(args.out, "study_spec.json"), spec)
-        if args.continue_from:
-            carried = tables.continue_from(args.continue_from, args.out, spec, [c for c, _ in all_cells])
+        for src in args.continue_from:
+            carried = tables.continue_from(src, args.out, spec, [c for c, _ in all_cells])
+            states = {c.id: matrix.cell_state(c) for c, _ in all_cells if c.id in carried}
+            done = [k for k in carried if states[k] == "analysed"]
+            todo = [k for k in carried if states[k] != "analysed"]
+            if done:
+                log(f"carried {len(done)} analysed cell(s) from {src}: {', '.join(done)}")
+            if todo:
+                log(f"carried {len(todo)} trained cell(s) from {src}, to analyse: {', '.join(todo)}")
             if carried:
-                log(f"carried {len(carried)} analysed cell(s) from {args.continue_from}: {', '.join(carried)}")
                 rows, total = matrix.plan(budget, run_cells)
     except StudyError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -93,7 +93,13 @@ class Layout:
             return ts
         if not 0 <= i < self.num_seeds:
             raise ValueError(f"seed index {i}: must be in [0, --num-seeds ({self.num_seeds}))")
-        return jax.tree.map(lambda a, x: x if a is None else x[i], seed_axes(ts), ts, is_leaf=lambda v: v is None)
+        def pick(a, x):
+            if a is None:
+                return x
+            if isinstance(x, jax.ShapeDtypeStruct):  # a part left as its template (a checkpoint's
+                return jax.ShapeDtypeStruct(x.shape[1:], x.dtype)  # buffer saved without its rows)
+            return x[i]
+        return jax.tree.map(pick, seed_axes(ts), ts, is_leaf=lambda v: v is None)
 
     # --- the compiled programs ----------------------------------------------------------------
     def jit(self, fn):

@@ -250,22 +250,24 @@ def _measured_speed(cell_cfgs):
     return speed
 
 
-def plan(budget, cell_cfgs):
-    """Rows (cell, env steps per seed, seeds, updates, estimated minutes, state) and the total."""
+def plan(budget, cell_cfgs, carried=None):
+    """Rows (cell, env steps per seed, seeds, updates, estimated minutes, state) and the total.
+    carried: {cell id: "analysed" | "trained"}, the state a --continue-from would give a cell."""
     speed = _measured_speed(cell_cfgs)
+    carried = carried or {}
     rows, total = [], 0.0
     for cell, cfg in cell_cfgs:
-        done = last_step(cell.run_dir) or 0
+        state = carried.get(cell.id) or cell_state(cell)
+        done = cfg.total_steps if cell.id in carried else (last_step(cell.run_dir) or 0)
         base = speed.get(cell.id) or budget.seed_steps_per_sec / max(1.0, cfg.utd / 0.125 / 2)
         left = max(0, cfg.total_steps - done)
         est = 0.0 if cell.skip_reason else (left * cfg.num_seeds / base + (budget.compile_seconds if left else 0))
-        if cell_state(cell) not in ("analysed", "skipped"):  # HalfCheetah's 3 seeds: 125-143 s on the CPU
+        if state not in ("analysed", "skipped"):  # HalfCheetah's 3 seeds: 125-143 s on the CPU
             est += cfg.num_seeds * budget.report_seconds * (3 if cell.env in CLASSIFY_ENVS else 1)
         total += est
         rows.append({"cell": cell.id, "env_steps": cfg.total_steps, "seeds": cfg.num_seeds,
                      "updates_per_env_step": cfg.utd, "done_steps": done, "est_minutes": est / 60,
-                     "speed_from": "measured" if cell.id in speed else "estimate",
-                     "state": cell_state(cell)})
+                     "speed_from": "measured" if cell.id in speed else "estimate", "state": state})
     return rows, total
 
 

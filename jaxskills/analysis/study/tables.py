@@ -227,10 +227,55 @@ def export(out: str, dest: str, max_px: int = 900) -> list:
     return written
 
 
+def export_trained(out: str, dest: str) -> list:
+    """Each trained cell of the study in `out` that is not analysed yet into dest/cells/SLUG: its
+    small files (`CELL_FILES`) and its newest checkpoint without the replay buffer (the networks,
+    optimisers and env states that the analysis reads: ~10 MB a seed at the gpu budget, where the
+    buffer is ~250), so a
+    cell trained on one machine is analysed on another (`--continue-from dest`). The study's
+    settings go beside them. Returns the cell ids written."""
+    from jaxskills.train.checkpoint import Checkpointer, restore_read_only
+    from jaxskills.train.rundir import load_config
+    from jaxskills.train.trainer import Trainer
+
+    spec = read_json(os.path.join(out, "study_spec.json"))
+    study = read_json(os.path.join(out, "study.json"))
+    if spec is None or study is None:
+        raise StudyError(f"--export-trained: {out} is not a study dir with a table (run the study first)")
+    done = []
+    for c in study.get("cells", []):
+        run_dir = os.path.join(out, c["run_dir"])
+        if c["state"] != "trained":
+            continue
+        slug = os.path.basename(c["run_dir"])
+        cell_dir = os.path.join(dest, "cells", slug)
+        if os.path.exists(cell_dir):
+            shutil.rmtree(cell_dir)
+        os.makedirs(cell_dir)
+        for n in CELL_FILES:
+            if os.path.exists(os.path.join(run_dir, n)):
+                shutil.copyfile(os.path.join(run_dir, n), os.path.join(cell_dir, n))
+        tr = Trainer(load_config(run_dir))
+        got = restore_read_only(os.path.join(run_dir, "checkpoints"), tr.state_template())
+        if got is None:
+            raise StudyError(f"--export-trained: {run_dir} has no usable checkpoint")
+        step, ts, meta = got
+        ck = Checkpointer(os.path.join(cell_dir, "checkpoints"), keep=1, save_buffer=False)
+        try:
+            ck.save(step, ts, meta["config"], {k: v for k, v in meta.items() if k not in ("step", "config", "has_buffer")})
+        finally:
+            ck.close()
+        done.append(c["cell"])
+    if done:
+        write_json(os.path.join(dest, "study_spec.json"), spec)
+    return done
+
+
 def carried_cells(src: str, spec: dict, cells) -> list:
-    """The cells `continue_from` would carry from the export `src`: its analysed cells where the
-    study dir has no run dir of theirs yet (what `--plan --continue-from` counts as done). The
-    export's settings must be this study's."""
+    """The cells `continue_from` would carry from the export `src`: its analysed cells (an
+    `--export`) or trained ones with their checkpoint (an `--export-trained`) where the study dir
+    has no run dir of theirs yet (what `--plan --continue-from` counts as done). The export's
+    settings must be this study's."""
     theirs = read_json(os.path.join(src, "study_spec.json"))
     if theirs is None:
         raise StudyError(f"--continue-from {src}: no study_spec.json there (not an --export of a study)")
@@ -242,7 +287,8 @@ def carried_cells(src: str, spec: dict, cells) -> list:
 def continue_from(src: str, out: str, spec: dict, cells) -> list:
     """The analysed cells of an export (`--export`'s cells/ and analysis/) put into the study dir
     `out` where it has no run dir of theirs yet, with their skills figure: the study then counts
-    them as analysed and trains the rest. The export's settings must be this study's. Returns
+    them as analysed and trains the rest. The trained cells of an `--export-trained` come with
+    their checkpoint and are analysed here. The export's settings must be this study's. Returns
     the cell ids carried."""
     carried = []
     for cell in carried_cells(src, spec, cells):
@@ -251,6 +297,10 @@ def continue_from(src: str, out: str, spec: dict, cells) -> list:
         for n in CELL_FILES:
             if os.path.exists(os.path.join(have, n)):
                 shutil.copyfile(os.path.join(have, n), os.path.join(cell.run_dir, n))
+        if os.path.isdir(os.path.join(have, "checkpoints")):  # trained, to be analysed here
+            shutil.copytree(os.path.join(have, "checkpoints"), os.path.join(cell.run_dir, "checkpoints"))
+            carried.append(cell.id)
+            continue
         os.makedirs(os.path.dirname(analysis_path(cell)), exist_ok=True)
         shutil.copyfile(os.path.join(src, "analysis", cell.slug + ".json"), analysis_path(cell))
         fig = os.path.join(src, "img", f"skills_{cell.slug}.png")
