@@ -99,11 +99,11 @@ def main(argv=None) -> int:
             return 0
         run_cells = [(c, cfg) for c, cfg in all_cells if c.id in chosen]
         if args.plan:  # what --continue-from would carry counts as such; nothing is written
-            carried = {}
+            carried = {}  # cell id -> (export, the state it has there)
             for src in args.continue_from:
                 for c in tables.carried_cells(src, spec, [c for c, _ in run_cells]):
-                    carried.setdefault(c.id, (src, os.path.isdir(os.path.join(src, "cells", c.slug, "checkpoints"))))
-            rows, total = matrix.plan(budget, run_cells, {k: "trained" if t else "analysed" for k, (_, t) in carried.items()})
+                    carried.setdefault(c.id, (src, tables.carried_state(src, c)))
+            rows, total = matrix.plan(budget, run_cells, {k: st for k, (_, st) in carried.items()})
             for r in rows:
                 if r["cell"] in carried:
                     r["speed_from"] = f"carried from {carried[r['cell']][0]}"

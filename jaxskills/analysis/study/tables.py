@@ -231,9 +231,8 @@ def export_trained(out: str, dest: str) -> list:
     """Each trained cell of the study in `out` that is not analysed yet into dest/cells/SLUG: its
     small files (`CELL_FILES`) and its newest checkpoint without the replay buffer (the networks,
     optimisers and env states that the analysis reads: ~10 MB a seed at the gpu budget, where the
-    buffer is ~250), so a
-    cell trained on one machine is analysed on another (`--continue-from dest`). The study's
-    settings go beside them. Returns the cell ids written."""
+    buffer is ~250), so a cell trained on one machine is analysed on another (`--continue-from
+    dest`). The study's settings go beside them. Returns the cell ids written."""
     from jaxskills.train.checkpoint import Checkpointer, restore_read_only
     from jaxskills.train.rundir import load_config
     from jaxskills.train.trainer import Trainer
@@ -244,9 +243,9 @@ def export_trained(out: str, dest: str) -> list:
         raise StudyError(f"--export-trained: {out} is not a study dir with a table (run the study first)")
     done = []
     for c in study.get("cells", []):
-        run_dir = os.path.join(out, c["run_dir"])
         if c["state"] != "trained":
             continue
+        run_dir = os.path.join(out, c["run_dir"])
         slug = os.path.basename(c["run_dir"])
         cell_dir = os.path.join(dest, "cells", slug)
         if os.path.exists(cell_dir):
@@ -284,6 +283,12 @@ def carried_cells(src: str, spec: dict, cells) -> list:
     return [c for c in cells if os.path.isdir(os.path.join(src, "cells", c.slug)) and not os.path.exists(c.run_dir)]
 
 
+def carried_state(src: str, cell) -> str:
+    """The state a cell carried from the export `src` has: "trained" where it came with its
+    checkpoint (an `--export-trained`, analysed after carrying), else "analysed"."""
+    return "trained" if os.path.isdir(os.path.join(src, "cells", cell.slug, "checkpoints")) else "analysed"
+
+
 def continue_from(src: str, out: str, spec: dict, cells) -> list:
     """The analysed cells of an export (`--export`'s cells/ and analysis/) put into the study dir
     `out` where it has no run dir of theirs yet, with their skills figure: the study then counts
@@ -297,7 +302,7 @@ def continue_from(src: str, out: str, spec: dict, cells) -> list:
         for n in CELL_FILES:
             if os.path.exists(os.path.join(have, n)):
                 shutil.copyfile(os.path.join(have, n), os.path.join(cell.run_dir, n))
-        if os.path.isdir(os.path.join(have, "checkpoints")):  # trained, to be analysed here
+        if carried_state(src, cell) == "trained":  # to be analysed here
             shutil.copytree(os.path.join(have, "checkpoints"), os.path.join(cell.run_dir, "checkpoints"))
             carried.append(cell.id)
             continue
