@@ -231,6 +231,13 @@ def test_proposal_fewer_static_options():
     some = claims.evaluate_claims({"halfcheetah/diayn": [safe], "halfcheetah/proposal": [better],
                                    "halfcheetah/vic": [fewer_static]})
     assert row(some, 8)["verdict"] == claims.NOT_REPRODUCED
+    # one of the two designs alone (here at the paper's 10M) cannot reproduce the claim, but it
+    # can fail it
+    alone = claims.evaluate_claims({"halfcheetah/diayn": [diayn], "halfcheetah/proposal": [better]})
+    assert row(alone, 8)["verdict"] == claims.pending(["vic"]) == "inconclusive: vic not run"
+    assert "passes in 1 of 1 seed(s)" in row(alone, 8)["measured"]
+    fails_alone = claims.evaluate_claims({"halfcheetah/diayn": [diayn], "halfcheetah/proposal": [diayn]})
+    assert row(fails_alone, 8)["verdict"] == claims.NOT_REPRODUCED
 
 
 def test_bad_input_is_one_line_before_compiling(tmp_path):

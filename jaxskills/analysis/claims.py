@@ -178,6 +178,11 @@ def _steps_text(n: int) -> str:
     return f"{n / 1e6:g}M" if n >= 1e6 else f"{n / 1e3:g}k"
 
 
+def pending(missing) -> str:
+    """The verdict of a claim about several cells while some of them are not run."""
+    return f"inconclusive: {' and '.join(missing)} not run"
+
+
 def verdict(passed, decided: bool, positive: bool, env_steps: int = 0, paper_total: int = 0) -> str:
     """`passed`: the seeds' vote (`seed_vote`: True / False / SPLIT; None: not measured). `decided`:
     the run had the paper's env-step total. A positive claim (a behaviour appears) is reproduced at
@@ -393,8 +398,14 @@ def claim_proposal(by_cell):
         v = vals["valor"]
         measured += (f"; for reference, valor: static {_fmt(v['static'], True)}, unrecoverable "
                      f"{_fmt(v['unrecoverable'], True)}, acc of static {_fmt(v['static_acc'], True)}")
-    return _row(8, "§V", text, metric, thr, measured, passes, False, cells,
-                [("halfcheetah", by_cell.get(c, [])) for c in cells], vals)
+    row = _row(8, "§V", text, metric, thr, measured, passes, False, cells,
+               [("halfcheetah", by_cell[c]) for c in cells if by_cell.get(c)], vals)
+    missing = [a for a in names[1:] if a not in present]
+    if missing and row["verdict"] != NOT_REPRODUCED:
+        # the claim is about both designs: what the present one shows cannot decide it alone,
+        # unless it already fails (then the missing one cannot rescue it)
+        row["verdict"] = pending(missing)
+    return row
 
 
 def evaluate_claims(by_cell: dict) -> list:
