@@ -338,20 +338,22 @@ def _strict(path):
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    """Run 1 is interrupted mid-training; run 1b finishes training it and is interrupted in its
+    """Run 1 is stopped by SIGTERM mid-training; run 1b finishes training it and is interrupted in its
     analysis; run 2 analyses it, runs the others, one of which crashes; run 3 skips what is
     finished."""
     out = tmp_path_factory.mktemp("study") / "smoke"
     diayn = out / "runs" / "maze_square_bottleneck__diayn"
     env = {**os.environ, "JAXSKILLS_PACE_S": "1.5"}  # a pause per interval, to interrupt between them
-    # started with SIGINT ignored, as a background job of a script is: SIGINT must still stop it
+    # started with SIGINT ignored, as a background job of a script is; SIGTERM stops it as SIGINT
+    # does (the training child writes its checkpoint and the study exits 130), through the SIGINT
+    # handler the study puts back
     ignore = lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)  # noqa: E731
     p = _study(out, "--only", "maze_square_bottleneck/diayn", "--set", "total_steps=400", env=env,
                preexec_fn=ignore)
     t0 = time.time()
     while not (diayn / "metrics.jsonl").exists() and time.time() - t0 < 600 and p.poll() is None:
         time.sleep(0.2)
-    p.send_signal(signal.SIGINT)
+    p.send_signal(signal.SIGTERM)
     first = p.communicate(timeout=600)
     # the same cell again: it finishes training, and SIGINT arrives while the study analyses it
     q = _study(out, "--only", "maze_square_bottleneck/diayn", "--set", "total_steps=400")

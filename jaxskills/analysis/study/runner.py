@@ -214,11 +214,22 @@ def run_all(run_cells, budget, deadline, out, seeds, log, quiet=False, analyse=T
 def run_study(budget, run_cells, all_cells, out, seeds, log, est_seconds, max_minutes=0.0, quiet=False,
               analyse=True) -> int:
     """Train and analyse `run_cells` (of the study's `all_cells`), then write the table; 0, or 130
-    where a SIGINT stopped it. `est_seconds`: the plan's estimate of what is left."""
+    where a SIGINT or SIGTERM stopped it. `est_seconds`: the plan's estimate of what is left."""
     # started in the background (`cmd &` in a script), a process inherits SIGINT ignored: `kill -INT`
     # still stops the study at a checkpoint, as Ctrl-C does
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    # SIGTERM (`kill`, a scheduler's stop) is a SIGINT: by default it would end this process and
+    # leave the cell's training child, in its own session, running on unsupervised
+    prev_term = signal.signal(signal.SIGTERM, lambda signum, frame: signal.raise_signal(signal.SIGINT))
+    try:
+        return _run_study(budget, run_cells, all_cells, out, seeds, log, est_seconds, max_minutes, quiet,
+                          analyse)
+    finally:
+        signal.signal(signal.SIGTERM, prev_term)
+
+
+def _run_study(budget, run_cells, all_cells, out, seeds, log, est_seconds, max_minutes, quiet, analyse):
     deadline = time.time() + 60 * max_minutes if max_minutes else None
     log(f"study {out}: budget {budget.name}, {len(run_cells)} cell(s), about {est_seconds / 60:.0f} min left")
     try:
