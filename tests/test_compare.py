@@ -90,3 +90,22 @@ def test_band_points_are_min_mean_max_over_seeds():
     x, lo, mid, hi = plots.band_points(rows, "k")
     np.testing.assert_array_equal(x, [10, 20])
     np.testing.assert_array_equal(np.stack([lo, mid, hi]), [[1.0, 5.0], [2.0, 5.0], [3.0, 5.0]])
+
+
+def test_band_figure_keeps_each_runs_colour_and_names_every_run(tmp_path, monkeypatch):
+    """A run missing from a panel (METRA logs no discriminator) must not shift the others'
+    colours there, and the legend names it though the first panel does not draw it."""
+    from jaxskills.analysis import plots
+
+    rows = lambda *keys: [{"env_steps": s, **{k: float(s) for k in keys}} for s in (1, 2, 3)]  # noqa: E731
+    series = {"diayn": rows("log_q_mean", "entropy"), "metra": rows("entropy"),
+              "vic": rows("log_q_mean", "entropy")}
+    figs = []
+    monkeypatch.setattr(plots.plt, "close", figs.append)
+    assert plots.band_figure(series, (("log q", ("log_q_mean",)), ("entropy", ("entropy",))),
+                             tmp_path / "f.png")
+    first, second = figs[0].axes
+    colour = lambda ax: {ln.get_label(): ln.get_color() for ln in ax.get_lines()}  # noqa: E731
+    assert set(colour(first)) == {"diayn", "vic"} and set(colour(second)) == {"diayn", "metra", "vic"}
+    assert colour(first)["vic"] == colour(second)["vic"] != colour(second)["metra"]
+    assert [t.get_text() for t in first.get_legend().get_texts()] == ["diayn", "metra", "vic"]

@@ -203,11 +203,15 @@ def _steps_label(v, _):
 def band_figure(series, panels, path, title="", x_key="env_steps"):
     """One panel per (title, keys) of `panels`; in each, one line per run of `series` ({label:
     metric rows}): the mean over seeds with a min-max band, of the first of `keys` that the run
-    logs. Panels no run logs are left out; None (nothing written) if none is left."""
+    logs. Panels no run logs are left out; None (nothing written) if none is left. A run keeps
+    its colour in every panel, and the legend names every run drawn, also one that is missing
+    from the first panel (METRA logs no discriminator)."""
     panels = [(t, ks) for t, ks in panels
               if any(k in r for rows in series.values() for r in rows for k in ks)]
     if not panels:
         return None
+    colors = {label: f"C{i % 10}" for i, label in enumerate(series)}
+    drawn = set()
     fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 2.8), squeeze=False)
     for ax, (name, keys) in zip(axes[0], panels):
         for label, rows in series.items():
@@ -216,13 +220,15 @@ def band_figure(series, panels, path, title="", x_key="env_steps"):
                 continue
             x, lo, mid, hi = band_points(rows, key, x_key)
             if x.size:
-                ax.plot(x, mid, label=label, lw=1.2, marker="." if x.size < 30 else None)
-                ax.fill_between(x, lo, hi, alpha=0.25)
+                ax.plot(x, mid, label=label, color=colors[label], lw=1.2, marker="." if x.size < 30 else None)
+                ax.fill_between(x, lo, hi, color=colors[label], alpha=0.25)
+                drawn.add(label)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("env steps" if x_key == "env_steps" else x_key, fontsize=8)
         ax.xaxis.set_major_formatter(plt.FuncFormatter(_steps_label))
         ax.tick_params(labelsize=7)
-    axes[0][0].legend(fontsize=7)
+    axes[0][0].legend(handles=[plt.Line2D([], [], color=colors[lab], lw=1.2, label=lab)
+                               for lab in series if lab in drawn], fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
