@@ -42,7 +42,8 @@ def test_metra_learns_skills_that_move_apart_in_phi(runs):
     "initial lambda 1 0.1, target -|A| 0.0, 2-D continuous skills 0.0; at UTD 1 (4x the gradient "
     "steps) METRA 0.0, DIAYN 0.1. No setting beats DIAYN's 0.2 on seed 0, and none does on the "
     "mean over seeds 0-3; one skill is 0.1. METRA's skills spread to the start room's walls in "
-    "different directions; the gap to the upper room is rarely explored at this budget. strict: "
+    "different directions; the gap to the upper room is rarely explored at this budget, nor at "
+    "the full 1M env steps (docs/study/cpu-full, 3 seeds: METRA 13%, DIAYN 13%, LSD 20%). strict: "
     "an XPASS fails, so a change that moves seed 0 past DIAYN is seen (then check more seeds first)"))
 def test_metra_skills_end_outside_the_start_room_more_often_than_diayns(runs):
     out = {a: float(ev["frac_outside_start_room"]) for a, (_, ev) in runs.items()}
