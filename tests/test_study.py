@@ -272,6 +272,24 @@ def test_a_budget_caps_the_seeds_of_its_costly_cells(tmp_path):
     assert rows[0]["seeds"] == 2
 
 
+def test_a_budgets_planning_speed_can_differ_by_env(tmp_path):
+    """cpu-full plans HalfCheetah at the peer sizes at its own measured speed, the rest at the
+    budget's default: --plan's minutes follow from each env's speed."""
+    from jaxskills.analysis.study import matrix
+
+    cf = matrix.BUDGETS["cpu-full"]
+    maze = "maze_square_bottleneck"
+    assert cf.planning_speed("halfcheetah") < cf.planning_speed(maze) == cf.planning_speed("ant")
+    cells = matrix.make_cells(cf, str(tmp_path), 3, f"halfcheetah/proposal,{maze}/metra")
+    est = {r["cell"]: r["est_minutes"] for r in matrix.plan(cf, cells)[0]}
+    minutes = lambda env, steps, classify: (steps * 3 / cf.planning_speed(env) + cf.compile_seconds  # noqa: E731
+                                            + 3 * cf.report_seconds * (3 if classify else 1)) / 60
+    assert est["halfcheetah/proposal"] == pytest.approx(minutes("halfcheetah", 2e6, True))
+    assert est[f"{maze}/metra"] == pytest.approx(minutes(maze, 1e6, False))
+    assert f"halfcheetah {cf.planning_speed('halfcheetah'):,.0f}" in cf.planning_speed_text() and matrix.BUDGETS["gpu"].planning_speed_text() == \
+        "40,000 seed-steps/s"
+
+
 def test_every_budget_draws_a_legible_skills_figure():
     """The table's skills figure is the report's skills.png, shrunk to 900 px by the export: every
     budget's report draws a bounded number of skill rows (row_skills 0 would draw all 50)."""

@@ -43,7 +43,9 @@ class Budget:
     overrides: dict  # Config fields for every cell (beyond the preset)
     report: dict  # jaxskills.report options for the analysis
     deviations: tuple
-    seed_steps_per_sec: float  # planning estimate per (env, seed), before a cell has run
+    # planning estimate of env steps/s summed over a cell's seeds, before the cell has run: one
+    # number, or {env: number, "*": every other env}
+    seed_steps_per_sec: float | dict
     compile_seconds: float
     report_seconds: float = 45.0  # the analysis per seed (three times this where it classifies)
     cells: tuple = ()  # the cells this budget trains (patterns as --only takes them); (): all
@@ -52,6 +54,16 @@ class Budget:
     # of a budget whose matrix does not fit the machine time get fewer seeds, never fewer than 2,
     # rather than fewer env steps (a deviation the table states).
     cell_seeds: tuple = ()
+
+    def planning_speed(self, env: str) -> float:
+        s = self.seed_steps_per_sec
+        return float(s.get(env, s["*"]) if isinstance(s, dict) else s)
+
+    def planning_speed_text(self) -> str:
+        s = self.seed_steps_per_sec
+        if not isinstance(s, dict):
+            return f"{s:,.0f} seed-steps/s"
+        return ", ".join(f"{e} {v:,.0f}" for e, v in s.items() if e != "*") + f" and elsewhere {s['*']:,.0f} seed-steps/s"
 
     def seeds_for(self, cell_id: str, seeds: int) -> int:
         for pat, n in self.cell_seeds:
@@ -120,7 +132,9 @@ BUDGETS = {
          "paper, METRA and LSD on the maze at 1M",
          "HalfCheetah at the peer sizes: 256 envs, batch 256, 0.25 updates per env step, 2x256",
          _RANDOM_ONLY),
-        seed_steps_per_sec=800.0, compile_seconds=60.0,
+        # HalfCheetah at the peer sizes: 565 measured (3 seeds, 2 cores, niced); the 1M cells
+        # 511-1,858 (VALOR and the pendulum / MountainCar slowest; each cell's run_info.json)
+        seed_steps_per_sec={"halfcheetah": 565.0, "*": 800.0}, compile_seconds=60.0,
         cells=(f"{MAZE}/diayn", "mountain_car/diayn", "inverted_pendulum/diayn", f"{MAZE}/vic",
                f"{MAZE}/valor", "halfcheetah/diayn", "halfcheetah/proposal", f"{MAZE}/metra", f"{MAZE}/lsd"),
         cell_overrides=(("halfcheetah/*", {"num_envs": 256, "batch_size": 256, "utd": 0.25,
@@ -240,7 +254,7 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
 
 
 def _measured_speed(cell_cfgs):
-    """Seed-steps/s of the cells already trained in this study (their own timing), by env."""
+    """Seed-steps/s of the cells already trained in this study (their own timing), by cell id."""
     speed = {}
     for cell, cfg in cell_cfgs:
         secs = sum(s.get("train_seconds", 0.0) for s in sessions(cell.run_dir))
@@ -259,7 +273,7 @@ def plan(budget, cell_cfgs, carried=None):
     for cell, cfg in cell_cfgs:
         state = carried.get(cell.id) or cell_state(cell)
         done = cfg.total_steps if cell.id in carried else (last_step(cell.run_dir) or 0)
-        base = speed.get(cell.id) or budget.seed_steps_per_sec / max(1.0, cfg.utd / 0.125 / 2)
+        base = speed.get(cell.id) or budget.planning_speed(cell.env) / max(1.0, cfg.utd / 0.125 / 2)
         left = max(0, cfg.total_steps - done)
         est = 0.0 if cell.skip_reason else (left * cfg.num_seeds / base + (budget.compile_seconds if left else 0))
         if state not in ("analysed", "skipped"):  # HalfCheetah's 3 seeds: 125-143 s on the CPU
