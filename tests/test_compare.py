@@ -109,3 +109,7 @@ def test_band_figure_keeps_each_runs_colour_and_names_every_run(tmp_path, monkey
     assert set(colour(first)) == {"diayn", "vic"} and set(colour(second)) == {"diayn", "metra", "vic"}
     assert colour(first)["vic"] == colour(second)["vic"] != colour(second)["metra"]
     assert [t.get_text() for t in first.get_legend().get_texts()] == ["diayn", "metra", "vic"]
+    # a metric logged only as null (no episode has ended yet) gets no empty panel
+    unended = {k: [dict(r, ep_return=None) for r in rows] for k, rows in series.items()}
+    plots.band_figure(unended, (("entropy", ("entropy",)), ("return", ("ep_return",))), tmp_path / "g.png")
+    assert [ax.get_title() for ax in figs[-1].axes] == ["entropy"]

@@ -203,11 +203,12 @@ def _steps_label(v, _):
 def band_figure(series, panels, path, title="", x_key="env_steps"):
     """One panel per (title, keys) of `panels`; in each, one line per run of `series` ({label:
     metric rows}): the mean over seeds with a min-max band, of the first of `keys` that the run
-    logs. Panels no run logs are left out; None (nothing written) if none is left. A run keeps
-    its colour in every panel, and the legend names every run drawn, also one that is missing
-    from the first panel (METRA logs no discriminator)."""
-    panels = [(t, ks) for t, ks in panels
-              if any(k in r for rows in series.values() for r in rows for k in ks)]
+    logs. Panels no run logs (a metric logged only as null counts as not logged) are left out;
+    None (nothing written) if none is left. A run keeps its colour in every panel, and the legend
+    names every run drawn, also one that is missing from the first panel (METRA logs no
+    discriminator)."""
+    logged = lambda rows, k: any(r.get(k) is not None for r in rows)  # noqa: E731
+    panels = [(t, ks) for t, ks in panels if any(logged(rows, k) for rows in series.values() for k in ks)]
     if not panels:
         return None
     colors = {label: f"C{i % 10}" for i, label in enumerate(series)}
@@ -215,7 +216,7 @@ def band_figure(series, panels, path, title="", x_key="env_steps"):
     fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 2.8), squeeze=False)
     for ax, (name, keys) in zip(axes[0], panels):
         for label, rows in series.items():
-            key = next((k for k in keys if any(k in r for r in rows)), None)
+            key = next((k for k in keys if logged(rows, k)), None)
             if key is None:
                 continue
             x, lo, mid, hi = band_points(rows, key, x_key)
