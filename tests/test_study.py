@@ -286,8 +286,8 @@ def test_a_budgets_planning_speed_can_differ_by_env(tmp_path):
                                             + 3 * cf.report_seconds * (3 if classify else 1)) / 60
     assert est["halfcheetah/proposal"] == pytest.approx(minutes("halfcheetah", 2e6, True))
     assert est[f"{maze}/metra"] == pytest.approx(minutes(maze, 1e6, False))
-    assert f"halfcheetah {cf.planning_speed('halfcheetah'):,.0f}" in cf.planning_speed_text() and matrix.BUDGETS["gpu"].planning_speed_text() == \
-        "40,000 seed-steps/s"
+    assert f"halfcheetah {cf.planning_speed('halfcheetah'):,.0f}" in cf.planning_speed_text()
+    assert matrix.BUDGETS["gpu"].planning_speed_text() == "40,000 seed-steps/s"
 
 
 def test_every_budget_draws_a_legible_skills_figure():
@@ -356,8 +356,8 @@ def _strict(path):
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    """Run 1 is stopped by SIGTERM mid-training; run 1b finishes training it and is interrupted in its
-    analysis; run 2 analyses it, runs the others, one of which crashes; run 3 skips what is
+    """Run 1 is stopped by SIGTERM mid-training; run 1b finishes training it and is interrupted
+    in its analysis; run 2 analyses it, runs the others, one of which crashes; run 3 skips what is
     finished."""
     out = tmp_path_factory.mktemp("study") / "smoke"
     diayn = out / "runs" / "maze_square_bottleneck__diayn"

@@ -63,7 +63,8 @@ class Budget:
         s = self.seed_steps_per_sec
         if not isinstance(s, dict):
             return f"{s:,.0f} seed-steps/s"
-        return ", ".join(f"{e} {v:,.0f}" for e, v in s.items() if e != "*") + f" and elsewhere {s['*']:,.0f} seed-steps/s"
+        envs = ", ".join(f"{e} {v:,.0f}" for e, v in s.items() if e != "*")
+        return f"{envs} and elsewhere {s['*']:,.0f} seed-steps/s"
 
     def seeds_for(self, cell_id: str, seeds: int) -> int:
         for pat, n in self.cell_seeds:
