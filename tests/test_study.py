@@ -319,6 +319,60 @@ def test_a_cell_whose_report_failed_is_analysed_again(tmp_path):
     assert matrix.cell_state(cell) == "analysed"
 
 
+def test_analysis_stops_before_a_seed_that_would_pass_the_deadline_and_resumes(tmp_path, monkeypatch):
+    """--max-minutes stops a cell's analysis between seeds, where the time left is shorter than
+    the longest seed so far, keeping the seeds done; the next call analyses only the rest."""
+    from jaxskills.analysis import claims, report
+    from jaxskills.analysis.study import matrix, runner
+
+    budget = matrix.BUDGETS["smoke"]
+    cell, cfg = matrix.make_cells(budget, str(tmp_path), 3, "mountain_car")[0]
+    os.makedirs(cell.run_dir)
+    per_seed = [{"length": [1], "x_velocity": [0.0], "return": [0.0], "disc_acc": [1.0]}] * 3
+    matrix.write_json(os.path.join(cell.run_dir, "eval.json"), {"per_seed": per_seed})
+    matrix.write_json(os.path.join(cell.run_dir, "run_info.json"), {"sessions": [{"status": "finished"}]})
+    with open(os.path.join(cell.run_dir, "metrics.jsonl"), "w") as f:
+        f.write(json.dumps({"env_steps": 160}) + "\n")
+    reported = []
+
+    def fake_report(run_dir, seed_index, **kw):
+        reported.append(seed_index)
+        time.sleep(0.3)
+
+    monkeypatch.setattr(report, "make_report", fake_report)
+    monkeypatch.setattr(claims, "seed_record", lambda summary, ev, rows, i, *a: {"seed": i})
+    logged = []
+    # seed 2 runs (no estimate yet) and takes 0.3 s: 0.2 s are left, too few for another
+    assert runner.analyse_cell(cell, cfg, budget, str(tmp_path / "img"), logged.append,
+                               deadline=time.time() + 0.5) is None
+    assert reported == [2] and matrix.cell_state(cell) == "trained"
+    assert any("stopping mountain_car/diayn's analysis before seed 1" in line for line in logged), logged
+    done = runner.analyse_cell(cell, cfg, budget, str(tmp_path / "img"), logged.append)
+    assert reported == [2, 1, 0] and done["records"] == [{"seed": 0}, {"seed": 1}, {"seed": 2}]
+    assert matrix.cell_state(cell) == "analysed"
+
+
+def test_the_study_page_shows_every_analysed_cells_skills(tmp_path):
+    """The frames of every cell with a skills figure are on the study page, not DIAYN's alone:
+    claim 8 is read from the proposal's and VIC's."""
+    from jaxskills.analysis.study import matrix, tables
+
+    budget = matrix.BUDGETS["smoke"]
+    cells = matrix.make_cells(budget, str(tmp_path), 1, "maze_square_bottleneck")
+    os.makedirs(tmp_path / "img")
+    for c, _ in cells:
+        os.makedirs(c.run_dir)
+        with open(os.path.join(c.run_dir, "metrics.jsonl"), "w") as f:
+            for step in (100, 200):
+                f.write(json.dumps({"env_steps": step, "disc_acc": 0.5, "x_speed": 0.1}) + "\n")
+        (tmp_path / "img" / f"skills_{c.slug}.png").write_bytes(b"")
+    study = tables.write_outputs(budget, cells, str(tmp_path), 1)
+    shown = set(study["figures"]["maze_square_bottleneck"])
+    assert {f"img/skills_{c.slug}.png" for c, _ in cells} <= shown and len(cells) > 2, shown
+    md = (tmp_path / "study.md").read_text()
+    assert "![skills_maze_square_bottleneck__vic](img/skills_maze_square_bottleneck__vic.png)" in md
+
+
 def test_x_speed_is_the_mean_step_length_of_the_interval():
     """The training metric behind the dynamics figure's last panel: mean |x velocity| per env step
     (the point maze moves at most 0.95 a step; random actions move it)."""
@@ -345,6 +399,10 @@ def _study(out, *extra, env=None, **kw):
 def _sessions(run_dir):
     with open(os.path.join(run_dir, "run_info.json")) as f:
         return json.load(f)["sessions"]
+
+
+def _read(path):
+    return json.loads(path.read_text()) if path.exists() else None
 
 
 def _strict(path):
@@ -382,7 +440,7 @@ def smoke(tmp_path_factory):
             q.send_signal(signal.SIGINT)
             break
     in_analysis = (q.communicate(timeout=600)[1], "".join(said))
-    analysis_after_sigint = (out / "analysis" / "maze_square_bottleneck__diayn.json").exists()
+    analysis_after_sigint = _read(out / "analysis" / "maze_square_bottleneck__diayn.json")
     # a crashing cell: its run dir holds a config that cannot be read
     vic = out / "runs" / "maze_square_bottleneck__vic"
     vic.mkdir(parents=True)
@@ -407,17 +465,21 @@ def test_smoke_interrupt_then_resume(smoke):
     assert steps == sorted(set(steps)) and steps[-1] >= 400  # (past the fill-up: whole intervals)
 
 
-def test_smoke_interrupt_in_analysis_exits_130_and_the_rerun_analyses(smoke):
+def test_smoke_interrupt_in_analysis_exits_130_and_the_rerun_goes_on_at_the_next_seed(smoke):
     """SIGINT while the study analyses a cell (JAX, the renderer and matplotlib in its own
-    process): it stops between seeds with exit 130, not a crash, and the next run analyses the
-    cell."""
+    process): it stops between seeds with exit 130, not a crash, keeping the seed it analysed (seed
+    1; seed 0 comes last), and the next run analyses only the seed left."""
     err = smoke["analysis_err"]
     assert smoke["analysis_rc"] == 130, (smoke["analysis_rc"], err[-2000:])
     assert "stopping after this seed's analysis" in err and "interrupted" in err and "Traceback" not in err, err
-    assert not smoke["analysis_after_sigint"]  # analysed again by the next run ...
+    kept = smoke["analysis_after_sigint"]
+    assert kept and kept["pending"] == [0] and kept["records"][1] and kept["records"][0] is None, kept
     study = _strict(smoke["out"] / "study.json")
     assert {c["cell"]: c["state"] for c in study["cells"]}["maze_square_bottleneck/diayn"] == "analysed"
-    assert "analysing maze_square_bottleneck/diayn" in smoke["second"][1]  # ... which it did
+    second = smoke["second"][1]
+    assert "analysing maze_square_bottleneck/diayn: 2 seed(s) (1 kept from an analysis cut short)" in second
+    assert "analysed maze_square_bottleneck/diayn seed 0" in second
+    assert "analysed maze_square_bottleneck/diayn seed 1" not in second, second
 
 
 def test_smoke_failed_cell_is_reported_and_others_run(smoke):

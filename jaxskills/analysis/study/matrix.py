@@ -296,8 +296,10 @@ def cell_state(cell) -> str:
                     and os.path.exists(os.path.join(cell.run_dir, "eval.json")))
     if finished:
         a = read_json(analysis_path(cell))
-        # an analysis where a seed's report failed is redone on the next run (after a fix)
-        done = a and a.get("env_steps") == last_step(cell.run_dir) and not a.get("report_errors")
+        # an analysis where a seed's report failed is redone on the next run (after a fix); one cut
+        # short between seeds goes on at its next seed
+        done = (a and a.get("env_steps") == last_step(cell.run_dir) and not a.get("report_errors")
+                and not a.get("pending"))
         return "analysed" if done else "trained"
     if os.path.exists(failed_path(cell)):
         return "failed"

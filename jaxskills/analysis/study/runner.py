@@ -1,7 +1,7 @@
 """Running the study: each cell trained (or resumed) by `python -m experiments.run` in a child
 process, then analysed in this one (`jaxskills.report` for every seed, the claims' records), the
 table rewritten after each cell. `--max-minutes` and Ctrl-C stop the cell in training at a
-checkpoint; a rerun of the same command goes on from there.
+checkpoint, or its analysis between seeds; a rerun of the same command goes on from there.
 """
 from __future__ import annotations
 
@@ -105,10 +105,13 @@ def _poll(child, cell, cfg, deadline, stopped, log, quiet, t0):
 
 
 # --- analysing one cell ----------------------------------------------------------------------------
-def analyse_cell(cell, cfg, budget, img_dir, log, between=lambda: None):
+def analyse_cell(cell, cfg, budget, img_dir, log, between=lambda: None, deadline=None):
     """Report every seed of a finished cell (seed 0 last, with frames: its report.html stays) and
     keep per seed what the claims read. `between()` runs after each seed (`SigintDeferred.check`:
-    a Ctrl-C stops the analysis there)."""
+    a Ctrl-C stops the analysis there). The analysis file is written after each seed, with the
+    seeds still to do as `pending`, so an analysis cut short (Ctrl-C, `deadline`) resumes at its
+    next seed. None where the `deadline` (a time.time()) leaves no room for one more seed as long
+    as the longest one so far."""
     from jaxskills.analysis import claims
     from jaxskills.analysis.report import make_report
 
@@ -119,9 +122,29 @@ def analyse_cell(cell, cfg, budget, img_dir, log, between=lambda: None):
     opts = dict(budget.report)
     if cell.env not in CLASSIFY_ENVS:
         opts.update(NO_ESCAPE)
-    recs, errors = [None] * len(per_seed), {}
-    log(f"  analysing {cell.id}: {len(per_seed)} seed(s)")
-    for i in reversed(range(len(per_seed))):
+    prev = read_json(analysis_path(cell)) or {}
+    resume = (prev.get("env_steps") == step and bool(prev.get("pending"))
+              and len(prev.get("records") or ()) == len(per_seed))
+    recs = list(prev["records"]) if resume else [None] * len(per_seed)
+    errors = {k: v for k, v in prev.get("report_errors", {}).items() if resume and int(k) not in prev["pending"]}
+    seconds = dict(prev.get("seed_seconds", {})) if resume else {}
+    pending = [i for i in reversed(range(len(per_seed))) if not resume or i in prev["pending"] or str(i) in errors]
+    for k in map(str, pending):
+        errors.pop(k, None)
+    kept = len(per_seed) - len(pending)
+    log(f"  analysing {cell.id}: {len(per_seed)} seed(s)"
+        + (f" ({kept} kept from an analysis cut short)" if kept else ""))
+
+    def result():
+        return {"cell": cell.id, "env_steps": step, "seeds": list(range(len(per_seed))), "records": recs,
+                "report_errors": errors, "pending": list(pending), "seed_seconds": seconds}
+
+    for i in list(pending):
+        longest = max(seconds.values(), default=0.0)
+        if deadline and time.time() + longest > deadline:
+            log(f"  --max-minutes: stopping {cell.id}'s analysis before seed {i} (a seed took up to "
+                f"{longest:.0f}s); the next run goes on from there")
+            return None
         t = time.time()
         o = {**opts, "quiet": True, "seed_index": i}
         if i:
@@ -133,16 +156,16 @@ def analyse_cell(cell, cfg, budget, img_dir, log, between=lambda: None):
             log(f"  {cell.id} seed {i}: report failed ({errors[str(i)]}); the next run redoes it")
             summary = None
         recs[i] = claims.seed_record(summary, per_seed[i], rows, i, cfg.episode_length, step)
-        log(f"  analysed {cell.id} seed {i} in {time.time() - t:.0f}s")
+        seconds[str(i)] = time.time() - t
+        pending.remove(i)
+        write_json(analysis_path(cell), result())
+        log(f"  analysed {cell.id} seed {i} in {seconds[str(i)]:.0f}s")
         between()
     frames = os.path.join(cell.run_dir, "report", "skills.png")
     if os.path.exists(frames):
         os.makedirs(img_dir, exist_ok=True)
         shutil.copyfile(frames, os.path.join(img_dir, f"skills_{cell.slug}.png"))
-    result = {"cell": cell.id, "env_steps": step, "seeds": list(range(len(per_seed))), "records": recs,
-              "report_errors": errors}
-    write_json(analysis_path(cell), result)
-    return result
+    return result()
 
 
 class SigintDeferred:
@@ -150,14 +173,14 @@ class SigintDeferred:
     matplotlib in this process), SIGINT only sets a flag, and `check()` raises KeyboardInterrupt at
     a point in Python between seeds: an exception unwound through that C code, and the interpreter's
     teardown behind it with its threads mid-call, can end in a segfault (exit 139) instead of 130.
-    A second SIGINT exits at once with 130 (the cell's analysis is redone by the next run)."""
+    A second SIGINT exits at once with 130 (the next run redoes the seed that was in analysis)."""
 
     def __init__(self, log):
         self.log, self.hit, self.prev = log, False, None
 
     def _handler(self, signum, frame):
         if self.hit:
-            self.log("interrupted again: stopping now; the cell's analysis is redone by the next run")
+            self.log("interrupted again: stopping now; the next run redoes the seed in analysis")
             flush_and_exit(130)
         self.hit = True
         self.log("  SIGINT: stopping after this seed's analysis (SIGINT again: at once)")
@@ -206,8 +229,10 @@ def run_all(run_cells, budget, deadline, out, seeds, log, quiet=False, analyse=T
                 continue
         if analyse and not late():
             with SigintDeferred(log) as sigint:
-                analyse_cell(cell, cfg, budget, os.path.join(out, "img"), log, sigint.check)
+                done = analyse_cell(cell, cfg, budget, os.path.join(out, "img"), log, sigint.check, deadline)
                 write_outputs(budget, all_cells, out, seeds)  # a study cut short has its table
+            if done is None:
+                return True
     return late()
 
 
@@ -237,7 +262,7 @@ def _run_study(budget, run_cells, all_cells, out, seeds, log, est_seconds, max_m
         with SigintDeferred(log):
             study = write_outputs(budget, all_cells, out, seeds)
     except KeyboardInterrupt:
-        log("interrupted (a cell in training wrote a checkpoint; one in analysis is analysed again); "
+        log("interrupted (a cell in training wrote a checkpoint; one in analysis goes on at its next seed); "
             "continue with the same command")
         return 130
     counts = {}

@@ -130,8 +130,8 @@ def write_markdown(study, path):
     if figs:
         lines += ["", "## Training dynamics and skills", ""]
         for env, fs in figs.items():
-            for name in fs:
-                lines.append(f"![{env}]({name})")
+            for name in fs:  # alt text: the figure's name (dynamics_ENV, skills_ENV__ALGO)
+                lines.append(f"![{os.path.splitext(os.path.basename(name))[0]}]({name})")
     with open(path + ".tmp", "w") as f:
         f.write("\n".join(lines) + "\n")
     os.replace(path + ".tmp", path)
@@ -175,7 +175,7 @@ def write_outputs(budget, cell_cfgs, out, seeds):
                 fs.append(os.path.relpath(p, out))
         for c in cells:
             f = os.path.join(img, f"skills_{c.slug}.png")
-            if os.path.exists(f) and c.algo in ("diayn", "metra", "lsd") and not c.id.endswith("-utd1"):
+            if os.path.exists(f):
                 fs.append(os.path.relpath(f, out))
         if fs:
             figures[env] = fs
