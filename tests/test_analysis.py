@@ -357,6 +357,39 @@ def test_held_option_rollouts_restart_its_clock(duration, stop, expect):
     np.testing.assert_array_equal(rand["option_t"], [list(range(10))] * 2)
 
 
+@pytest.mark.parametrize("duration,every", [("fixed", 3), ("episode", None)])
+def test_chained_rollouts_draw_each_new_option_from_the_prior_at_its_start(duration, every):
+    """The report's chained rollouts use the agent as training does: wherever an option starts
+    (the first step, and after one ends by itself) the next is drawn from p(Ω|s0) at that state;
+    it is held until it ends. A prior that puts its mass on one option, a function of the state,
+    shows which state each option was drawn at."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxskills.analysis.rollout import Roller
+    from jaxskills.train.trainer import Trainer
+    from tests.conftest import tiny
+
+    K = 4
+    tr = Trainer(tiny(algo="vic", env="maze_open", num_envs=2, num_skills=K, episode_length=12,
+                      duration=duration, option_length=3))
+    ts = tr.init()
+    pick = lambda s0: (jnp.floor(jnp.abs(s0[..., 0]) * 7).astype(jnp.int32) + 1) % K  # noqa: E731
+    tr.objective.prior_logits = lambda state, s0: 30.0 * jax.nn.one_hot(pick(s0), K)
+    roller = Roller(tr)
+    key = jax.random.PRNGKey(0)
+    rec, _ = roller.chained(ts.sac.policy, ts.obj, roller.reset_states(key, 5), jax.random.PRNGKey(1), 12)
+    opt, t = np.asarray(rec["option"]), np.asarray(rec["option_t"])
+    want_t = [[i % every if every else i for i in range(12)]] * 5
+    np.testing.assert_array_equal(t, want_t)
+    starts = t == 0
+    np.testing.assert_array_equal(opt[starts], np.asarray(pick(rec["obs"][:, :12]))[starts])
+    for i in range(1, 12):  # held between starts
+        np.testing.assert_array_equal(opt[:, i][~starts[:, i]], opt[:, i - 1][~starts[:, i]])
+    if every:  # the states moved, so some later draw differs from the first
+        assert (opt != opt[:, :1]).any(), opt
+
+
 def test_paper_text_counts_agree_with_their_nouns():
     """The paper-style summary says "one option ends" / "two options end" (and none / no)."""
     from jaxskills.analysis.report import paper_text

@@ -72,6 +72,31 @@ def test_report_writes_page_summary_and_figures(maze_run):
     assert "summary.json" in assert_strict_json_tree(d)
 
 
+def test_a_report_of_options_that_chain_rolls_them_out_chained(tmp_path):
+    """VIC's options end every --option-length steps: besides every option held for a whole
+    episode, the report rolls out K episodes with options chained from the prior, as in
+    training, and its page says what they do. A DIAYN run (maze_run) has no such section."""
+    from jaxskills.analysis.report import make_report
+    from jaxskills.train.config import make_config
+    from jaxskills.train.loop import train
+
+    d = str(tmp_path / "vic")
+    cfg = make_config("demo", "maze_open", algo="vic", num_skills=3, num_envs=8, total_steps=128,
+                      log_every=64, hidden=(16,), disc_hidden=(16,), episode_length=30, option_length=10,
+                      batch_size=16, min_replay=64, buffer_size=512)
+    train(cfg, d, quiet=True)
+    s = make_report(d, escape_steps=10, escape_random=2, untrained_steps=10, untrained_episodes=4,
+                    gif_skills=0, frame_height=48, frame_width=64, row_frames=3, quiet=True)
+    ch = s["chained"]
+    assert ch["episodes"] == 3 and ch["steps"] == 30 and ch["options_per_episode"] == [3, 3, 3]
+    assert 1 <= ch["distinct_options"] <= 3 and 0 <= ch["static"] <= 3 and len(ch["x_velocity"]) == 3
+    assert "Options chained as in training" in open(os.path.join(d, "report.html"), encoding="utf-8").read()
+
+
+def test_maze_diayn_report_has_no_chained_rollouts(maze_run):
+    assert maze_run[1]["chained"] is None
+
+
 def test_images_nonblank_and_frames_change(maze_run):
     d, s = maze_run
     for name, rel in s["files"].items():

@@ -238,6 +238,12 @@ def test_proposal_fewer_static_options():
     assert "passes in 1 of 1 seed(s)" in row(alone, 8)["measured"]
     fails_alone = claims.evaluate_claims({"halfcheetah/diayn": [diayn], "halfcheetah/proposal": [diayn]})
     assert row(fails_alone, 8)["verdict"] == claims.NOT_REPRODUCED
+    # options chained as they are used are shown beside the verdict, which they do not change
+    chained = claims.evaluate_claims({"halfcheetah/diayn": [diayn], "halfcheetah/vic": [better],
+                                      "halfcheetah/proposal": [dict(diayn, chained_static=0.25)]})
+    assert "proposal: static 100%" in row(chained, 8)["measured"]
+    assert "chained as trained: static 25% of episodes" in row(chained, 8)["measured"]
+    assert row(chained, 8)["verdict"] == claims.NOT_REPRODUCED
 
 
 def test_bad_input_is_one_line_before_compiling(tmp_path):

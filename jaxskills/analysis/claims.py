@@ -141,6 +141,10 @@ def seed_record(summary: dict | None, eval_seed: dict, rows: list, seed_index: i
         rec["reachable_untrained"] = [bool(p["reachable_untrained"]) for p in ps]
         if all("recoverability" in p for p in ps):
             rec["recoverability"] = [p["recoverability"] for p in ps]
+        ch = summary.get("chained")
+        if ch:  # options chained as in training (a learned prior and option switching)
+            rec["chained_static"] = ch["static"] / ch["episodes"]
+            rec["chained_x_velocity"] = list(ch["x_velocity"])
         cov = summary.get("coverage") or {}
         if cov.get("frac_outside_start_room") is not None:
             rec["frac_outside_start_room"] = cov["frac_outside_start_room"]
@@ -391,9 +395,15 @@ def claim_proposal(by_cell):
     passes = [None if per_seed["diayn"][i]["static"] is None else
               all(lower(per_seed[a][i][k], per_seed["diayn"][i][k], k)
                   for a in present for k in ("static", "unrecoverable", "static_acc")) for i in range(n)]
+    # options chained as they are used (each drawn from the prior where the last ended), beside
+    # the verdict, which reads each option held for a whole episode, as DIAYN's are
+    chained = {a: _stats([r.get("chained_static") for r in by_cell.get(f"halfcheetah/{a}", [])])
+               for a in names[1:]}
     measured = "; ".join(f"{a}: static {_fmt(vals[a]['static'], True)}, unrecoverable "
                          f"{_fmt(vals[a]['unrecoverable'], True)}, acc of static "
-                         f"{_fmt(vals[a]['static_acc'], True)}" for a in names)
+                         f"{_fmt(vals[a]['static_acc'], True)}"
+                         + (f", chained as trained: static {_fmt(chained[a], True)} of episodes"
+                            if chained.get(a) else "") for a in names)
     if "valor" in vals:
         v = vals["valor"]
         measured += (f"; for reference, valor: static {_fmt(v['static'], True)}, unrecoverable "

@@ -43,6 +43,11 @@ The per-skill classification (the paper's supplementary text, automated):
                       change > --thr-orientation. Both: recoverable; one: semi-recoverable;
                       neither: unrecoverable. Envs without a torso (no brax state) have only
                       move: recoverable or unrecoverable. Steps after a termination do not count.
+
+Where options end by themselves (--duration fixed or learned: VIC, the proposal), every skill held
+for a whole episode is off the option length it trained on, so the report also rolls out K
+episodes with options chained as training chains them (each new option drawn from the prior
+p(Ω|s0); summary.json's "chained": static per episode, x velocity, options used).
 """
 from __future__ import annotations
 
@@ -469,6 +474,40 @@ def skill_space(zs) -> dict:
             "text": text}
 
 
+def chained_options(tr, roller, policy, obj_state, key, n, T, o) -> dict:
+    """n deterministic episodes of T steps with options chained as in training (`Roller.chained`:
+    a new option from the prior p(Ω|s0) wherever one ends), from fresh initial states: how the
+    agent of a learned prior and option switching behaves when used, where every option held for
+    a whole episode (the report's other rollouts) is off the option length it trained on. Per
+    episode: static (over the last `static_frac`, the held options' thresholds), x velocity, the
+    number of options it used; with the distinct options over all episodes."""
+    import jax
+
+    from jaxskills.analysis import classify
+    from jaxskills.envs.obs_norm import raw_obs
+
+    k_start, k_opt = jax.random.split(key)
+    rec = _np(roller.chained(policy, obj_state, roller.reset_states(k_start, n), k_opt, T)[0])
+    valid = rec["valid"]
+    length = valid.sum(1)
+    xvel = (rec["x_vel"][:, 1:] * valid).sum(1) / np.maximum(length, 1)
+    obs = raw_obs(tr.venv.env, rec["obs"])
+    scores = [classify.static_scores(obs[i, :length[i] + 1], o["static_frac"]) for i in range(n)]
+    static = np.array([st < o["static_step"] and dv < o["static_dev"] for st, dv in scores])
+    starts = ((rec["option_t"] == 0) & valid).sum(1)
+    opts = rec["option"]
+    distinct = len(np.unique(opts[valid])) if opts.ndim == 2 else None  # (a skill vector space: none)
+    fastest = int(np.argmax(np.abs(xvel)))
+    text = (f"Chained as in training (a new option from the prior wherever one ends): {int(static.sum())} of "
+            f"{n} episodes static over the last {o['static_frac']:.0%}; {starts.mean():.1f} options per episode"
+            + (f", {distinct} distinct over all {n}" if distinct is not None else "")
+            + f"; mean |x velocity| {np.abs(xvel).mean():.2f}, fastest episode {xvel[fastest]:+.2f}.")
+    return {"episodes": int(n), "steps": int(T), "static": int(static.sum()),
+            "static_step": [float(st) for st, _ in scores], "static_dev": [float(dv) for _, dv in scores],
+            "x_velocity": xvel.tolist(), "options_per_episode": starts.tolist(), "distinct_options": distinct,
+            "text": text}
+
+
 def make_report(run_dir, **opts):
     """Write report.html, summary.json and the figures for RUN_DIR; returns the summary dict."""
     import jax
@@ -476,6 +515,7 @@ def make_report(run_dir, **opts):
 
     from jaxskills.analysis import classify, html
     from jaxskills.analysis.rollout import Roller, has_torso
+    from jaxskills.objectives.presets import resolve_axes
 
     o = {**DEFAULTS, **opts}
     unknown = set(opts) - set(DEFAULTS)
@@ -555,6 +595,13 @@ def make_report(run_dir, **opts):
         settled_obs, ref, o["untrained_threshold"], o["untrained_quantile"])
     tick("static+untrained", t0)
 
+    # 2b. options chained as training chains them (where options end by themselves)
+    chained = None
+    if resolve_axes(cfg)["duration"] != "episode":
+        t0 = time.time()
+        chained = chained_options(tr, roller, policy, ts.obj, jax.random.fold_in(key, 4), K, T, o)
+        tick("chained", t0)
+
     # 3. recoverability
     t0 = time.time()
     esc = escape_tests(roller, policy, last, o, k_esc, K, zs)
@@ -605,7 +652,7 @@ def make_report(run_dir, **opts):
                            "thresholds": {"position": o["thr_position"], "height": o["thr_height"],
                                           "orientation": o["thr_orientation"]},
                            "has_torso": torso},
-        "coverage": coverage, "per_skill": per_skill, "frames": summary_frames,
+        "coverage": coverage, "chained": chained, "per_skill": per_skill, "frames": summary_frames,
         "eval_json": read_json(os.path.join(run_dir, "eval.json")),
         "comparison": read_json(os.path.join(run_dir, "comparison.json")),  # finetune runs
         "files": {k: os.path.relpath(v, page_dir) for k, v in imgs.items()}
@@ -710,6 +757,8 @@ def _sections(s, imgs, gifs, cfg, rows):
                     "text": f"Unique {o['cell']}x{o['cell']} cells visited by all skills together"
                             + (" ; fraction of skills ending outside the start room."
                                if "frac_outside_start_room" in cov else ".")})
+    if s.get("chained"):
+        out.append({"title": "Options chained as in training", "text": s["chained"]["text"]})
     counts = {k: c[k] for k in ("n_options", "static", "reachable_untrained", "unrecoverable",
                                 "semi-recoverable", "recoverable") if k in c}
     by = c.get("recoverability_by_controllers", {})

@@ -7,6 +7,7 @@ stay a few MB:
     obs [n, T+1, obs]   states s_0..s_T         pos [n, T+1, 2]   x_vel [n, T+1]
     reward [n, T]       valid [n, T] (no termination before step t, like rollout_options)
     option_t [n, T]     steps into the held skill's current option when acting at step t
+    option [n, T]       the option acted on at step t (`chained`: options drawn from the prior)
     state_valid [n, T+1] (s_t was reached: s_0 and every s_{t+1} of a valid step)
     q [n, T+1, nq], torso_pos [n, T+1, 3], torso_rot [n, T+1, 4]   (brax and Playground envs only)
 
@@ -24,7 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxskills.envs.rollout import eval_states, random_actor, rollout
-from jaxskills.train.evaluate import option_actor
+from jaxskills.train.evaluate import chained_actor, option_actor
 
 
 def has_torso(env) -> bool:
@@ -45,6 +46,7 @@ class Roller:
         self.act_size = tr.act_size
         self._skills = jax.jit(self._skills_impl, static_argnums=(3, 4))
         self._random = jax.jit(self._random_impl, static_argnums=(2, 3))
+        self._chained = jax.jit(self._chained_impl, static_argnums=(4,))
         self._reset = jax.jit(partial(eval_states, self.env), static_argnums=1)
 
     # --- what is recorded -------------------------------------------------------------------
@@ -64,11 +66,12 @@ class Roller:
         return self._reset(key, int(n))
 
     # --- the scan ---------------------------------------------------------------------------
-    def _run(self, start, steps, act, keys, light):
+    def _run(self, start, steps, act, keys, light, carry=None):
         n = start.obs.shape[0]
         sel = (lambda s: {k: v for k, v in self._select(s).items()
                           if k in ("pos", "torso_pos", "torso_rot")}) if light else self._select
-        rec, last = rollout(self.env, start, act, sel, keys, steps, jnp.zeros(n, jnp.int32))
+        carry = jnp.zeros(n, jnp.int32) if carry is None else carry  # the actor's: time into the option
+        rec, last = rollout(self.env, start, act, sel, keys, steps, carry)
         for k, v in sel(start).items():
             rec[k] = jnp.concatenate([v[:, None], rec[k]], 1)  # s_0..s_T
         rec["state_valid"] = jnp.concatenate([jnp.ones((n, 1), bool), rec["valid"]], 1)
@@ -76,6 +79,11 @@ class Roller:
 
     def _skills_impl(self, policy, z, start, steps, light):
         return self._run(start, steps, option_actor(self.tr.spec, policy, None, z), None, light)
+
+    def _chained_impl(self, policy, obj_state, start, key, steps):
+        z0 = self.tr.objective.sample_option(obj_state, key, start.obs)  # a placeholder: drawn anew at t = 0
+        return self._run(start, steps, chained_actor(self.tr.spec, policy, obj_state),
+                         jax.random.split(key, steps), False, (z0, jnp.zeros(start.obs.shape[0], jnp.int32)))
 
     def _random_impl(self, start, key, steps, light):
         return self._run(start, steps, random_actor(self.act_size), jax.random.split(key, steps), light)
@@ -88,6 +96,12 @@ class Roller:
         (a fixed length, or a learned stop) t restarts from 0, as after an option end in
         training. light: record only pos/torso."""
         return self._skills(policy, skill_array(z), start, int(steps), bool(light))
+
+    def chained(self, policy, obj_state, start, key, steps: int):
+        """Deterministic rollouts from batched EnvStates `start` [n] with options chained as in
+        training (`train.evaluate.chained_actor`: each new option drawn from the prior, with the
+        objective's state `obj_state`); rec adds option [n, T], the option acted on at step t."""
+        return self._chained(policy, obj_state, start, key, int(steps))
 
     def random(self, start, key, steps: int, light: bool = False):
         """Uniform-random-action rollouts from batched EnvStates `start` [n]."""

@@ -32,6 +32,26 @@ def option_actor(spec, policy, obj_state, z):
     return act
 
 
+def chained_actor(spec, policy, obj_state):
+    """`envs.rollout.rollout`'s act for the deterministic policy with options chained as training
+    chains them: a new option drawn from the prior p(Ω|s0) wherever one starts (the first step,
+    and the step after an option ended by itself: s0 <- s_f), held until it ends. The carry is
+    (z [n], t [n]), t each env's time into its option (start it at zeros: a fresh option; z is
+    then drawn); x is one key per step. info: option (the Ω acted on) and option_t. With options
+    that last the episode (DIAYN) this is one option per episode, drawn from the prior."""
+    obj = spec.objective
+
+    def act(s, carry, key):
+        z, t = carry
+        fresh = (t == 0).reshape(t.shape + (1,) * (z.ndim - 1))
+        z = jnp.where(fresh, obj.sample_option(obj_state, key, s.obs), z)
+        a = spec.sac.act(policy, obj.policy_input(s.obs, z, t), None, deterministic=True)
+        ends = obj.option_ends(obj_state, OptionState(z, s.obs, t + 1, ()), None, a)
+        return a[..., :spec.act_size], (z, jnp.where(ends, 0, t + 1)), {"option": z, "option_t": t}
+
+    return act
+
+
 def rollout_options(spec, policy, obj_state, key, z, record_inner=False):
     """Roll out options `z` [n] with the deterministic policy for one episode, z held fixed, on the
     base env from `eval_states(env, key, n)`.
