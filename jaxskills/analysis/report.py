@@ -474,6 +474,19 @@ def skill_space(zs) -> dict:
             "text": text}
 
 
+def static_episodes(obs, length, o):
+    """(step, dev, static) per episode of raw observations obs [n, T+1, D] (s_0..s_T) with
+    `length` [n] valid steps: `classify.static_scores` up to each episode's last state (the
+    terminal one, or s_T), static where both are below the report's thresholds."""
+    from jaxskills.analysis import classify
+
+    n = obs.shape[0]
+    st_step, st_dev = np.zeros(n), np.zeros(n)
+    for k in range(n):
+        st_step[k], st_dev[k] = classify.static_scores(obs[k, :length[k] + 1], o["static_frac"])
+    return st_step, st_dev, (st_step < o["static_step"]) & (st_dev < o["static_dev"])
+
+
 def chained_options(tr, roller, policy, obj_state, key, n, T, o) -> dict:
     """n deterministic episodes of T steps with options chained as in training (`Roller.chained`:
     a new option from the prior p(Ω|s0) wherever one ends), from fresh initial states: how the
@@ -483,7 +496,6 @@ def chained_options(tr, roller, policy, obj_state, key, n, T, o) -> dict:
     number of options it used; with the distinct options over all episodes."""
     import jax
 
-    from jaxskills.analysis import classify
     from jaxskills.envs.obs_norm import raw_obs
 
     k_start, k_opt = jax.random.split(key)
@@ -491,9 +503,7 @@ def chained_options(tr, roller, policy, obj_state, key, n, T, o) -> dict:
     valid = rec["valid"]
     length = valid.sum(1)
     xvel = (rec["x_vel"][:, 1:] * valid).sum(1) / np.maximum(length, 1)
-    obs = raw_obs(tr.venv.env, rec["obs"])
-    scores = [classify.static_scores(obs[i, :length[i] + 1], o["static_frac"]) for i in range(n)]
-    static = np.array([st < o["static_step"] and dv < o["static_dev"] for st, dv in scores])
+    st_step, st_dev, static = static_episodes(raw_obs(tr.venv.env, rec["obs"]), length, o)
     starts = ((rec["option_t"] == 0) & valid).sum(1)
     opts = rec["option"]
     distinct = len(np.unique(opts[valid])) if opts.ndim == 2 else None  # (a skill vector space: none)
@@ -503,7 +513,7 @@ def chained_options(tr, roller, policy, obj_state, key, n, T, o) -> dict:
             + (f", {distinct} distinct over all {n}" if distinct is not None else "")
             + f"; mean |x velocity| {np.abs(xvel).mean():.2f}, fastest episode {xvel[fastest]:+.2f}.")
     return {"episodes": int(n), "steps": int(T), "static": int(static.sum()),
-            "static_step": [float(st) for st, _ in scores], "static_dev": [float(dv) for _, dv in scores],
+            "static_step": st_step.tolist(), "static_dev": st_dev.tolist(),
             "x_velocity": xvel.tolist(), "options_per_episode": starts.tolist(), "distinct_options": distinct,
             "text": text}
 
@@ -586,10 +596,7 @@ def make_report(run_dir, **opts):
     obs = raw_obs(env, rec["obs"])  # the static thresholds are in the env's units
     settled_idx = length  # s_L: the terminal state, or s_T
     settled_obs = obs[np.arange(K), settled_idx]
-    st_step, st_dev = np.zeros(K), np.zeros(K)
-    for k in range(K):
-        st_step[k], st_dev[k] = classify.static_scores(obs[k, :settled_idx[k] + 1], o["static_frac"])
-    static = (st_step < o["static_step"]) & (st_dev < o["static_dev"])
+    st_step, st_dev, static = static_episodes(obs, length, o)
     ref = _untrained_obs(tr, roller, o, k_untr, T, z)
     reach, reach_d, reach_thr = classify.reachable_untrained(
         settled_obs, ref, o["untrained_threshold"], o["untrained_quantile"])
