@@ -81,7 +81,7 @@ def test_a_report_of_options_that_chain_rolls_them_out_chained(tmp_path):
     from jaxskills.train.loop import train
 
     d = str(tmp_path / "vic")
-    cfg = make_config("demo", "maze_open", algo="vic", num_skills=3, num_envs=8, total_steps=128,
+    cfg = make_config("demo", "maze_square_bottleneck", algo="vic", num_skills=3, num_envs=8, total_steps=128,
                       log_every=64, hidden=(16,), disc_hidden=(16,), episode_length=30, option_length=10,
                       batch_size=16, min_replay=64, buffer_size=512)
     train(cfg, d, quiet=True)
@@ -90,6 +90,7 @@ def test_a_report_of_options_that_chain_rolls_them_out_chained(tmp_path):
     ch = s["chained"]
     assert ch["episodes"] == 3 and ch["steps"] == 30 and ch["options_per_episode"] == [3, 3, 3]
     assert 1 <= ch["distinct_options"] <= 3 and 0 <= ch["static"] <= 3 and len(ch["x_velocity"]) == 3
+    assert ch["unique_cells"] >= 1 and 0.0 <= ch["frac_outside_start_room"] <= 1.0
     assert "Options chained as in training" in open(os.path.join(d, "report.html"), encoding="utf-8").read()
 
 

@@ -511,11 +511,22 @@ def chained_options(tr, roller, policy, obj_state, key, n, T, o) -> dict:
     text = (f"Chained as in training (a new option from the prior wherever one ends): {int(static.sum())} of "
             f"{n} episodes static over the last {o['static_frac']:.0%}; {starts.mean():.1f} options per episode"
             + (f", {distinct} distinct over all {n}" if distinct is not None else "")
-            + f"; mean |x velocity| {np.abs(xvel).mean():.2f}, fastest episode {xvel[fastest]:+.2f}.")
-    return {"episodes": int(n), "steps": int(T), "static": int(static.sum()),
-            "static_step": st_step.tolist(), "static_dev": st_dev.tolist(),
-            "x_velocity": xvel.tolist(), "options_per_episode": starts.tolist(), "distinct_options": distinct,
-            "text": text}
+            + f"; mean |x velocity| {np.abs(xvel).mean():.2f}, fastest episode {xvel[fastest]:+.2f}")
+    out = {"episodes": int(n), "steps": int(T), "static": int(static.sum()),
+           "static_step": st_step.tolist(), "static_dev": st_dev.tolist(),
+           "x_velocity": xvel.tolist(), "options_per_episode": starts.tolist(), "distinct_options": distinct}
+    env = tr.venv.env
+    if getattr(env, "has_position", False):  # where the chained episodes go: cells, the start room
+        from jaxskills.envs.coverage import unique_cells
+
+        out["unique_cells"] = int(unique_cells(rec["pos"], o["cell"], rec["state_valid"]))
+        text += f"; {out['unique_cells']} {o['cell']}x{o['cell']} cells visited"
+        room = start_room_fn(env)
+        if room is not None:
+            out["frac_outside_start_room"] = float((~np.asarray(room(rec["pos"][np.arange(n), length]),
+                                                                 bool)).mean())
+            text += f", {out['frac_outside_start_room']:.0%} ending outside the start room"
+    return {**out, "text": text + "."}
 
 
 def make_report(run_dir, **opts):
