@@ -20,7 +20,11 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 out=studies/$budget
 from=()
 [ -f "docs/study/$budget/study_spec.json" ] && from=(--continue-from "docs/study/$budget")
-python3 -m experiments.study --budget "$budget" --out "$out" --max-minutes "$minutes" --quiet "${from[@]}" "$@" 2>&1 | tee -a "$OUT/study.log"
+# 30 s past --max-minutes (a seed's analysis longer than any before it), SIGINT stops the study at
+# a checkpoint, so the export below still runs: with the device tool's 10-minute calls, give 8
+timeout --signal=INT --kill-after=30 "$(awk "BEGIN {print int($minutes * 60 + 30)}")" \
+  python3 -m experiments.study --budget "$budget" --out "$out" --max-minutes "$minutes" --quiet "${from[@]}" "$@" 2>&1 \
+  | tee -a "$OUT/study.log"
 python3 -m experiments.study --budget "$budget" --out "$out" --plan "$@" 2>&1 | tee -a "$OUT/study.log"
 python3 - "$out" <<'PY'
 import json, os, sys
