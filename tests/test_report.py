@@ -92,6 +92,7 @@ def test_a_report_of_options_that_chain_rolls_them_out_chained(tmp_path):
     assert 1 <= ch["distinct_options"] <= 3 and 0 <= ch["static"] <= 3 and len(ch["x_velocity"]) == 3
     assert ch["unique_cells"] >= 1 and 0.0 <= ch["frac_outside_start_room"] <= 1.0
     assert "Options chained as in training" in open(os.path.join(d, "report.html"), encoding="utf-8").read()
+    assert _pixels(os.path.join(d, s["files"]["chained"])).std() > 5  # drawn, not blank
 
 
 def test_maze_diayn_report_has_no_chained_rollouts(maze_run):

@@ -181,6 +181,29 @@ def _finish(fig, ax, title, path):
     return str(path)
 
 
+def plot_chained(x, option, valid, path, title="options chained as in training") -> str:
+    """x position over time of episodes whose options change (x [n, T+1]: s_0..s_T; option [n, T],
+    the option acted on at each step; valid [n, T]), one line per episode, each stretch coloured
+    by its option (20 colours, repeating): where the agent goes as it switches options."""
+    from matplotlib.collections import LineCollection
+
+    x, option, valid = np.asarray(x, np.float64), np.asarray(option), np.asarray(valid, bool)
+    n, T = option.shape
+    cmap = plt.get_cmap("tab20")
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    t = np.arange(T + 1)
+    for i in range(n):
+        seg = np.stack([np.stack([t[:-1], x[i, :-1]], -1), np.stack([t[1:], x[i, 1:]], -1)], 1)[valid[i]]
+        ax.add_collection(LineCollection(seg, colors=cmap(option[i][valid[i]] % 20), linewidths=1.2))
+    ax.set_xlim(0, T)
+    lo, hi = np.nanmin(x), np.nanmax(x)
+    ax.set_ylim(lo - 0.05 * (hi - lo + 1e-6), hi + 0.05 * (hi - lo + 1e-6))
+    ax.set_xlabel("env step")
+    ax.set_ylabel("x position")
+    ax.grid(alpha=0.3)
+    return _finish(fig, ax, f"{title} (colour: the option)", path)
+
+
 # --- curves over seeds: mean and min-max band (the study's dynamics figure, compare) -------------
 def band_points(metrics_rows, key, x_key="env_steps"):
     """(x, lo, mean, hi) arrays of `key` over seeds, one point per row that has a finite value:

@@ -15,6 +15,7 @@ rolls out every skill for one episode with the deterministic policy (vmapped), a
         xy.png              x-y traces (envs with a position; MountainCar: position-velocity)
         escape.png          per skill: the largest torso move any skill / a random policy makes
                             from its settled state
+        chained.png         where options chain (below): x over time, coloured by option
 
 Frames come from MuJoCo offscreen rendering for brax envs (MUJOCO_GL=egl by default) and
 from matplotlib for envs without a renderer (mazes, grid worlds, MountainCar).
@@ -487,13 +488,14 @@ def static_episodes(obs, length, o):
     return st_step, st_dev, (st_step < o["static_step"]) & (st_dev < o["static_dev"])
 
 
-def chained_options(tr, roller, policy, obj_state, key, n, T, o) -> dict:
+def chained_options(tr, roller, policy, obj_state, key, n, T, o, path=None) -> dict:
     """n deterministic episodes of T steps with options chained as in training (`Roller.chained`:
     a new option from the prior p(Ω|s0) wherever one ends), from fresh initial states: how the
     agent of a learned prior and option switching behaves when used, where every option held for
     a whole episode (the report's other rollouts) is off the option length it trained on. Per
     episode: static (over the last `static_frac`, the held options' thresholds), x velocity, the
-    number of options it used; with the distinct options over all episodes."""
+    number of options it used; with the distinct options over all episodes. `path`: also draw
+    each episode's x position over time, coloured by option (`plots.plot_chained`)."""
     import jax
 
     from jaxskills.envs.obs_norm import raw_obs
@@ -526,6 +528,11 @@ def chained_options(tr, roller, policy, obj_state, key, n, T, o) -> dict:
             out["frac_outside_start_room"] = float((~np.asarray(room(rec["pos"][np.arange(n), length]),
                                                                  bool)).mean())
             text += f", {out['frac_outside_start_room']:.0%} ending outside the start room"
+    if path:
+        from jaxskills.analysis import plots
+
+        plots.plot_chained(rec["pos"][..., 0], opts if opts.ndim == 2 else np.zeros(opts.shape[:2], int),
+                           valid, path)
     return {**out, "text": text + "."}
 
 
@@ -617,7 +624,8 @@ def make_report(run_dir, **opts):
     chained = None
     if resolve_axes(cfg)["duration"] != "episode":
         t0 = time.time()
-        chained = chained_options(tr, roller, policy, ts.obj, jax.random.fold_in(key, 4), K, T, o)
+        chained = chained_options(tr, roller, policy, ts.obj, jax.random.fold_in(key, 4), K, T, o,
+                                  os.path.join(out_dir, "chained.png"))
         tick("chained", t0)
 
     # 3. recoverability
@@ -648,6 +656,8 @@ def make_report(run_dir, **opts):
     if bad:
         notes.append(f"metrics.jsonl line(s) {', '.join(map(str, bad))}: not rows, left out of the curves")
     imgs = _figures(env, rec, rows, ret, xvel, acc, esc, o, torso, K, P, zs)
+    if chained:
+        imgs["chained"] = P("chained.png")
     tick("plots", t0)
 
     t0 = time.time()
@@ -745,6 +755,7 @@ def _sections(s, imgs, gifs, cfg, rows):
            "final_poses": "final poses of sampled skills (paper supplementary figure)",
            "return": "per-skill return (env reward)", "velocity": "per-skill forward velocity",
            "accuracy": "per-skill discriminator accuracy", "xy": xy_cap,
+           "chained": "x position over time of the chained episodes, each stretch coloured by its option",
            "escape": f"largest {'torso' if s['classification']['has_torso'] else 'position'} change "
                      f"from each settled state"}
     img = lambda *ks: [(cap[k], imgs[k]) for k in ks if k in imgs]  # noqa: E731
@@ -776,7 +787,8 @@ def _sections(s, imgs, gifs, cfg, rows):
                             + (" ; fraction of skills ending outside the start room."
                                if "frac_outside_start_room" in cov else ".")})
     if s.get("chained"):
-        out.append({"title": "Options chained as in training", "text": s["chained"]["text"]})
+        out.append({"title": "Options chained as in training", "text": s["chained"]["text"],
+                    "images": img("chained")})
     counts = {k: c[k] for k in ("n_options", "static", "reachable_untrained", "unrecoverable",
                                 "semi-recoverable", "recoverable") if k in c}
     by = c.get("recoverability_by_controllers", {})
