@@ -379,6 +379,46 @@ def test_the_study_page_shows_every_analysed_cells_skills(tmp_path):
     assert "![skills_maze_square_bottleneck__vic](img/skills_maze_square_bottleneck__vic.png)" in md
 
 
+def test_a_capped_cells_further_seed_trains_as_its_own_cell_and_joins_its_claims(tmp_path):
+    """The gpu budget caps halfcheetah/vic at 2 seeds (3 do not fit one device session): its seed
+    2 is the cell halfcheetah/vic-seed2 (one seed, seed 2), whose records follow the cell's own
+    in the claims, so claim 8 pairs 3 seeds. Where the cell trains 3 seeds itself (the cpu
+    budget), or the study has 2, there is no such part."""
+    from jaxskills.analysis.study import matrix, tables
+
+    gpu = matrix.BUDGETS["gpu"]
+    cells = {c.id: (c, cfg) for c, cfg in matrix.make_cells(gpu, str(tmp_path), 3, "halfcheetah/*")}
+    part, cfg = cells["halfcheetah/vic-seed2"]
+    assert part.extends == "halfcheetah/vic" and (cfg.seed, cfg.num_seeds) == (2, 1)
+    assert (cells["halfcheetah/vic"][1].seed, cells["halfcheetah/vic"][1].num_seeds) == (0, 2)
+    assert cfg.algo == "vic" and cfg.total_steps == cells["halfcheetah/vic"][1].total_steps
+    assert "halfcheetah/proposal-seed2" in cells and "halfcheetah/diayn-seed2" not in cells
+    for budget, seeds in ((matrix.BUDGETS["cpu"], 3), (gpu, 2)):
+        ids = [c.id for c, _ in matrix.make_cells(budget, str(tmp_path / budget.name), seeds)]
+        assert not [i for i in ids if "-seed" in i], ids
+    # the records: DIAYN static in 3 seeds; VIC passes in seeds 0 and 2, the proposal in all
+    half = [True] * 5 + [False] * 5
+    diayn = dict(rec(T, 0.0, True, acc=1.0), recoverability=["recoverable"] * K)
+    good = dict(rec(T, 0.0, half, acc=np.r_[[0.3] * 5, [0.9] * 5]), recoverability=["recoverable"] * K)
+    recs = {"halfcheetah/diayn": [diayn] * 3, "halfcheetah/proposal": [good] * 2, "halfcheetah/proposal-seed2": [good],
+            "halfcheetah/vic": [good, diayn], "halfcheetah/vic-seed2": [good]}
+    for cid, r in recs.items():
+        c = cells[cid][0]
+        os.makedirs(c.run_dir)
+        matrix.write_json(os.path.join(c.run_dir, "run_info.json"), {"sessions": [{"status": "finished"}]})
+        matrix.write_json(os.path.join(c.run_dir, "eval.json"), {})
+        with open(os.path.join(c.run_dir, "metrics.jsonl"), "w") as f:
+            f.write(json.dumps({"env_steps": 160}) + "\n")
+        os.makedirs(os.path.dirname(matrix.analysis_path(c)), exist_ok=True)
+        matrix.write_json(matrix.analysis_path(c), {"env_steps": 160, "records": r, "report_errors": {}})
+    study = tables.build_tables(gpu, list(cells.values()), str(tmp_path), 3, "abc")
+    assert len(study["per_cell"]["halfcheetah/vic"]) == 3 and "halfcheetah/vic-seed2" not in study["per_cell"]
+    r8 = row(study["claims"], 8)
+    assert "passes in 2 of 3 seed(s)" in r8["measured"] and r8["verdict"] == claims.REPRODUCED, r8
+    states = {c["cell"]: c["state"] for c in study["cells"]}
+    assert states["halfcheetah/vic-seed2"] == "analysed"  # listed as a cell of its own
+
+
 def test_x_speed_is_the_mean_step_length_of_the_interval():
     """The training metric behind the dynamics figure's last panel: mean |x velocity| per env step
     (the point maze moves at most 0.95 a step; random actions move it)."""

@@ -30,6 +30,13 @@ MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("diayn", "vic"
           # METRA's discrete skill count on HalfCheetah (16; its Ant uses 2-D continuous skills)
           + [(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("metra", "lsd")]
           + [(f"{e}/{a}", e, a, {"num_skills": 16}) for e in ("halfcheetah", "ant") for a in ("metra", "lsd")])
+# A cell's further seed trained as a cell of its own, "<cell>-seed<N>" (seed N, one seed), where
+# the budget caps the cell below N + 1 seeds: a cell whose seeds do not fit one machine session
+# together gets its third seed in another. Its records join the cell's in the claims (seed N
+# after the cell's own 0..N-1); elsewhere the cell trains seed N itself and the part is left out.
+SEED_PARTS = (("halfcheetah/proposal", 2), ("halfcheetah/vic", 2))
+MATRIX += [(f"{cid}-seed{n}", env, algo, {**ov, "seed": n, "num_seeds": 1})
+           for base, n in SEED_PARTS for cid, env, algo, ov in MATRIX if cid == base]
 # cells whose claims need the recoverability classification (the escape tests of the report)
 CLASSIFY_ENVS = ("halfcheetah", "ant")
 
@@ -101,7 +108,8 @@ BUDGETS = {
          "the maze (no budget in the seed paper) trains 1M steps",
          "2 seeds (not 3) on the 10M cells after halfcheetah/diayn: 3 seeds of one take ~33 min of "
          "GPU, past the 30 device-minutes a working session gets, and a partial cell lives only on "
-         "the warm machine"),
+         "the warm machine; the proposal's and VIC's seed 2 train as cells of their own "
+         "(halfcheetah/proposal-seed2, halfcheetah/vic-seed2), their records joined to the cell's"),
         # seed-steps/s measured in docs/study/gpu (env steps x seeds / train seconds, H200/H100):
         # halfcheetah/diayn 49.6k (3 seeds), hopper/diayn 72k (2); VALOR on the maze runs at a third
         # of DIAYN's speed there, so a 10M cell that has not run is planned a little below DIAYN's
@@ -165,6 +173,7 @@ class Cell:
     overrides: dict
     run_dir: str
     skip_reason: str = ""
+    extends: str = ""  # a seed part's cell (SEED_PARTS): its records join that cell's
 
     @property
     def slug(self):
@@ -224,16 +233,19 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
     chosen = select(only)
     in_budget = set(select(",".join(budget.cells))) if budget.cells else None
     cells, errs = [], []
+    parts = {f"{base}-seed{n}": (base, n) for base, n in SEED_PARTS}
     for cid, env, algo, ov in MATRIX:
         if cid not in chosen:
             continue
+        base, n = parts.get(cid, ("", 0))
+        if base and not budget.seeds_for(base, seeds) <= n < seeds:
+            continue  # the cell itself trains seed n, or the study has fewer seeds
         kw = dict(budget.overrides)
         for pat, cov in budget.cell_overrides:
-            if cid in select(pat):
+            if cid in select(pat) or (base and base in select(pat)):
                 kw.update(cov)
-        kw.update({**ov, "algo": algo, "seed": 0,  # the cell's own axis wins
-                   "num_seeds": budget.seeds_for(cid, seeds),
-                   "total_steps": budget.total_steps(env)})
+        kw.update({"seed": 0, "num_seeds": budget.seeds_for(cid, seeds), **ov, "algo": algo,
+                   "total_steps": budget.total_steps(env)})  # the cell's own axis (and a part's seed) wins
         for pat, k, v in sets:
             if pat is None or cid in select(pat):
                 kw[k] = v
@@ -245,9 +257,9 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
             continue
         skip = ("same run as halfcheetah/diayn at this budget (one update per env step already)"
                 if cid.endswith("-utd1") and make_config(budget.preset, env, algo=algo).utd == 1.0 else "")
-        if in_budget is not None and cid not in in_budget:
+        if in_budget is not None and cid not in in_budget and base not in in_budget:
             skip = f"not in the {budget.name} budget"
-        cells.append((Cell(cid, env, algo, kw, os.path.join(out, "runs", cid.replace("/", "__")), skip),
+        cells.append((Cell(cid, env, algo, kw, os.path.join(out, "runs", cid.replace("/", "__")), skip, base),
                       cfg))
     if errs:
         raise StudyError("; ".join(errs))

@@ -57,6 +57,9 @@ def build_tables(budget, cell_cfgs, out, seeds, commit):
                           if os.path.exists(os.path.join(cell.run_dir, "report.html")) else None,
                           "report_stale": report_staleness(cell.run_dir),  # None: of the newest checkpoint
                           "commits": commits(cell.run_dir)})
+    for cell, _ in cell_cfgs:  # a seed part's records after its cell's own (SEED_PARTS)
+        if cell.extends and cell.id in by_cell:
+            by_cell.setdefault(cell.extends, []).extend(by_cell.pop(cell.id))
     rows = claims.evaluate_claims(by_cell)
     trained_on = sorted({x for c, _ in cell_cfgs for x in commits(c.run_dir)})
     spec = read_json(os.path.join(out, "study_spec.json")) or {}
