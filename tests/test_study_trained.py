@@ -17,10 +17,6 @@ def _study(out, *extra, timeout=600):
     return p
 
 
-def _size(path):
-    return sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(path) for f in fs)
-
-
 def test_a_trained_cell_is_analysed_on_another_machine(tmp_path):
     here, moved, there = tmp_path / "here", tmp_path / "moved", tmp_path / "there"
     p = _study(here, "--no-analysis")
@@ -31,8 +27,15 @@ def test_a_trained_cell_is_analysed_on_another_machine(tmp_path):
     (step,) = [d for d in os.listdir(cell / "checkpoints") if d.isdigit()]
     with open(cell / "checkpoints" / step / "meta" / "metadata") as f:
         assert json.load(f)["has_buffer"] is False
-    # the one checkpoint, less its buffer: smaller than the same step where it trained
-    assert _size(cell / "checkpoints" / step) < _size(here / "runs" / "mountain_car__diayn" / "checkpoints" / step)
+    # the one checkpoint, less its buffer's rows: where it trained the saved tree holds them as
+    # an array, here as nothing (orbax leaves the smoke buffer's zero rows unwritten, so the two
+    # differ by less than their metadata does: sizes do not tell them apart)
+    def buffer_rows(d):
+        with open(d / "state" / "_METADATA") as f:
+            return json.load(f)["tree_metadata"]["('buffer', 'data')"]["value_metadata"]["value_type"]
+
+    assert buffer_rows(here / "runs" / "mountain_car__diayn" / "checkpoints" / step) == "jax.Array"
+    assert buffer_rows(cell / "checkpoints" / step) != "jax.Array"
     # planned as trained (its analysis left), then analysed there: nothing trained again
     plan = _study(there, "--continue-from", str(moved), "--plan").stdout
     assert "trained (carried from" in plan, plan
