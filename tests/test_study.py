@@ -251,7 +251,8 @@ def test_bad_input_is_one_line_before_compiling(tmp_path):
 
     for argv, needle in ((["--budget", "huge"], "invalid choice"), (["--only", "nowhere"], "matches no cell"),
                          (["--set", "not_a_field=1"], "not a Config field"), (["--seeds", "0"], "--seeds"),
-                         (["--set", "num_envs=-3"], "num-envs")):
+                         (["--set", "num_envs=-3"], "num-envs"),
+                         (["--only", "halfcheetah/vic-seed2"], "trains seed 2 in halfcheetah/vic itself")):
         full = ["--budget", "smoke", "--out", str(tmp_path / "s")] + argv if argv[0] != "--budget" else \
             argv + ["--out", str(tmp_path / "s")]
         r = subprocess.run([sys.executable, "-m", "experiments.study", *full], cwd=ROOT,
@@ -396,6 +397,8 @@ def test_a_capped_cells_further_seed_trains_as_its_own_cell_and_joins_its_claims
     for budget, seeds in ((matrix.BUDGETS["cpu"], 3), (gpu, 2)):
         ids = [c.id for c, _ in matrix.make_cells(budget, str(tmp_path / budget.name), seeds)]
         assert not [i for i in ids if "-seed" in i], ids
+        with pytest.raises(matrix.StudyError, match="halfcheetah/vic-seed2: the .* budget at --seeds"):
+            matrix.make_cells(budget, str(tmp_path / budget.name), seeds, "halfcheetah/vic-seed2")
     # the records: DIAYN static in 3 seeds; VIC passes in seeds 0 and 2, the proposal in all
     half = [True] * 5 + [False] * 5
     diayn = dict(rec(T, 0.0, True, acc=1.0), recoverability=["recoverable"] * K)

@@ -239,6 +239,9 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
             continue
         base, n = parts.get(cid, ("", 0))
         if base and not budget.seeds_for(base, seeds) <= n < seeds:
+            if cid in (only or "").split(","):  # named, not matched by a pattern: say why it is not run
+                errs.append(f"{cid}: the {budget.name} budget at --seeds {seeds} trains "
+                            + (f"seed {n} in {base} itself" if n < seeds else f"no seed {n}"))
             continue  # the cell itself trains seed n, or the study has fewer seeds
         kw = dict(budget.overrides)
         for pat, cov in budget.cell_overrides:
