@@ -22,14 +22,20 @@ def option_actor(spec, policy, obj_state, z):
     itself (a fixed length, a learned stop) the held option starts afresh, t = 0, as in training
     (no objective's own end reads s_{t+1}, which the actor does not see). info: option_t, that
     time when acting."""
-    obj = spec.objective
-
     def act(s, t, _):
-        a = spec.sac.act(policy, obj.policy_input(s.obs, z, t), None, deterministic=True)
-        ends = obj.option_ends(obj_state, OptionState(z, s.obs, t + 1, ()), None, a)
-        return a[..., :spec.act_size], jnp.where(ends, 0, t + 1), {"option_t": t}
+        a, t_next = _option_step(spec, policy, obj_state, s, z, t)
+        return a, t_next, {"option_t": t}
 
     return act
+
+
+def _option_step(spec, policy, obj_state, s, z, t):
+    """The deterministic policy's env action in state s following z at time t into it, and the
+    time after the step: 0 where the option ends by itself (a fresh option next), else t + 1."""
+    obj = spec.objective
+    a = spec.sac.act(policy, obj.policy_input(s.obs, z, t), None, deterministic=True)
+    ends = obj.option_ends(obj_state, OptionState(z, s.obs, t + 1, ()), None, a)
+    return a[..., :spec.act_size], jnp.where(ends, 0, t + 1)
 
 
 def chained_actor(spec, policy, obj_state):
@@ -45,9 +51,8 @@ def chained_actor(spec, policy, obj_state):
         z, t = carry
         fresh = (t == 0).reshape(t.shape + (1,) * (z.ndim - 1))
         z = jnp.where(fresh, obj.sample_option(obj_state, key, s.obs), z)
-        a = spec.sac.act(policy, obj.policy_input(s.obs, z, t), None, deterministic=True)
-        ends = obj.option_ends(obj_state, OptionState(z, s.obs, t + 1, ()), None, a)
-        return a[..., :spec.act_size], (z, jnp.where(ends, 0, t + 1)), {"option": z, "option_t": t}
+        a, t_next = _option_step(spec, policy, obj_state, s, z, t)
+        return a, (z, t_next), {"option": z, "option_t": t}
 
     return act
 
