@@ -88,10 +88,10 @@ def main(argv=None) -> int:
         matrix.check_out(args.out, spec, planning=args.plan)
         all_cells = matrix.make_cells(budget, args.out, args.seeds, None, sets)
         chosen = set(matrix.select(args.only))
-        built = {c.id for c, _ in all_cells}
-        absent = [c for c in (args.only or "").split(",") if c.strip() in chosen - built]
-        if absent:  # a seed part named where the budget trains that seed in its cell
-            matrix.make_cells(budget, args.out, args.seeds, ",".join(absent), sets)  # raises its one line
+        refused = [w for w in (matrix.inactive_part(budget, args.seeds, c.strip())
+                               for c in (args.only or "").split(",")) if w]
+        if refused:  # a seed part named where the budget trains that seed in its cell
+            raise StudyError("; ".join(refused))
         if args.export or args.export_trained:
             if args.export:
                 files = tables.export(args.out, args.export)

@@ -93,6 +93,11 @@ def test_a_report_of_options_that_chain_rolls_them_out_chained(tmp_path):
     assert ch["unique_cells"] >= 1 and 0.0 <= ch["frac_outside_start_room"] <= 1.0
     assert "Options chained as in training" in open(os.path.join(d, "report.html"), encoding="utf-8").read()
     assert _pixels(os.path.join(d, s["files"]["chained"])).std() > 5  # drawn, not blank
+    # episodes of one option's length: chaining is holding, so the report does not roll it twice
+    short = make_report(d, steps=10, out=str(tmp_path / "short"), escape_steps=10, escape_random=2,
+                        untrained_steps=10, untrained_episodes=4, gif_skills=0, frame_height=48,
+                        frame_width=64, row_frames=3, quiet=True)
+    assert short["chained"] is None and "chained" not in short["files"]
 
 
 def test_maze_diayn_report_has_no_chained_rollouts(maze_run):

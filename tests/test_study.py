@@ -294,7 +294,14 @@ def test_a_budgets_planning_speed_can_differ_by_env(tmp_path):
     assert est["halfcheetah/proposal"] == pytest.approx(minutes("halfcheetah", 2e6, True))
     assert est[f"{maze}/metra"] == pytest.approx(minutes(maze, 1e6, False))
     assert f"halfcheetah {cf.planning_speed('halfcheetah'):,.0f}" in cf.planning_speed_text()
-    assert matrix.BUDGETS["gpu"].planning_speed_text() == "40,000 seed-steps/s"
+    gpu = matrix.BUDGETS["gpu"]
+    assert gpu.planning_speed_text() == "40,000 seed-steps/s (0.5x for a cell of one seed)"
+    # a seed part trains one seed alone, which on a GPU runs at half the vmapped seeds' sum
+    est = {r["cell"]: r for r in matrix.plan(gpu, matrix.make_cells(
+        gpu, str(tmp_path / "gpu"), 3, "halfcheetah/vic,halfcheetah/vic-seed2"))[0]}
+    assert [est[c]["seeds"] for c in ("halfcheetah/vic", "halfcheetah/vic-seed2")] == [2, 1]
+    assert est["halfcheetah/vic-seed2"]["est_minutes"] == pytest.approx(
+        (1e7 / (0.5 * 40_000) + gpu.compile_seconds + 3 * gpu.report_seconds) / 60)
 
 
 def test_every_budget_draws_a_legible_skills_figure():
@@ -328,7 +335,8 @@ def test_a_cell_whose_report_failed_is_analysed_again(tmp_path):
 
 def test_analysis_stops_before_a_seed_that_would_pass_the_deadline_and_resumes(tmp_path, monkeypatch):
     """--max-minutes stops a cell's analysis between seeds, where the time left is shorter than
-    the longest seed so far, keeping the seeds done; the next call analyses only the rest."""
+    the longest seed so far, keeping the seeds done; the next call analyses only the rest and the
+    seed whose report failed."""
     from jaxskills.analysis import claims, report
     from jaxskills.analysis.study import matrix, runner
 
@@ -345,6 +353,8 @@ def test_analysis_stops_before_a_seed_that_would_pass_the_deadline_and_resumes(t
     def fake_report(run_dir, seed_index, **kw):
         reported.append(seed_index)
         time.sleep(0.3)
+        if len(reported) == 1:
+            raise RuntimeError("a report that fails once")
 
     monkeypatch.setattr(report, "make_report", fake_report)
     monkeypatch.setattr(claims, "seed_record", lambda summary, ev, rows, i, *a: {"seed": i})
@@ -354,8 +364,10 @@ def test_analysis_stops_before_a_seed_that_would_pass_the_deadline_and_resumes(t
                                deadline=time.time() + 0.5) is None
     assert reported == [2] and matrix.cell_state(cell) == "trained"
     assert any("stopping mountain_car/diayn's analysis before seed 1" in line for line in logged), logged
+    assert "RuntimeError" in matrix.read_json(runner.analysis_path(cell))["report_errors"]["2"]
     done = runner.analyse_cell(cell, cfg, budget, str(tmp_path / "img"), logged.append)
-    assert reported == [2, 1, 0] and done["records"] == [{"seed": 0}, {"seed": 1}, {"seed": 2}]
+    assert reported == [2, 2, 1, 0] and done["records"] == [{"seed": 0}, {"seed": 1}, {"seed": 2}]
+    assert done["report_errors"] == {} and done["pending"] == []
     assert matrix.cell_state(cell) == "analysed"
 
 

@@ -620,9 +620,11 @@ def make_report(run_dir, **opts):
         settled_obs, ref, o["untrained_threshold"], o["untrained_quantile"])
     tick("static+untrained", t0)
 
-    # 2b. options chained as training chains them (where options end by themselves)
+    # 2b. options chained as training chains them (where options end by themselves within the
+    # episode: a fixed option of T or more steps is the held episode of 1. again)
     chained = None
-    if resolve_axes(cfg)["duration"] != "episode":
+    duration = resolve_axes(cfg)["duration"]
+    if duration == "learned" or (duration == "fixed" and cfg.option_length < T):
         t0 = time.time()
         chained = chained_options(tr, roller, policy, ts.obj, jax.random.fold_in(key, 4), K, T, o,
                                   os.path.join(out_dir, "chained.png"))

@@ -37,6 +37,7 @@ MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("diayn", "vic"
 SEED_PARTS = (("halfcheetah/proposal", 2), ("halfcheetah/vic", 2))
 MATRIX += [(f"{cid}-seed{n}", env, algo, {**ov, "seed": n, "num_seeds": 1})
            for base, n in SEED_PARTS for cid, env, algo, ov in MATRIX if cid == base]
+_PARTS = {f"{base}-seed{n}": (base, n) for base, n in SEED_PARTS}
 # cells whose claims need the recoverability classification (the escape tests of the report)
 CLASSIFY_ENVS = ("halfcheetah", "ant")
 
@@ -61,17 +62,22 @@ class Budget:
     # of a budget whose matrix does not fit the machine time get fewer seeds, never fewer than 2,
     # rather than fewer env steps (a deviation the table states).
     cell_seeds: tuple = ()
+    # the share of `seed_steps_per_sec` that a cell of one seed makes: on a GPU the vmapped seeds
+    # fill the card, so one seed alone runs well below the sum over several; on a CPU they share it
+    one_seed_share: float = 1.0
 
-    def planning_speed(self, env: str) -> float:
+    def planning_speed(self, env: str, seeds: int = 2) -> float:
         s = self.seed_steps_per_sec
-        return float(s.get(env, s["*"]) if isinstance(s, dict) else s)
+        speed = float(s.get(env, s["*"]) if isinstance(s, dict) else s)
+        return speed * (self.one_seed_share if seeds == 1 else 1.0)
 
     def planning_speed_text(self) -> str:
         s = self.seed_steps_per_sec
+        one = "" if self.one_seed_share == 1.0 else f" ({self.one_seed_share:g}x for a cell of one seed)"
         if not isinstance(s, dict):
-            return f"{s:,.0f} seed-steps/s"
+            return f"{s:,.0f} seed-steps/s{one}"
         envs = ", ".join(f"{e} {v:,.0f}" for e, v in s.items() if e != "*")
-        return f"{envs} and elsewhere {s['*']:,.0f} seed-steps/s"
+        return f"{envs} and elsewhere {s['*']:,.0f} seed-steps/s{one}"
 
     def seeds_for(self, cell_id: str, seeds: int) -> int:
         for pat, n in self.cell_seeds:
@@ -114,6 +120,9 @@ BUDGETS = {
         # halfcheetah/diayn 49.6k (3 seeds), hopper/diayn 72k (2); VALOR on the maze runs at a third
         # of DIAYN's speed there, so a 10M cell that has not run is planned a little below DIAYN's
         seed_steps_per_sec=40_000.0, compile_seconds=60.0,
+        # one HalfCheetah DIAYN seed alone: 24.2k env steps/s on an H100
+        # (docs/results/h100-2026-12-24/utd0.125.json), half the 3 seeds' 49.6k
+        one_seed_share=0.5,
         cell_seeds=(("hopper/diayn,halfcheetah/proposal,halfcheetah/vic,ant/diayn,halfcheetah/valor,"
                      "halfcheetah/diayn-utd1,halfcheetah/metra,halfcheetah/lsd,ant/metra,ant/lsd", 2),)),
     "cpu": Budget(
@@ -226,6 +235,16 @@ def parse_sets(items):
     return out
 
 
+def inactive_part(budget: Budget, seeds: int, cid: str) -> str:
+    """Why the seed part `cid` (SEED_PARTS) trains nothing at this budget and --seeds, or "" where
+    it trains: its cell trains that seed itself, or the study has fewer seeds."""
+    base, n = _PARTS.get(cid, ("", 0))
+    if not base or budget.seeds_for(base, seeds) <= n < seeds:
+        return ""
+    return (f"{cid}: the {budget.name} budget at --seeds {seeds} trains "
+            + (f"seed {n} in {base} itself" if n < seeds else f"no seed {n}"))
+
+
 def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
     """The selected cells with their full Config, validated (one-line errors, nothing compiled)."""
     from jaxskills.train.config import make_config, validate
@@ -233,16 +252,15 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
     chosen = select(only)
     in_budget = set(select(",".join(budget.cells))) if budget.cells else None
     cells, errs = [], []
-    parts = {f"{base}-seed{n}": (base, n) for base, n in SEED_PARTS}
     for cid, env, algo, ov in MATRIX:
         if cid not in chosen:
             continue
-        base, n = parts.get(cid, ("", 0))
-        if base and not budget.seeds_for(base, seeds) <= n < seeds:
+        base = _PARTS.get(cid, ("", 0))[0]
+        why = inactive_part(budget, seeds, cid)
+        if why:
             if cid in (only or "").split(","):  # named, not matched by a pattern: say why it is not run
-                errs.append(f"{cid}: the {budget.name} budget at --seeds {seeds} trains "
-                            + (f"seed {n} in {base} itself" if n < seeds else f"no seed {n}"))
-            continue  # the cell itself trains seed n, or the study has fewer seeds
+                errs.append(why)
+            continue
         kw = dict(budget.overrides)
         for pat, cov in budget.cell_overrides:
             if cid in select(pat) or (base and base in select(pat)):
@@ -289,7 +307,7 @@ def plan(budget, cell_cfgs, carried=None):
     for cell, cfg in cell_cfgs:
         state = carried.get(cell.id) or cell_state(cell)
         done = cfg.total_steps if cell.id in carried else (last_step(cell.run_dir) or 0)
-        base = speed.get(cell.id) or budget.planning_speed(cell.env) / max(1.0, cfg.utd / 0.125 / 2)
+        base = speed.get(cell.id) or budget.planning_speed(cell.env, cfg.num_seeds) / max(1.0, cfg.utd / 0.125 / 2)
         left = max(0, cfg.total_steps - done)
         est = 0.0 if cell.skip_reason else (left * cfg.num_seeds / base + (budget.compile_seconds if left else 0))
         if state not in ("analysed", "skipped"):  # HalfCheetah's 3 seeds: 125-143 s on the CPU

@@ -126,11 +126,11 @@ def analyse_cell(cell, cfg, budget, img_dir, log, between=lambda: None, deadline
     resume = (prev.get("env_steps") == step and bool(prev.get("pending"))
               and len(prev.get("records") or ()) == len(per_seed))
     recs = list(prev["records"]) if resume else [None] * len(per_seed)
-    errors = {k: v for k, v in prev.get("report_errors", {}).items() if resume and int(k) not in prev["pending"]}
     seconds = dict(prev.get("seed_seconds", {})) if resume else {}
-    pending = [i for i in reversed(range(len(per_seed))) if not resume or i in prev["pending"] or str(i) in errors]
-    for k in map(str, pending):
-        errors.pop(k, None)
+    # to do: every seed, or on resuming the pending ones and those whose report failed
+    failed = prev.get("report_errors", {}) if resume else {}
+    pending = [i for i in reversed(range(len(per_seed))) if not resume or i in prev["pending"] or str(i) in failed]
+    errors = {}
     kept = len(per_seed) - len(pending)
     log(f"  analysing {cell.id}: {len(per_seed)} seed(s)"
         + (f" ({kept} kept from an analysis cut short)" if kept else ""))
