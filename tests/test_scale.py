@@ -1,4 +1,5 @@
 """Many seeds in one compiled step (--num-seeds) and SPMD over several devices (--devices)."""
+import dataclasses
 import gzip
 import json
 import os
@@ -6,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax
 import numpy as np
 import pytest
 
@@ -384,3 +386,34 @@ def test_benchmark_steps_per_sec_times_the_program_past_the_fill_and_its_variant
     rows = main(args + ["--variants", "separate,one_pass+flat"])["variants"]
     assert rows["separate"]["sac_pass"] == "separate"
     assert rows["one_pass+flat"]["sac_pass"] == "one" and rows["one_pass+flat"]["config"]["flat_params"]
+
+
+SAVE_ON_TWO = textwrap.dedent('''
+    import sys
+    sys.path.insert(0, "tests")
+    from conftest import tiny
+    from jaxskills.train.loop import train
+    train(tiny(devices=2, num_envs=8, num_skills=4, total_steps=400, log_every=200, batch_size=32),
+          sys.argv[1], quiet=True, evaluate=False)
+''')
+
+
+def test_a_checkpoint_saved_on_other_devices_restores_read_only_here(tmp_path):
+    """A run trained on another machine (the GPU; here 2 host devices, envs split across them)
+    is read on this one (1 CPU device) by the report and the study's analysis: its arrays come
+    back on this machine's device, not on the devices it was saved from (orbax: "Topology
+    mismatch")."""
+    from jaxskills.train.checkpoint import restore_read_only
+    from jaxskills.train.rundir import load_config
+    from jaxskills.train.trainer import Trainer
+
+    run = str(tmp_path / "two")
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    r = subprocess.run([sys.executable, "-c", SAVE_ON_TWO, run], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    tr = Trainer(dataclasses.replace(load_config(run), devices=1))
+    got = restore_read_only(os.path.join(run, "checkpoints"), tr.state_template(), log=print)
+    assert got is not None
+    for leaf in (jax.tree.leaves(got[1].sac.policy)[0], got[1].env.env.obs):
+        assert leaf.sharding.device_set == {jax.devices()[0]}

@@ -193,7 +193,7 @@ class Checkpointer:
         has_buf = meta.get("has_buffer", True)
         tmpl = template if has_buf else template.replace(
             buffer=template.buffer.replace(data=()))
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _drop_empty(tmpl))
+        abstract = jax.tree.map(_target, _drop_empty(tmpl))
         st = self.mngr.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(abstract)))["state"]
         st = _fill_empty(tmpl, st)
@@ -235,6 +235,18 @@ class Checkpointer:
 
     def close(self):
         self.mngr.close()
+
+
+def _target(x):
+    """The restore target of one leaf: its own placement where it has one (a resumed run's live
+    state), else this process's first device. A shape-only template (reports, transfer, the
+    study's export) must name a device: without one orbax places the arrays where they were saved
+    and refuses a checkpoint written on other devices (a GPU run read on a CPU: "Topology
+    mismatch")."""
+    s = ocp.utils.to_shape_dtype_struct(x)
+    if getattr(s, "sharding", None) is not None:
+        return s
+    return jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=jax.sharding.SingleDeviceSharding(jax.devices()[0]))
 
 
 def restore_read_only(ck_dir: str, template, cfg_dict: dict | None = None, log=None):
