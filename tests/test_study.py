@@ -371,6 +371,35 @@ def test_analysis_stops_before_a_seed_that_would_pass_the_deadline_and_resumes(t
     assert matrix.cell_state(cell) == "analysed"
 
 
+def test_the_deadline_stops_a_cell_in_training_but_lets_its_evaluation_finish(tmp_path):
+    """--max-minutes interrupts a training child at its next checkpoint; one that has trained all
+    its env steps is evaluating, and stopping it there would cost the next call a compile for
+    the evaluation alone, so it is left to finish."""
+    import signal
+    import subprocess
+
+    from jaxskills.analysis.study import matrix, runner
+
+    cell, cfg = matrix.make_cells(matrix.BUDGETS["smoke"], str(tmp_path), 1, "mountain_car")[0]
+    os.makedirs(cell.run_dir)
+    for step, signalled in ((cfg.total_steps, False), (cfg.total_steps // 2, True)):
+        with open(os.path.join(cell.run_dir, "metrics.jsonl"), "w") as f:
+            f.write(json.dumps({"env_steps": step, "steps_per_sec": 100.0}) + "\n")
+        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"], start_new_session=True)
+        logged = []
+        try:
+            runner._poll(child, cell, cfg, time.time() - 1, False, logged.append, True, time.time())
+            try:
+                rc = child.wait(timeout=5 if signalled else 1)
+            except subprocess.TimeoutExpired:
+                rc = None
+        finally:
+            child.kill()
+            child.wait()
+        assert (rc == -signal.SIGINT) == signalled and (rc is None) == (not signalled), (step, rc)
+        assert ("letting its evaluation finish" in logged[0]) == (not signalled), logged
+
+
 def test_the_study_page_shows_every_analysed_cells_skills(tmp_path):
     """The frames of every cell with a skills figure are on the study page, not DIAYN's alone:
     claim 8 is read from the proposal's and VIC's."""

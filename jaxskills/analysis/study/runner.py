@@ -89,12 +89,18 @@ def run_cell(cell, cfg, budget, deadline, log, quiet=False):
 
 
 def _poll(child, cell, cfg, deadline, stopped, log, quiet, t0):
-    """One look at a training child: stop it at the deadline, show its progress."""
+    """One look at a training child: stop it at the deadline, show its progress. A child past its
+    last env step is evaluating: stopped there it would have to compile again for the evaluation
+    alone, so it finishes (seconds) instead."""
+    step = last_step(cell.run_dir) or 0
     if deadline and time.time() > deadline and not stopped:
-        log(f"  --max-minutes reached: stopping {cell.id} at its next checkpoint")
-        os.killpg(child.pid, signal.SIGINT)
+        if step >= cfg.total_steps:
+            log(f"  --max-minutes reached: {cell.id} has trained all its env steps; letting its "
+                f"evaluation finish")
+        else:
+            log(f"  --max-minutes reached: stopping {cell.id} at its next checkpoint")
+            os.killpg(child.pid, signal.SIGINT)
     if not quiet:
-        step = last_step(cell.run_dir)
         sps = step and last_row(cell.run_dir).get("steps_per_sec", 0)
         eta = (cfg.total_steps - step) / sps if sps else float("nan")
         left = ("evaluating" if step >= cfg.total_steps else "compiling or resuming" if not sps
