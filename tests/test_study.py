@@ -242,8 +242,12 @@ def test_proposal_fewer_static_options():
     chained = claims.evaluate_claims({"halfcheetah/diayn": [diayn], "halfcheetah/vic": [better],
                                       "halfcheetah/proposal": [dict(diayn, chained_static=0.25)]})
     assert "proposal: static 100%" in row(chained, 8)["measured"]
-    assert "chained as trained: static 25% of episodes" in row(chained, 8)["measured"]
+    assert "chained as trained: static 25% of episodes;" in row(chained, 8)["measured"]
     assert row(chained, 8)["verdict"] == claims.NOT_REPRODUCED
+    # a cell whose earlier seeds were analysed without chained rollouts says how many have them
+    some_chained = claims.evaluate_claims({"halfcheetah/diayn": [diayn] * 2, "halfcheetah/vic": [better] * 2,
+                                           "halfcheetah/proposal": [diayn, dict(diayn, chained_static=0.0)]})
+    assert "chained as trained: static 0% of episodes (1 of 2 seeds)" in row(some_chained, 8)["measured"]
 
 
 def test_bad_input_is_one_line_before_compiling(tmp_path):

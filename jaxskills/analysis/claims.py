@@ -397,13 +397,20 @@ def claim_proposal(by_cell):
                   for a in present for k in ("static", "unrecoverable", "static_acc")) for i in range(n)]
     # options chained as they are used (each drawn from the prior where the last ended), beside
     # the verdict, which reads each option held for a whole episode, as DIAYN's are
-    chained = {a: _stats([r.get("chained_static") for r in by_cell.get(f"halfcheetah/{a}", [])])
-               for a in names[1:]}
+    # (seeds analysed before the report had them lack them: the row says how many have them)
+    recs = {a: by_cell.get(f"halfcheetah/{a}", []) for a in names[1:]}
+    chained = {a: _stats([r.get("chained_static") for r in recs[a]]) for a in names[1:]}
+
+    def chained_text(a):
+        if not chained.get(a):
+            return ""
+        k, n = len(chained[a]["per_seed"]), len(recs[a])
+        return (f", chained as trained: static {_fmt(chained[a], True)} of episodes"
+                + (f" ({k} of {n} seeds)" if k < n else ""))
+
     measured = "; ".join(f"{a}: static {_fmt(vals[a]['static'], True)}, unrecoverable "
                          f"{_fmt(vals[a]['unrecoverable'], True)}, acc of static "
-                         f"{_fmt(vals[a]['static_acc'], True)}"
-                         + (f", chained as trained: static {_fmt(chained[a], True)} of episodes"
-                            if chained.get(a) else "") for a in names)
+                         f"{_fmt(vals[a]['static_acc'], True)}" + chained_text(a) for a in names)
     if "valor" in vals:
         v = vals["valor"]
         measured += (f"; for reference, valor: static {_fmt(v['static'], True)}, unrecoverable "
