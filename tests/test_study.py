@@ -404,6 +404,29 @@ def test_the_deadline_stops_a_cell_in_training_but_lets_its_evaluation_finish(tm
         assert ("letting its evaluation finish" in logged[0]) == (not signalled), logged
 
 
+def test_a_seed_parts_training_curves_join_its_cells_line(tmp_path, monkeypatch):
+    """The dynamics figure draws a seed part (halfcheetah/proposal-seed2) in its cell's line, the
+    mean and band over all the seeds, not as a line of its own."""
+    from jaxskills.analysis import plots
+    from jaxskills.analysis.study import matrix, tables
+
+    cells = [c for c, _ in matrix.make_cells(matrix.BUDGETS["gpu"], str(tmp_path), 3,
+                                             "halfcheetah/diayn,halfcheetah/proposal,halfcheetah/proposal-seed2")]
+    rows = {"halfcheetah/diayn": [{"env_steps": s, "disc_acc_seeds": [0.5, 0.7, 0.9]} for s in (100, 200)],
+            "halfcheetah/proposal": [{"env_steps": s, "disc_acc": 0.4, "disc_acc_seeds": [0.2, 0.6]} for s in (100, 200)],
+            "halfcheetah/proposal-seed2": [{"env_steps": 100, "disc_acc": 0.9}]}
+    for c in cells:
+        os.makedirs(c.run_dir)
+        with open(os.path.join(c.run_dir, "metrics.jsonl"), "w") as f:
+            f.writelines(json.dumps(r) + "\n" for r in rows[c.id])
+    drawn = {}
+    monkeypatch.setattr(plots, "band_figure", lambda series, *a, **k: drawn.update(series))
+    tables.dynamics_figure("halfcheetah", cells, str(tmp_path / "d.png"))
+    assert list(drawn) == ["diayn", "proposal"]
+    assert [r["disc_acc_seeds"] for r in drawn["proposal"]] == [[0.2, 0.6, 0.9], [0.2, 0.6]]
+    assert drawn["diayn"] == rows["halfcheetah/diayn"]
+
+
 def test_the_study_page_shows_every_analysed_cells_skills(tmp_path):
     """The frames of every cell with a skills figure are on the study page, not DIAYN's alone:
     claim 8 is read from the proposal's and VIC's."""

@@ -27,8 +27,31 @@ def dynamics_figure(env, cells, path):
     cell of `env`: the DIAYN paper's Fig. 2(c) for every env of the study."""
     from jaxskills.analysis.plots import band_figure
 
-    series = {c.id.split("/", 1)[1]: read_metrics(c.run_dir) for c in cells}
+    series = {}
+    for c in cells:
+        rows, base = read_metrics(c.run_dir), c.extends.split("/", 1)[-1]
+        if c.extends and base in series:  # a seed part: one line with its cell's seeds
+            series[base] = join_seeds(series[base], rows)
+        else:
+            series[c.id.split("/", 1)[1]] = rows
     return band_figure(series, DYNAMICS, path, f"{env}: training dynamics (mean, band = min-max over seeds)")
+
+
+def join_seeds(rows, more, keys=tuple(k for _, ks in DYNAMICS for k in ks)):
+    """`rows` with the seeds of `more` (a seed part's metric rows) after their own, per logged env
+    step, for the metrics in `keys`; a row of `rows` with no row of `more` at its env step stays
+    as it is."""
+    at = {r.get("env_steps"): r for r in more}
+    out = []
+    for r in rows:
+        m = at.get(r.get("env_steps"))
+        if m is not None:
+            r = dict(r)
+            for k in keys:
+                if k in r or k in m:
+                    r[f"{k}_seeds"] = list(r.get(f"{k}_seeds", [r.get(k)])) + list(m.get(f"{k}_seeds", [m.get(k)]))
+        out.append(r)
+    return out
 
 
 # --- the table ---------------------------------------------------------------------------------------
