@@ -289,6 +289,29 @@ def test_extending_keeps_eval_json_until_replaced_and_marks_the_report_stale(fin
     assert json.load(open(os.path.join(d, "run_info.json")))["sessions"][-1]["eval_step"] == 376
 
 
+def test_a_signal_during_the_final_evaluation_lets_it_finish(finished, tmp_path, monkeypatch, capsys):
+    """SIGINT while the last interval's checkpoint is evaluated: eval.json is still written and the
+    session ends "finished" (the signal is recorded as noted, not lost as a KeyboardInterrupt)."""
+    import signal
+    from jaxskills.train import loop
+    from jaxskills.train.rundir import load_config
+
+    d = _copy(finished, tmp_path)
+    os.remove(os.path.join(d, "eval.json"))  # trained to the end, not evaluated: --resume evaluates it
+    real = loop.evaluate_seeds
+
+    def signalled(*a, **kw):
+        os.kill(os.getpid(), signal.SIGINT)  # handled at the next bytecode, inside the evaluation
+        return real(*a, **kw)
+
+    monkeypatch.setattr(loop, "evaluate_seeds", signalled)
+    loop.train(load_config(d), d, resume=True)
+    ev = json.load(open(os.path.join(d, "eval.json")))
+    assert ev["env_step"] == ROWS[-1]
+    assert json.load(open(os.path.join(d, "run_info.json")))["sessions"][-1]["status"] == "finished"
+    assert "got SIGINT: every env step is trained; letting the evaluation finish" in capsys.readouterr().err
+
+
 def test_report_with_out_writes_nothing_in_a_read_only_run_dir(finished, tmp_path, monkeypatch):
     from tests.test_cli import _read_only
 

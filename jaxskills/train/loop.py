@@ -143,7 +143,7 @@ class Run:
         self.num_chunks = self.done = self.saved = 0  # intervals: planned, run and checkpointed this session
         self.rows = []  # this session's metric rows
         self.clock = {"train_seconds": 0.0, "checkpoint_seconds": 0.0}  # compiled calls incl. host reads; saves
-        self.signum, self.training = None, False
+        self.signum, self.training, self.evaluating = None, False, False
         self._handlers = {}
 
     # --- the session: signals, run_info.json ---------------------------------------------------
@@ -164,7 +164,10 @@ class Run:
                 part.close()
 
     def _on_signal(self, signum, frame):
-        if self.signum is None and self.training:
+        if self.signum is None and self.evaluating:
+            self.progress.message(f"got {signal.Signals(signum).name}: every env step is trained; "
+                                  f"letting the evaluation finish")
+        elif self.signum is None and self.training:
             self.progress.message(f"got {signal.Signals(signum).name}: stopping after the current interval "
                                   f"(with a checkpoint)")
         self.signum = signum
@@ -362,10 +365,13 @@ class Run:
 
     def finish(self, evaluate: bool = True):
         """After the last interval: eval.json (unless `evaluate` is False) and the session's end.
-        Returns train()'s tuple."""
+        Called inside the session, so a signal during the evaluation (compiled code, which a
+        Python handler cannot cut short) lets it finish and write eval.json. Returns train()'s
+        tuple."""
         if not evaluate:
             self.end("finished", end_step=self.end_step, evaluated=False)
             return self.tr, self.state, self.rows, None
+        self.evaluating = True
         ev = {**evaluate_seeds(self.tr, self.state, position_metrics), "env_step": self.end_step}  # the checkpoint it evaluates
         if self.run_dir:
             write_json(os.path.join(self.run_dir, "eval.json"), ev)  # atomic: the old one until this is complete
@@ -424,4 +430,4 @@ def train(cfg: Config, run_dir: str | None = None, *, resume: bool = False, over
                 time.sleep(pace)
         if run.done < run.num_chunks:
             return run.stop()
-    return run.finish(evaluate)
+        return run.finish(evaluate)
