@@ -43,7 +43,9 @@ def test_metra_learns_skills_that_move_apart_in_phi(runs):
     "steps) METRA 0.0, DIAYN 0.1. No setting beats DIAYN's 0.2 on seed 0, and none does on the "
     "mean over seeds 0-3; one skill is 0.1. METRA's skills spread to the start room's walls in "
     "different directions; the gap to the upper room is rarely explored at this budget, nor at "
-    "the full 1M env steps (docs/study/cpu-full, 3 seeds: METRA 13%, DIAYN 13%, LSD 20%). strict: "
+    "the full 1M env steps with the demo preset (docs/study/cpu-full, 3 seeds: METRA 13%, DIAYN "
+    "13%, LSD 20%); with the fast preset's 512 envs at 1M METRA leaves more often in every seed "
+    "(docs/study/gpu: METRA 23%, LSD 27%, DIAYN 10%). strict: "
     "an XPASS fails, so a change that moves seed 0 past DIAYN is seen (then check more seeds first)"))
 def test_metra_skills_end_outside_the_start_room_more_often_than_diayns(runs):
     out = {a: float(ev["frac_outside_start_room"]) for a, (_, ev) in runs.items()}

@@ -235,10 +235,15 @@ def parse_sets(items):
     return out
 
 
+def seed_part(cid: str) -> tuple[str, int]:
+    """The cell and the seed of the seed part `cid` (SEED_PARTS); ("", 0) for a cell of its own."""
+    return _PARTS.get(cid, ("", 0))
+
+
 def inactive_part(budget: Budget, seeds: int, cid: str) -> str:
     """Why the seed part `cid` (SEED_PARTS) trains nothing at this budget and --seeds, or "" where
     it trains: its cell trains that seed itself, or the study has fewer seeds."""
-    base, n = _PARTS.get(cid, ("", 0))
+    base, n = seed_part(cid)
     if not base or budget.seeds_for(base, seeds) <= n < seeds:
         return ""
     return (f"{cid}: the {budget.name} budget at --seeds {seeds} trains "
@@ -255,7 +260,7 @@ def make_cells(budget: Budget, out: str, seeds: int, only=None, sets=()):
     for cid, env, algo, ov in MATRIX:
         if cid not in chosen:
             continue
-        base = _PARTS.get(cid, ("", 0))[0]
+        base = seed_part(cid)[0]
         why = inactive_part(budget, seeds, cid)
         if why:
             if cid in (only or "").split(","):  # named, not matched by a pattern: say why it is not run
