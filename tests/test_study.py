@@ -275,7 +275,7 @@ def test_a_budget_caps_the_seeds_of_its_costly_cells(tmp_path):
     gpu = matrix.BUDGETS["gpu"]
     seeds = {c.id: cfg.num_seeds for c, cfg in matrix.make_cells(gpu, str(tmp_path), 3)}
     assert seeds["halfcheetah/diayn"] == 3 and seeds["maze_square_bottleneck/vic"] == 3
-    assert seeds["halfcheetah/proposal"] == 2 and seeds["ant/diayn"] == 2
+    assert seeds["halfcheetah/proposal"] == 2 and seeds["ant/diayn"] == 3 and seeds["ant/metra"] == 2
     assert min(n for pat, n in gpu.cell_seeds) >= 2  # never fewer than 2 (issue 44)
     one = {c.id: cfg.num_seeds for c, cfg in matrix.make_cells(gpu, str(tmp_path), 1)}
     assert set(one.values()) == {1}  # a cap, never more seeds than asked for
@@ -299,7 +299,7 @@ def test_a_budgets_planning_speed_can_differ_by_env(tmp_path):
     assert est[f"{maze}/metra"] == pytest.approx(minutes(maze, 1e6, False))
     assert f"halfcheetah {cf.planning_speed('halfcheetah'):,.0f}" in cf.planning_speed_text()
     gpu = matrix.BUDGETS["gpu"]
-    assert gpu.planning_speed_text() == "40,000 seed-steps/s (0.5x for a cell of one seed)"
+    assert gpu.planning_speed_text() == "ant 65,000 and elsewhere 40,000 seed-steps/s (0.5x for a cell of one seed)"
     # a seed part trains one seed alone, which on a GPU runs at half the vmapped seeds' sum
     est = {r["cell"]: r for r in matrix.plan(gpu, matrix.make_cells(
         gpu, str(tmp_path / "gpu"), 3, "halfcheetah/vic,halfcheetah/vic-seed2"))[0]}

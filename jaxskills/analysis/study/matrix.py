@@ -112,18 +112,20 @@ BUDGETS = {
         ("`fast` preset: 512 envs, batch 512, 0.125 updates per env step (the paper: 1 env, batch "
          "128, 1 update per env step), replay 1e6 (the paper: 1e7 on HalfCheetah)",
          "the maze (no budget in the seed paper) trains 1M steps",
-         "2 seeds (not 3) on the 10M cells after halfcheetah/diayn: 3 seeds of one take ~33 min of "
-         "GPU, past the 30 device-minutes a working session gets, and a partial cell lives only on "
-         "the warm machine; the proposal's and VIC's seed 2 train as cells of their own "
+         "2 seeds (not 3) on the 10M cells after halfcheetah/diayn but ant/diayn: 3 seeds of one "
+         "take ~33 min of GPU, past the 30 device-minutes a working session gets, and a partial cell "
+         "lives only on the warm machine; the proposal's and VIC's seed 2 train as cells of their own "
          "(halfcheetah/proposal-seed2, halfcheetah/vic-seed2), their records joined to the cell's"),
         # seed-steps/s measured in docs/study/gpu (env steps x seeds / train seconds, H200/H100):
         # halfcheetah/diayn 49.6k (3 seeds), hopper/diayn 72k (2); VALOR on the maze runs at a third
-        # of DIAYN's speed there, so a 10M cell that has not run is planned a little below DIAYN's
-        seed_steps_per_sec=40_000.0, compile_seconds=60.0,
+        # of DIAYN's speed there, so a 10M cell that has not run is planned a little below DIAYN's.
+        # Ant's DIAYN step: 65.8k env steps/s for 2 seeds vmapped on an H200
+        # (docs/results/h200-2026-12-25/ant_diayn.json), so its 3 seeds fit a session
+        seed_steps_per_sec={"ant": 65_000.0, "*": 40_000.0}, compile_seconds=60.0,
         # one HalfCheetah DIAYN seed alone: 24.2k env steps/s on an H100
         # (docs/results/h100-2026-12-24/utd0.125.json), half the 3 seeds' 49.6k
         one_seed_share=0.5,
-        cell_seeds=(("hopper/diayn,halfcheetah/proposal,halfcheetah/vic,ant/diayn,halfcheetah/valor,"
+        cell_seeds=(("hopper/diayn,halfcheetah/proposal,halfcheetah/vic,halfcheetah/valor,"
                      "halfcheetah/diayn-utd1,halfcheetah/metra,halfcheetah/lsd,ant/metra,ant/lsd", 2),)),
     "cpu": Budget(
         "cpu", "demo",
