@@ -402,10 +402,12 @@ def test_a_checkpoint_saved_on_other_devices_restores_read_only_here(tmp_path):
     """A run trained on another machine (the GPU; here 2 host devices, envs split across them)
     is read on this one (1 CPU device) by the report and the study's analysis: its arrays come
     back on this machine's device, not on the devices it was saved from (orbax: "Topology
-    mismatch")."""
+    mismatch"), and its --devices 2 does not refuse the reader ("only 1 local devices")."""
+    from jaxskills.analysis.report import load_run
     from jaxskills.train.checkpoint import restore_read_only
     from jaxskills.train.rundir import load_config
     from jaxskills.train.trainer import Trainer
+    from jaxskills.train.transfer import load_skills
 
     run = str(tmp_path / "two")
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
@@ -417,3 +419,7 @@ def test_a_checkpoint_saved_on_other_devices_restores_read_only_here(tmp_path):
     assert got is not None
     for leaf in (jax.tree.leaves(got[1].sac.policy)[0], got[1].env.env.obs):
         assert leaf.sharding.device_set == {jax.devices()[0]}
+    cfg, _, step, st, notes = load_run(run, log=lambda m: None)  # the report's loader
+    assert cfg.devices == 2 and step == got[0] and not notes
+    assert jax.tree.leaves(st.sac.policy)[0].sharding.device_set == {jax.devices()[0]}
+    assert load_skills(run)[2] == step  # finetune's and the controller's

@@ -36,6 +36,13 @@ def _short(e: Exception) -> str:
 
 
 # --- config.json and run_info.json ---------------------------------------------------------------
+def reading_config(cfg: Config) -> Config:
+    """cfg for reading a run's checkpoint and rolling its skills out on this machine: one device.
+    A run trained over several (--devices, e.g. on a multi-GPU host) has the same state shapes,
+    and is read where there are fewer (its report on a CPU)."""
+    return dataclasses.replace(cfg, devices=1)
+
+
 def load_config(run_dir: str) -> Config:
     """The Config in run_dir/config.json, retired fields migrated (train/migrate.py); a file that
     is not one (unreadable, not JSON, a value of the wrong type) is a one-line ConfigError naming it."""

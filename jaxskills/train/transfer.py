@@ -36,7 +36,7 @@ from jaxskills.train.errors import ConfigError, RunError
 from jaxskills.train.evaluate import rollout_options
 from jaxskills.train.loop import train
 from jaxskills.train.rundir import (check_resume, check_run_dir, eval_step, load_config, newest_checkpoint_step,
-                                    read_metrics, require_run_dir)
+                                    read_metrics, reading_config, require_run_dir)
 from jaxskills.train.trainer import Trainer
 
 
@@ -46,7 +46,7 @@ def load_skills(run_dir: str, log=None):
     with open(os.path.join(run_dir, "config.json")) as f:
         raw = json.load(f)  # compared as written (not through today's Config defaults)
     cfg = load_config(run_dir)
-    tr = Trainer(cfg)
+    tr = Trainer(reading_config(cfg))
     # shapes only: nothing allocated
     got = restore_read_only(os.path.join(run_dir, "checkpoints"), tr.state_template(), raw, log=log)
     if got is None:
