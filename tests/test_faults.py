@@ -291,7 +291,7 @@ def test_extending_keeps_eval_json_until_replaced_and_marks_the_report_stale(fin
 
 def test_a_signal_during_the_final_evaluation_lets_it_finish(finished, tmp_path, monkeypatch, capsys):
     """SIGINT while the last interval's checkpoint is evaluated: eval.json is still written and the
-    session ends "finished" (the signal is recorded as noted, not lost as a KeyboardInterrupt)."""
+    session ends "finished" (the handler takes the signal; no KeyboardInterrupt cuts it short)."""
     import signal
     from jaxskills.train import loop
     from jaxskills.train.rundir import load_config
