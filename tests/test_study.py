@@ -389,17 +389,20 @@ def test_the_deadline_stops_a_cell_in_training_but_lets_its_evaluation_finish(tm
     for step, signalled in ((cfg.total_steps, False), (cfg.total_steps // 2, True)):
         with open(os.path.join(cell.run_dir, "metrics.jsonl"), "w") as f:
             f.write(json.dumps({"env_steps": step, "steps_per_sec": 100.0}) + "\n")
-        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"], start_new_session=True)
+        child = subprocess.Popen([sys.executable, "-c", "import time; print('ready', flush=True); time.sleep(60)"],
+                                 start_new_session=True, stdout=subprocess.PIPE, text=True)
+        assert child.stdout.readline() == "ready\n"  # its startup over: a SIGINT is a KeyboardInterrupt now
         logged = []
         try:
             runner._poll(child, cell, cfg, time.time() - 1, False, logged.append, True, time.time())
             try:
-                rc = child.wait(timeout=5 if signalled else 1)
+                rc = child.wait(timeout=30 if signalled else 1)
             except subprocess.TimeoutExpired:
                 rc = None
         finally:
             child.kill()
             child.wait()
+            child.stdout.close()
         assert (rc == -signal.SIGINT) == signalled and (rc is None) == (not signalled), (step, rc)
         assert ("letting its evaluation finish" in logged[0]) == (not signalled), logged
 
