@@ -397,7 +397,7 @@ def claim_proposal(by_cell):
                   for a in present for k in ("static", "unrecoverable", "static_acc")) for i in range(n)]
     # options chained as they are used (each drawn from the prior where the last ended), beside
     # the verdict, which reads each option held for a whole episode, as DIAYN's are
-    # (seeds analysed before the report had them lack them: the row says how many have them)
+    # (a seed analysed without chained rollouts has none: the row says how many seeds have them)
     recs = {a: by_cell.get(f"halfcheetah/{a}", []) for a in names[1:]}
     chained = {a: _stats([r.get("chained_static") for r in recs[a]]) for a in names[1:]}
 
