@@ -64,7 +64,7 @@ import numpy as np  # noqa: E402
 from jaxskills.cli import Parser  # noqa: E402
 from jaxskills.jsonio import read_json  # noqa: E402
 from jaxskills.train.config import count  # noqa: E402 (integer options, also as 1e3)
-from jaxskills.train.rundir import eval_step, load_config, not_writable, reading_config, read_metrics  # noqa: E402
+from jaxskills.train.rundir import eval_step, not_writable, read_metrics  # noqa: E402
 
 DEFAULTS = dict(
     seed=0, seed_index=0, steps=None, out=None, frame_height=240, frame_width=320, row_frames=8, row_skills=0,
@@ -89,20 +89,16 @@ def load_run(run_dir, log=print):
     saved config (so config fields added to the code after the run was written do not refuse
     it); config.json fills the rest with defaults.
     """
-    from jaxskills.train.checkpoint import restore_read_only
     from jaxskills.train.config import config_dict
-    from jaxskills.train.trainer import Trainer
+    from jaxskills.train.trainer import read_newest
 
     if not os.path.exists(os.path.join(run_dir, "config.json")):
         raise FileNotFoundError(f"{run_dir}: no config.json there (not a run dir)")
-    cfg = load_config(run_dir)
-    tr = Trainer(reading_config(cfg))
-    notes = []
     ck_dir = os.path.join(run_dir, "checkpoints")
     if not os.path.isdir(ck_dir) or not os.listdir(ck_dir):
         raise FileNotFoundError(f"{run_dir}: no checkpoints/")
-    # shapes only, no buffer memory (stacked for --num-seeds)
-    got = restore_read_only(ck_dir, tr.state_template(), None, log=notes.append)
+    notes = []
+    cfg, tr, got = read_newest(run_dir, log=notes.append)  # shapes only, no buffer memory
     if got is None:
         raise RuntimeError(f"{run_dir}: no usable checkpoint ({'; '.join(notes)})")
     step, st, meta = got

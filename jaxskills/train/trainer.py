@@ -10,6 +10,7 @@ interleave where it can run on one GPU, else overlap.
 from __future__ import annotations
 
 import dataclasses
+import os
 from functools import cached_property, partial
 
 import jax
@@ -19,8 +20,10 @@ from jaxskills.envs.obs_norm import NormalizedObs, random_rollout_stats
 from jaxskills.objectives.registry import make_objective
 from jaxskills.rl.sac import SAC, SACConfig
 from jaxskills.train import evaluate, step
+from jaxskills.train.checkpoint import restore_read_only
 from jaxskills.train.config import Config, resolve_auto
 from jaxskills.train.layout import Layout
+from jaxskills.train.rundir import load_config, reading_config
 from jaxskills.train.step import TrainState, Tuning
 
 __all__ = ["Trainer", "TrainState", "Tuning"]
@@ -189,3 +192,15 @@ class Trainer:
     @cached_property
     def _evaluate(self):
         return jax.jit(partial(evaluate.evaluate, self.spec), static_argnums=(1, 4))
+
+
+def read_newest(run_dir: str, saved: dict | None = None, log=None):
+    """(cfg, trainer, got) for reading the run in `run_dir` on this machine: its Config (as
+    config.json says), a one-device Trainer of it, and `got` = (step, TrainState, metadata) of the
+    newest checkpoint that restores against that Trainer's shapes, or None. `saved`: the config as
+    written, which a checkpoint is compared with (`restore_read_only`). Nothing is allocated or
+    written; a run trained over several devices reads the same (`reading_config`)."""
+    cfg = load_config(run_dir)
+    tr = Trainer(reading_config(cfg))
+    got = restore_read_only(os.path.join(run_dir, "checkpoints"), tr.state_template(), saved, log=log)
+    return cfg, tr, got

@@ -30,14 +30,13 @@ import numpy as np
 
 from jaxskills.envs import make_base_env, make_env
 from jaxskills.jsonio import write_json
-from jaxskills.train.checkpoint import restore_read_only
 from jaxskills.train.config import Config, planned_steps, resolve_axes, validate
 from jaxskills.train.errors import ConfigError, RunError
 from jaxskills.train.evaluate import rollout_options
 from jaxskills.train.loop import train
 from jaxskills.train.rundir import (check_resume, check_run_dir, eval_step, load_config, newest_checkpoint_step,
-                                    read_metrics, reading_config, require_run_dir)
-from jaxskills.train.trainer import Trainer
+                                    read_metrics, require_run_dir)
+from jaxskills.train.trainer import Trainer, read_newest
 
 
 def load_skills(run_dir: str, log=None):
@@ -45,10 +44,7 @@ def load_skills(run_dir: str, log=None):
     require_run_dir(run_dir, "--from")
     with open(os.path.join(run_dir, "config.json")) as f:
         raw = json.load(f)  # compared as written (not through today's Config defaults)
-    cfg = load_config(run_dir)
-    tr = Trainer(reading_config(cfg))
-    # shapes only: nothing allocated
-    got = restore_read_only(os.path.join(run_dir, "checkpoints"), tr.state_template(), raw, log=log)
+    cfg, tr, got = read_newest(run_dir, raw, log=log)
     if got is None:
         raise RunError(f"--from {run_dir}: no usable checkpoint in {run_dir}/checkpoints")
     step, ts, _ = got

@@ -259,9 +259,8 @@ def export_trained(out: str, dest: str) -> list:
     optimisers and env states that the analysis reads: ~10 MB a seed at the gpu budget, where the
     buffer is ~250), so a cell trained on one machine is analysed on another (`--continue-from
     dest`). The study's settings go beside them. Returns the cell ids written."""
-    from jaxskills.train.checkpoint import Checkpointer, restore_read_only
-    from jaxskills.train.rundir import load_config, reading_config
-    from jaxskills.train.trainer import Trainer
+    from jaxskills.train.checkpoint import Checkpointer
+    from jaxskills.train.trainer import read_newest
 
     spec = read_json(os.path.join(out, "study_spec.json"))
     study = read_json(os.path.join(out, "study.json"))
@@ -280,8 +279,7 @@ def export_trained(out: str, dest: str) -> list:
         for n in CELL_FILES:
             if os.path.exists(os.path.join(run_dir, n)):
                 shutil.copyfile(os.path.join(run_dir, n), os.path.join(cell_dir, n))
-        tr = Trainer(reading_config(load_config(run_dir)))
-        got = restore_read_only(os.path.join(run_dir, "checkpoints"), tr.state_template())
+        _, _, got = read_newest(run_dir)
         if got is None:
             raise StudyError(f"--export-trained: {run_dir} has no usable checkpoint")
         step, ts, meta = got
