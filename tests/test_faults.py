@@ -139,7 +139,8 @@ def test_a_bad_metrics_line_with_rows_after_it_is_one_line_and_nothing_is_rewrit
     before = hashes(d)
     code, out, err = run_module("experiments.run", ["--resume", d, *EXTEND], capsys)
     assert code == 2, err
-    one_line(err, f"metrics.jsonl line {n}: not a metrics row")
+    one_line(err, f"metrics.jsonl line {n}: not a metrics row",
+             "rows follow it" if where == "middle" else "it ends in a newline (no kill cut it short)")
     unchanged(before, d)
     if where == "middle":
         assert _report(d) == 0

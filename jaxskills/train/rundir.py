@@ -146,8 +146,10 @@ def parse_metrics(path: str, strict: bool = True):
         elif i == last and row is None:  # cut short by a kill: the row after the newest checkpoint
             torn = i + 1
         elif strict:
-            raise MetricsFileError(f"{path} line {i + 1}: not a metrics row ({line[:40]!r}); rows "
-                                   f"follow it, so nothing was changed: repair or remove that line")
+            why = ("rows follow it" if any(x.strip() for x in lines[i + 1:])
+                   else "it ends in a newline (no kill cut it short)")
+            raise MetricsFileError(f"{path} line {i + 1}: not a metrics row ({line[:40]!r}) and {why}; "
+                                   f"nothing was changed: repair or remove that line")
         else:
             bad.append(i + 1)
     return rows, torn, bad
