@@ -273,10 +273,16 @@ def test_a_budget_caps_the_seeds_of_its_costly_cells(tmp_path):
     from jaxskills.analysis.study import matrix
 
     gpu = matrix.BUDGETS["gpu"]
-    seeds = {c.id: cfg.num_seeds for c, cfg in matrix.make_cells(gpu, str(tmp_path), 3)}
+    made = matrix.make_cells(gpu, str(tmp_path), 3)
+    seeds = {c.id: cfg.num_seeds for c, cfg in made}
     assert seeds["halfcheetah/diayn"] == 3 and seeds["maze_square_bottleneck/vic"] == 3
     assert seeds["halfcheetah/proposal"] == 2 and seeds["ant/diayn"] == 3 and seeds["ant/metra"] == 2
-    assert min(n for pat, n in gpu.cell_seeds) >= 2  # never fewer than 2 (issue 44)
+    # never fewer than 2 seeds a claim (issue 44), counting a cell's seed parts with it
+    joined = {c.id: cfg.num_seeds for c, cfg in made if not c.extends}
+    for c, cfg in made:
+        if c.extends:
+            joined[c.extends] += cfg.num_seeds
+    assert min(joined.values()) >= 2 and joined["halfcheetah/diayn-utd1"] == 2, joined
     one = {c.id: cfg.num_seeds for c, cfg in matrix.make_cells(gpu, str(tmp_path), 1)}
     assert set(one.values()) == {1}  # a cap, never more seeds than asked for
     rows, _ = matrix.plan(gpu, matrix.make_cells(gpu, str(tmp_path), 3, "halfcheetah/proposal"))
@@ -465,9 +471,13 @@ def test_a_capped_cells_further_seed_trains_as_its_own_cell_and_joins_its_claims
     assert (cells["halfcheetah/vic"][1].seed, cells["halfcheetah/vic"][1].num_seeds) == (0, 2)
     assert cfg.algo == "vic" and cfg.total_steps == cells["halfcheetah/vic"][1].total_steps
     assert "halfcheetah/proposal-seed2" in cells and "halfcheetah/diayn-seed2" not in cells
+    # the control (8x the updates) trains one seed a cell at this budget: its seed 1 is a part
+    ctrl, ctrl_cfg = cells["halfcheetah/diayn-utd1-seed1"]
+    assert ctrl.extends == "halfcheetah/diayn-utd1" and (ctrl_cfg.seed, ctrl_cfg.num_seeds, ctrl_cfg.utd) == (1, 1, 1.0)
+    assert cells["halfcheetah/diayn-utd1"][1].num_seeds == 1
     for budget, seeds in ((matrix.BUDGETS["cpu"], 3), (gpu, 2)):
         ids = [c.id for c, _ in matrix.make_cells(budget, str(tmp_path / budget.name), seeds)]
-        assert not [i for i in ids if "-seed" in i], ids
+        assert [i for i in ids if "-seed" in i] == ([] if budget.name == "cpu" else ["halfcheetah/diayn-utd1-seed1"]), ids
         with pytest.raises(matrix.StudyError, match="halfcheetah/vic-seed2: the .* budget at --seeds"):
             matrix.make_cells(budget, str(tmp_path / budget.name), seeds, "halfcheetah/vic-seed2")
     # the records: DIAYN static in 3 seeds; VIC passes in seeds 0 and 2, the proposal in all

@@ -32,9 +32,10 @@ MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("diayn", "vic"
           + [(f"{e}/{a}", e, a, {"num_skills": 16}) for e in ("halfcheetah", "ant") for a in ("metra", "lsd")])
 # A cell's further seed trained as a cell of its own, "<cell>-seed<N>" (seed N, one seed), where
 # the budget caps the cell below N + 1 seeds: a cell whose seeds do not fit one machine session
-# together gets its third seed in another. Its records join the cell's in the claims (seed N
-# after the cell's own 0..N-1); elsewhere the cell trains seed N itself and the part is left out.
-SEED_PARTS = (("halfcheetah/proposal", 2), ("halfcheetah/vic", 2))
+# together gets its third seed (or, for the 8x-updates control, its second) in another. Its
+# records join the cell's in the claims (seed N after the cell's own 0..N-1); elsewhere the cell
+# trains seed N itself and the part is left out.
+SEED_PARTS = (("halfcheetah/proposal", 2), ("halfcheetah/vic", 2), ("halfcheetah/diayn-utd1", 1))
 MATRIX += [(f"{cid}-seed{n}", env, algo, {**ov, "seed": n, "num_seeds": 1})
            for base, n in SEED_PARTS for cid, env, algo, ov in MATRIX if cid == base]
 _PARTS = {f"{base}-seed{n}": (base, n) for base, n in SEED_PARTS}
@@ -115,7 +116,9 @@ BUDGETS = {
          "2 seeds (not 3) on the 10M cells after halfcheetah/diayn but ant/diayn: 3 seeds of one "
          "take ~33 min of GPU, past the 30 device-minutes a working session gets, and a partial cell "
          "lives only on the warm machine; the proposal's and VIC's seed 2 train as cells of their own "
-         "(halfcheetah/proposal-seed2, halfcheetah/vic-seed2), their records joined to the cell's"),
+         "(halfcheetah/proposal-seed2, halfcheetah/vic-seed2), their records joined to the cell's; "
+         "halfcheetah/diayn-utd1 (8x the updates: one seed fills a session) trains its seeds 0 and 1 "
+         "as two such cells (halfcheetah/diayn-utd1, halfcheetah/diayn-utd1-seed1)"),
         # seed-steps/s measured in docs/study/gpu (env steps x seeds / train seconds, H200/H100):
         # halfcheetah/diayn 49.6k (3 seeds), hopper/diayn 72k (2); VALOR on the maze runs at a third
         # of DIAYN's speed there, so a 10M cell that has not run is planned a little below DIAYN's.
@@ -125,8 +128,12 @@ BUDGETS = {
         # one HalfCheetah DIAYN seed alone: 24.2k env steps/s on an H100
         # (docs/results/h100-2026-12-24/utd0.125.json), half the 3 seeds' 49.6k
         one_seed_share=0.5,
+        # the control at 1 update per env step: one HalfCheetah seed alone makes 6.5k env steps/s
+        # on an H100 (docs/results/h100-2026-12-24/utd1.0.json), 26 min for 10M, so each of its 2
+        # seeds needs a session's device time of its own (seed 1: halfcheetah/diayn-utd1-seed1)
         cell_seeds=(("hopper/diayn,halfcheetah/proposal,halfcheetah/vic,halfcheetah/valor,"
-                     "halfcheetah/diayn-utd1,halfcheetah/metra,halfcheetah/lsd,ant/metra,ant/lsd", 2),)),
+                     "halfcheetah/metra,halfcheetah/lsd,ant/metra,ant/lsd", 2),
+                    ("halfcheetah/diayn-utd1", 1))),
     "cpu": Budget(
         "cpu", "demo",
         {"inverted_pendulum": 200_000, "mountain_car": 200_000, MAZE: 100_000, "*": 100_000},
