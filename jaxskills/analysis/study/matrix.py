@@ -123,7 +123,8 @@ BUDGETS = {
         # halfcheetah/diayn 49.6k (3 seeds), hopper/diayn 72k (2); VALOR on the maze runs at a third
         # of DIAYN's speed there, so a 10M cell that has not run is planned a little below DIAYN's.
         # Ant's DIAYN step: 65.8k env steps/s for 2 seeds vmapped on an H200
-        # (docs/results/h200-2026-12-25/ant_diayn.json), so its 3 seeds fit a session
+        # (docs/results/h200-2026-12-25/ant_diayn.json); in the study ant/diayn made 84.6k (3
+        # seeds) and ant/metra 64.8k (2), each in one call
         seed_steps_per_sec={"ant": 65_000.0, "*": 40_000.0}, compile_seconds=60.0,
         # one HalfCheetah DIAYN seed alone: 24.2k env steps/s on an H100
         # (docs/results/h100-2026-12-24/utd0.125.json), half the 3 seeds' 49.6k
