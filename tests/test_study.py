@@ -381,28 +381,6 @@ def test_analysis_stops_before_a_seed_that_would_pass_the_deadline_and_resumes(t
     assert matrix.cell_state(cell) == "analysed"
 
 
-def test_a_training_child_takes_sigint_even_where_the_study_ignores_it():
-    """A study started as a shell's background job ignores SIGINT, and a child inherits that: the
-    deadline's SIGINT would be lost before the child's Run sets its own handler. `spawn` starts
-    the child with SIGINT at its default (Python's KeyboardInterrupt), and the study's own
-    ignoring is kept."""
-    import signal
-    import subprocess
-
-    from jaxskills.analysis.study import runner
-
-    prev = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        probe = [sys.executable, "-c", "import signal; print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)"]
-        plain = subprocess.run(probe, capture_output=True, text=True).stdout.strip()
-        child = runner.spawn(probe, stdout=subprocess.PIPE, text=True, start_new_session=True)
-        out = child.communicate(timeout=60)[0].strip()
-        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-    finally:
-        signal.signal(signal.SIGINT, prev)
-    assert (plain, out) == ("False", "True")
-
-
 def test_the_deadline_stops_a_cell_in_training_but_lets_its_evaluation_finish(tmp_path):
     """--max-minutes interrupts a training child at its next checkpoint; one that has trained all
     its env steps is evaluating, and stopping it there would cost the next call a compile for
@@ -417,8 +395,8 @@ def test_the_deadline_stops_a_cell_in_training_but_lets_its_evaluation_finish(tm
     for step, signalled in ((cfg.total_steps, False), (cfg.total_steps // 2, True)):
         with open(os.path.join(cell.run_dir, "metrics.jsonl"), "w") as f:
             f.write(json.dumps({"env_steps": step, "steps_per_sec": 100.0}) + "\n")
-        # the child sets Python's SIGINT handler itself (a training child's Run does): one started
-        # under an ignored SIGINT (a pytest-xdist worker, a shell's background job) inherits it
+        # the child sets Python's SIGINT handler itself, as a study's children get it (run_study
+        # resets an ignored SIGINT before it starts them): a pytest-xdist worker ignores SIGINT
         child = subprocess.Popen([sys.executable, "-c", "import signal, time; "
                                   "signal.signal(signal.SIGINT, signal.default_int_handler); "
                                   "print('ready', flush=True); time.sleep(60)"],

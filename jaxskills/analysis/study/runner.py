@@ -20,21 +20,6 @@ from jaxskills.jsonio import read_json
 from jaxskills.train.rundir import last_row, last_step, read_metrics
 
 # --- training one cell -----------------------------------------------------------------------------
-def spawn(cmd, **kw):
-    """subprocess.Popen with SIGINT at its default in the child, which is how the deadline stops it.
-    Where this process ignores SIGINT (a shell's background job, a pytest-xdist worker) a child
-    would inherit the ignoring: here SIGINT is caught by a no-op instead while the child starts
-    (exec resets a caught signal to its default), then ignored again."""
-    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-    if ignored:
-        signal.signal(signal.SIGINT, lambda signum, frame: None)
-    try:
-        return subprocess.Popen(cmd, **kw)
-    finally:
-        if ignored:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def _flags(kw, env):
     out = ["--env", env]
     for k, v in kw.items():
@@ -72,7 +57,8 @@ def run_cell(cell, cfg, budget, deadline, log, quiet=False):
     with open(logf, "a") as lf:
         lf.write(f"\n$ {' '.join(cmd)}\n")
         lf.flush()
-        child = spawn(cmd + ["--quiet"], stdout=lf, stderr=subprocess.STDOUT, start_new_session=True)
+        child = subprocess.Popen(cmd + ["--quiet"], stdout=lf, stderr=subprocess.STDOUT,
+                                 start_new_session=True)
         try:
             while child.poll() is None:
                 time.sleep(1.0)
