@@ -565,6 +565,7 @@ def smoke(tmp_path_factory):
         time.sleep(0.2)
     p.send_signal(signal.SIGTERM)
     first = p.communicate(timeout=600)
+    first_table = _read(out / "study.json")
     # the same cell again: it finishes training, and SIGINT arrives while the study analyses it
     q = _study(out, "--only", "maze_square_bottleneck/diayn", "--set", "total_steps=400")
     said = []
@@ -583,7 +584,8 @@ def smoke(tmp_path_factory):
     sessions_after_2 = _sessions(diayn)
     third = _study(out, "--only", CELLS, "--set", "total_steps=400")
     third_out = third.communicate(timeout=600)
-    return {"out": out, "first_rc": p.returncode, "first": first, "second": second, "third": third_out,
+    return {"out": out, "first_rc": p.returncode, "first": first, "first_table": first_table,
+            "second": second, "third": third_out,
             "analysis_rc": q.returncode, "analysis_err": "".join(in_analysis[::-1]),
             "analysis_after_sigint": analysis_after_sigint,
             "third_rc": third.returncode, "sessions_after_2": sessions_after_2}
@@ -591,6 +593,9 @@ def smoke(tmp_path_factory):
 
 def test_smoke_interrupt_then_resume(smoke):
     assert smoke["first_rc"] == 130, smoke["first"][1][-2000:]
+    # the stopped study wrote its table: an export after the stop sees the cell as it stands
+    states = {c["cell"]: c["state"] for c in (smoke["first_table"] or {}).get("cells", [])}
+    assert states.get("maze_square_bottleneck/diayn") == "partial", smoke["first_table"]
     s = _sessions(smoke["out"] / "runs" / "maze_square_bottleneck__diayn")
     assert s[0]["status"] == "interrupted" and s[0]["end_step"] > 0
     assert s[1]["start_step"] == s[0]["end_step"] and s[1]["status"] == "finished"

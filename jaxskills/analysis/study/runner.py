@@ -270,6 +270,10 @@ def _run_study(budget, run_cells, all_cells, out, seeds, log, est_seconds, max_m
     except KeyboardInterrupt:
         log("interrupted (a cell in training wrote a checkpoint; one in analysis goes on at its next seed); "
             "continue with the same command")
+        # the table as the cells stand, so an export after the stop (--export-trained) finds a cell
+        # that trained; a second SIGINT here exits at once
+        with SigintDeferred(log):
+            write_outputs(budget, all_cells, out, seeds)
         return 130
     counts = {}
     for r in study["claims"]:
