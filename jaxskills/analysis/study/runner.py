@@ -263,6 +263,7 @@ def run_study(budget, run_cells, all_cells, out, seeds, log, est_seconds, max_mi
 def _run_study(budget, run_cells, all_cells, out, seeds, log, est_seconds, max_minutes, quiet, analyse):
     deadline = time.time() + 60 * max_minutes if max_minutes else None
     log(f"study {out}: budget {budget.name}, {len(run_cells)} cell(s), about {est_seconds / 60:.0f} min left")
+    study = None
     try:
         stopped = run_all(run_cells, budget, deadline, out, seeds, log, quiet, analyse, all_cells)
         with SigintDeferred(log):
@@ -270,10 +271,11 @@ def _run_study(budget, run_cells, all_cells, out, seeds, log, est_seconds, max_m
     except KeyboardInterrupt:
         log("interrupted (a cell in training wrote a checkpoint; one in analysis goes on at its next seed); "
             "continue with the same command")
-        # the table as the cells stand, so an export after the stop (--export-trained) finds a cell
-        # that trained; a second SIGINT here exits at once
-        with SigintDeferred(log):
-            write_outputs(budget, all_cells, out, seeds)
+        # the table as the cells stand (unless the SIGINT came after it was written), so an export
+        # after the stop (--export-trained) finds a cell that trained; a second SIGINT here exits
+        if study is None:
+            with SigintDeferred(log):
+                write_outputs(budget, all_cells, out, seeds)
         return 130
     counts = {}
     for r in study["claims"]:
