@@ -353,3 +353,26 @@ def test_diayn_on_the_bottleneck_maze_learns_distinct_skills():
     ev = tr.evaluate(ts, metrics=position_metrics)
     assert float(np.mean(np.asarray(ev["disc_acc"]))) > 0.25 + 0.15, ev["disc_acc"]
     assert int(ev["coverage_cells"]) >= 4 and 0.0 <= float(ev["frac_outside_start_room"]) <= 1.0
+
+
+# ---------------------------------------------------------------- Ant variants
+def test_ant_variants_observe_x_y_and_never_terminate():
+    """ant_xy_noterm is the seed paper's Ant with METRA's Ant's two differences: the torso's x-y at
+    the head of the observation (the rest as Ant's), and no end when the torso leaves the healthy
+    height (a torso 3 m up ends Ant's episode, not this one's)."""
+    def first_step(name):
+        env = make_base_env(name, "generalized")
+
+        def f(key):
+            s = env.reset(key)
+            lifted = s.replace(inner=s.inner.replace(q=s.inner.q.at[2].set(3.0)))
+            return s.obs, s.inner.q[:2], env.step(lifted, jnp.zeros(env.action_size)).terminated
+
+        return jax.tree.map(np.asarray, jax.jit(f)(jax.random.PRNGKey(0)))
+
+    obs, _, ended = first_step("ant")
+    obs_xy, q_xy, ended_xy = first_step("ant_xy_noterm")
+    assert obs_xy.shape[0] == obs.shape[0] + 2
+    np.testing.assert_allclose(obs_xy[:2], q_xy)
+    np.testing.assert_allclose(obs_xy[2:], obs, atol=1e-6)
+    assert bool(ended) and not bool(ended_xy)

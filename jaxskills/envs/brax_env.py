@@ -6,7 +6,17 @@ import jax.numpy as jnp
 
 from jaxskills.envs.base import Env, EnvState, make_state
 
-BRAX_ENVS = ("halfcheetah", "hopper", "ant", "walker2d", "humanoid", "inverted_pendulum")
+# the Ant of the seed paper and DIAYN (gym-v1: no x-y in the observation, an episode ends when the
+# torso's height leaves the healthy range) and, to tell apart why METRA's skills there end their
+# episodes (docs/FINDINGS.md §7), the same Ant with either difference from METRA's own Ant
+# (seohongpark/METRA envs/mujoco/ant_env.py: x-y observed, no termination) removed, or both
+BRAX_VARIANTS = {
+    "ant_xy": ("ant", {"exclude_current_positions_from_observation": False}),
+    "ant_noterm": ("ant", {"terminate_when_unhealthy": False}),
+    "ant_xy_noterm": ("ant", {"exclude_current_positions_from_observation": False,
+                              "terminate_when_unhealthy": False}),
+}
+BRAX_ENVS = ("halfcheetah", "hopper", "ant", "walker2d", "humanoid", "inverted_pendulum") + tuple(BRAX_VARIANTS)
 BACKENDS = ("mjx", "generalized", "positional", "spring")
 
 
@@ -26,8 +36,9 @@ class BraxEnv(Env):
 
         self.name = name
         self.backend = backend
-        # Brax only terminates on 'unhealthy' states; keep its defaults (as gym-v1).
-        self._env = brax_envs.get_environment(name, backend=backend)
+        # Brax only terminates on 'unhealthy' states; keep its defaults (as gym-v1) but in a variant
+        base, kwargs = BRAX_VARIANTS.get(name, (name, {}))
+        self._env = brax_envs.get_environment(base, backend=backend, **kwargs)
         # brax's observation_size property runs an un-jitted reset (slow on CPU): use shapes
         self.observation_size = int(jax.eval_shape(self._env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
         self.action_size = int(self._env.action_size)
