@@ -683,7 +683,7 @@ def test_smoke_export_copies_the_table_and_small_figures(smoke, tmp_path):
     assert {"study.md", "study.json"} <= names and any(n.startswith("img/dynamics_") for n in names)
     for f in files:
         if f.endswith(".png"):
-            assert max(Image.open(f).size) <= 300
+            assert max(Image.open(f).size) <= 300 and Image.open(f).mode == "P"  # 256 colours
     assert _strict(tmp_path / "docs" / "study.json") == _strict(smoke["out"] / "study.json")
     # no link to a report that stays behind in the study dir
     md = (tmp_path / "docs" / "study.md").read_text()

@@ -217,7 +217,7 @@ CELL_FILES = ("config.json", "run_info.json", "eval.json", "summary.json", "metr
 
 def export(out: str, dest: str, max_px: int = 900) -> list:
     """study.md, study.json, study_spec.json and img/*.png of the study in `out` into `dest`
-    (figures shrunk to at most `max_px` on a side), for committing next to the docs, and of each
+    (figures shrunk to at most `max_px` on a side, in 256 colours), for committing next to the docs, and of each
     analysed cell its small files (`CELL_FILES` in cells/SLUG/, its analysis in analysis/SLUG.json:
     no checkpoints) so that `--continue-from dest` carries the finished cells to a study on
     another machine. Returns the files written."""
@@ -248,9 +248,19 @@ def export(out: str, dest: str, max_px: int = 900) -> list:
         if name.endswith(".png"):
             im = Image.open(os.path.join(out, "img", name))
             im.thumbnail((max_px, max_px))
-            im.save(os.path.join(dest, "img", name), optimize=True)
+            _palette(im).save(os.path.join(dest, "img", name), optimize=True)
             written.append(os.path.join(dest, "img", name))
     return written
+
+
+def _palette(im):
+    """`im` on white in 256 colours, undithered: the committed figures (plots and rendered frames)
+    at a third of their RGBA size, with no difference one sees."""
+    from PIL import Image
+
+    rgba = im.convert("RGBA")
+    flat = Image.alpha_composite(Image.new("RGBA", rgba.size, "white"), rgba).convert("RGB")
+    return flat.quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
 
 
 def export_trained(out: str, dest: str) -> list:
