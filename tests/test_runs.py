@@ -370,3 +370,15 @@ def test_progress_leaves_a_mid_run_compile_out_of_steps_per_sec(capsys):
     p.update(50, {})
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert " 10 steps/s" in line and "ETA 0m05s" in line, line
+
+
+def test_the_commit_a_copy_of_the_tree_names(monkeypatch):
+    """A tree copied to another machine names its commit in $JAXSKILLS_COMMIT: the run records that,
+    with its dirtiness unknown, not what the copy's own .git says."""
+    from jaxskills.train import rundir
+
+    monkeypatch.delenv(rundir.COMMIT_ENV, raising=False)
+    own = rundir.code_commit()
+    monkeypatch.setenv(rundir.COMMIT_ENV, "0123456789abcdef0123456789abcdef01234567")
+    assert rundir.code_commit() == "0123456789abcdef0123456789abcdef01234567" != own
+    assert rundir.code_commit(short=True) == "0123456" and rundir.code_dirty() is None

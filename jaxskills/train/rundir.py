@@ -97,13 +97,24 @@ def commits(run_dir: str) -> list:
     return sorted({(s.get("git_commit") or "?")[:7] for s in sessions(run_dir)})
 
 
+# names the commit of the code where git cannot: a copy of the tree run on another machine (the
+# device tool's) carries a .git that need not be the tree's
+COMMIT_ENV = "JAXSKILLS_COMMIT"
+
+
 def code_commit(short: bool = False) -> str | None:
-    """The git commit of the code running now (None: not a git checkout)."""
+    """The git commit of the code running now (None: not a git checkout); $JAXSKILLS_COMMIT where set."""
+    given = os.environ.get(COMMIT_ENV, "").strip()
+    if given:
+        return given[:7] if short else given
     return _git("rev-parse", *(["--short"] if short else []), "HEAD")
 
 
 def code_dirty() -> bool | None:
-    """Whether tracked files differ from `code_commit()` (None: not a git checkout)."""
+    """Whether tracked files differ from `code_commit()` (None: not a git checkout, or the commit
+    given by $JAXSKILLS_COMMIT, which this copy's git cannot compare with)."""
+    if os.environ.get(COMMIT_ENV, "").strip():
+        return None
     return None if code_commit() is None else bool(_git("status", "--porcelain", "--untracked-files=no"))
 
 
