@@ -185,6 +185,28 @@ def test_beyond_the_paper_rows_compare_metra_and_lsd_with_diayn_without_a_verdic
     assert "## Beyond the paper" in md and "| metra | 2 |" in md and "coverage (x cells)" in md
 
 
+def test_beyond_the_paper_ant_table_holds_metra_on_the_ant_variants():
+    """METRA on the Ant variants (x-y observed, no termination, both) are rows of Ant's table beside
+    ant/metra, with the share of options whose episode the termination ended."""
+    from jaxskills.analysis.study import matrix, tables
+    from jaxskills.envs.brax_env import BRAX_VARIANTS
+
+    assert matrix.ANT_VARIANTS == tuple(BRAX_VARIANTS)
+    assert matrix.select("ant") == ["ant/diayn", "ant/metra", "ant/lsd"]  # the seed paper's Ant only
+    assert matrix.select("ant_*/metra") == [f"{e}/metra" for e in matrix.ANT_VARIANTS]
+    short = np.where(np.arange(K) < 3, 20, T)  # 3 of K options end by termination
+    by_cell = {"ant/metra": [rec(length=20, coverage_cells=4)] * 2,
+               "ant_noterm/metra": [rec(length=T, coverage_cells=30), rec(length=short, coverage_cells=10)]}
+    rows = {r["cell"]: r for r in claims.beyond_paper(by_cell)}
+    assert rows["ant/metra"]["values"]["ends_early"]["mean"] == 1.0
+    v = rows["ant_noterm/metra"]
+    assert v["env"] == "ant" and v["algo"] == "metra, no termination"
+    assert v["values"]["ends_early"]["per_seed"] == [0.0, 3 / K] and v["values"]["coverage_cells"]["mean"] == 20
+    table = tables._beyond_table(list(rows.values()))
+    assert list(table) == ["ant"] and [r[0] for r in table["ant"][1:]] == ["metra", "metra, no termination"]
+    assert "ended by termination" in table["ant"][0]
+
+
 def test_supplementary_counts():
     paper = _classes({"unrecoverable": 9, "semi-recoverable": 6, "recoverable": 5})
     reach = [True] * 11 + [False] * 9

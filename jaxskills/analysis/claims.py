@@ -456,12 +456,17 @@ def evaluate_claims(by_cell: dict) -> list:
 BEYOND_ALGOS = ("diayn", "metra", "lsd")
 BEYOND_ENVS = {  # env -> (what is compared, METRA's coverage metric there)
     "halfcheetah": (("static", "best_abs_velocity", "coverage_x_cells"), "x cells"),
-    "ant": (("static", "best_abs_velocity", "coverage_cells"), "x-y cells"),
+    "ant": (("static", "best_abs_velocity", "coverage_cells", "ends_early"), "x-y cells"),
     "maze_square_bottleneck": (("outside_start_room", "coverage_cells"), "x-y cells"),
 }
+# rows of an env's table beyond its algorithms: METRA on the seed paper's Ant with either of its own
+# Ant's differences (x-y observed, no termination: envs.brax_env.BRAX_VARIANTS), or both, to tell
+# apart why METRA's skills there end their episodes (docs/FINDINGS.md §7)
+BEYOND_VARIANTS = {"ant": (("ant_xy", "metra, x-y observed"), ("ant_noterm", "metra, no termination"),
+                           ("ant_xy_noterm", "metra, both"))}
 BEYOND_LABELS = {"static": "static", "best_abs_velocity": "best |v| (m/s)",
                  "coverage_x_cells": "coverage (x cells)", "coverage_cells": "coverage (x-y cells)",
-                 "outside_start_room": "outside the start room"}
+                 "outside_start_room": "outside the start room", "ends_early": "ended by termination"}
 
 
 def _beyond_value(rec, key):
@@ -471,22 +476,27 @@ def _beyond_value(rec, key):
         return float(np.max(np.abs(np.asarray(rec["x_velocity"], np.float64))))
     if key == "outside_start_room":
         return rec.get("frac_outside_start_room")
+    if key == "ends_early":  # the options whose deterministic episode ended before its time limit
+        return float(np.mean(np.asarray(rec["length"]) < rec["episode_length"]))
     v = rec.get(key)
     return None if v is None else float(v)
 
 
 def beyond_paper(by_cell: dict) -> list:
-    """One row per (env, algorithm) of `BEYOND_ENVS` x `BEYOND_ALGOS` that has data: the env's
-    metrics (mean [min, max] over seeds, and per seed), no verdict."""
+    """One row per (env, algorithm) of `BEYOND_ENVS` x `BEYOND_ALGOS`, then per variant of the env
+    (`BEYOND_VARIANTS`), that has data: the env's metrics (mean [min, max] over seeds, and per
+    seed), no verdict."""
     rows = []
     for env, (keys, _) in BEYOND_ENVS.items():
-        for algo in BEYOND_ALGOS:
-            recs = by_cell.get(f"{env}/{algo}", [])
+        named = [(f"{env}/{a}", a) for a in BEYOND_ALGOS] + [(f"{v}/metra", label)
+                                                             for v, label in BEYOND_VARIANTS.get(env, ())]
+        for cell, algo in named:
+            recs = by_cell.get(cell, [])
             if not recs:
                 continue
             vals = {k: _stats([_beyond_value(r, k) for r in recs]) for k in keys}
-            pct = lambda k: k in ("static", "outside_start_room")  # noqa: E731
-            rows.append({"env": env, "algo": algo, "cell": f"{env}/{algo}", "seeds": len(recs),
+            pct = lambda k: k in ("static", "outside_start_room", "ends_early")  # noqa: E731
+            rows.append({"env": env, "algo": algo, "cell": cell, "seeds": len(recs),
                          "env_steps": min(r["env_steps"] for r in recs), "values": vals,
                          "measured": {k: _fmt(vals[k], pct(k)) for k in keys}})
     return rows

@@ -20,6 +20,8 @@ from jaxskills.train.rundir import last_step, sessions
 # budget: the budget's envs and batch but the paper's one update per env step.
 DIAYN_ENVS = ("inverted_pendulum", "mountain_car", "hopper", "halfcheetah", "ant")
 MAZE = "maze_square_bottleneck"
+ANT_VARIANTS = ("ant_xy", "ant_noterm", "ant_xy_noterm")  # envs.brax_env.BRAX_VARIANTS
+BASE_ENV = {e: "ant" for e in ANT_VARIANTS}  # whose planning speed a variant has
 # Cheapest first, so that a study cut short has decided what it could.
 MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("diayn", "vic", "valor")]  # EDL's 10
           + [(f"{e}/diayn", e, "diayn", {}) for e in DIAYN_ENVS[:4]]
@@ -29,7 +31,9 @@ MATRIX = ([(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("diayn", "vic"
           # beyond the paper (claims.beyond_paper, no verdict): METRA and LSD beside DIAYN, with
           # METRA's discrete skill count on HalfCheetah (16; its Ant uses 2-D continuous skills)
           + [(f"{MAZE}/{a}", MAZE, a, {"num_skills": 10}) for a in ("metra", "lsd")]
-          + [(f"{e}/{a}", e, a, {"num_skills": 16}) for e in ("halfcheetah", "ant") for a in ("metra", "lsd")])
+          + [(f"{e}/{a}", e, a, {"num_skills": 16}) for e in ("halfcheetah", "ant") for a in ("metra", "lsd")]
+          # and METRA on the Ant with its own Ant's x-y observation, no termination, or both
+          + [(f"{e}/metra", e, "metra", {"num_skills": 16}) for e in ANT_VARIANTS])
 # A cell's further seed trained as a cell of its own, "<cell>-seed<N>" (seed N, one seed), where
 # the budget caps the cell below N + 1 seeds: a cell whose seeds do not fit one machine session
 # together gets its third seed (or, for the 8x-updates control, its second) in another. Its
@@ -40,7 +44,7 @@ MATRIX += [(f"{cid}-seed{n}", env, algo, {**ov, "seed": n, "num_seeds": 1})
            for base, n in SEED_PARTS for cid, env, algo, ov in MATRIX if cid == base]
 _PARTS = {f"{base}-seed{n}": (base, n) for base, n in SEED_PARTS}
 # cells whose claims need the recoverability classification (the escape tests of the report)
-CLASSIFY_ENVS = ("halfcheetah", "ant")
+CLASSIFY_ENVS = ("halfcheetah", "ant") + ANT_VARIANTS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,7 +73,7 @@ class Budget:
 
     def planning_speed(self, env: str, seeds: int = 2) -> float:
         s = self.seed_steps_per_sec
-        speed = float(s.get(env, s["*"]) if isinstance(s, dict) else s)
+        speed = float(s.get(env, s.get(BASE_ENV.get(env), s["*"])) if isinstance(s, dict) else s)
         return speed * (self.one_seed_share if seeds == 1 else 1.0)
 
     def planning_speed_text(self) -> str:
@@ -133,7 +137,7 @@ BUDGETS = {
         # on an H100 (docs/results/h100-2026-12-24/utd1.0.json), 26 min for 10M, so each of its 2
         # seeds needs a session's device time of its own (seed 1: halfcheetah/diayn-utd1-seed1)
         cell_seeds=(("hopper/diayn,halfcheetah/proposal,halfcheetah/vic,halfcheetah/valor,"
-                     "halfcheetah/metra,halfcheetah/lsd,ant/metra,ant/lsd", 2),
+                     "halfcheetah/metra,halfcheetah/lsd,ant/metra,ant/lsd,ant_*/metra", 2),
                     ("halfcheetah/diayn-utd1", 1))),
     "cpu": Budget(
         "cpu", "demo",
