@@ -148,7 +148,10 @@ BUDGETS = {
          "env steps cut to 2-10 % of the paper's (100k locomotion, 200k InvertedPendulum / "
          "MountainCar), so claims of failure stay inconclusive",
          _RANDOM_ONLY, "replay 2e5 rows"),
-        seed_steps_per_sec=800.0, compile_seconds=60.0),  # 3 seeds: 885 (HalfCheetah), 1071 (maze) measured
+        seed_steps_per_sec=800.0, compile_seconds=60.0,  # 3 seeds: 885 (HalfCheetah), 1071 (maze) measured
+        # not the Ant variants: their question (why METRA's skills end their episodes) needs METRA
+        # past where it learns, and at 100k env steps its reward is still ~0 (cells/ant__metra)
+        cells=tuple(cid for cid, env, _, _ in MATRIX if env not in ANT_VARIANTS)),
     # The claims that fit a 2-core CPU at the paper's own totals (1M: InvertedPendulum, MountainCar,
     # the maze), and HalfCheetah DIAYN / proposal at the peer sizes for 2M of the paper's 10M (a
     # failure seen there is "holds at 2M of 10M", never "reproduced": claims.py).
