@@ -36,7 +36,7 @@ class BraxEnv(Env):
 
         self.name = name
         self.backend = backend
-        # Brax only terminates on 'unhealthy' states; keep its defaults (as gym-v1) but in a variant
+        # Brax only terminates on 'unhealthy' states; its defaults are gym-v1's, which a variant changes
         base, kwargs = BRAX_VARIANTS.get(name, (name, {}))
         self._env = brax_envs.get_environment(base, backend=backend, **kwargs)
         # brax's observation_size property runs an un-jitted reset (slow on CPU): use shapes
