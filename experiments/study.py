@@ -140,7 +140,8 @@ def print_plan(budget, args, rows, total):
     for r in rows:
         print(f"{r['cell']:32s} {r['env_steps']:>12,} {r['seeds']:>5d} {r['updates_per_env_step']:>6g} "
               f"{r['done_steps']:>12,} {r['est_minutes']:>9.1f}  {r['state']} ({r['speed_from']})")
-    print(f"total: about {total / 60:.0f} minutes (a cell's own speed where it has run, else "
+    print(f"total: about {total / 60:.0f} minutes (a cell's own speed where it has run, else a "
+          f"benchmark's of its settings where the budget names one, else "
           f"{budget.planning_speed_text()}, halved per doubling of updates per env "
           f"step past 0.25, {budget.compile_seconds:.0f} s compile per cell and {budget.report_seconds:.0f} s "
           f"of analysis per seed, 3x where it classifies)")

@@ -334,6 +334,15 @@ def test_a_budgets_planning_speed_can_differ_by_env(tmp_path):
     assert [est[c]["seeds"] for c in ("halfcheetah/vic", "halfcheetah/vic-seed2")] == [2, 1]
     assert est["halfcheetah/vic-seed2"]["est_minutes"] == pytest.approx(
         (1e7 / (0.5 * 40_000) + gpu.compile_seconds + 3 * gpu.report_seconds) / 60)
+    # the 8x-updates control is planned at its benchmark's speed (not the rule's 5k), an Ant
+    # variant at Ant's
+    est = {r["cell"]: r for r in matrix.plan(gpu, matrix.make_cells(
+        gpu, str(tmp_path / "gpu"), 3, "halfcheetah/diayn-utd1,ant_xy/metra"))[0]}
+    assert est["halfcheetah/diayn-utd1"]["speed_from"] == "benchmark"
+    assert est["halfcheetah/diayn-utd1"]["est_minutes"] == pytest.approx(
+        (1e7 / 6_500 + gpu.compile_seconds + 3 * gpu.report_seconds) / 60)
+    assert est["ant_xy/metra"]["est_minutes"] == pytest.approx(
+        (2e7 / 65_000 + gpu.compile_seconds + 2 * 3 * gpu.report_seconds) / 60)
 
 
 def test_every_budget_draws_a_legible_skills_figure():

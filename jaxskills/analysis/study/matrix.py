@@ -70,6 +70,10 @@ class Budget:
     # the share of `seed_steps_per_sec` that a cell of one seed makes: on a GPU the vmapped seeds
     # fill the card, so one seed alone runs well below the sum over several; on a CPU they share it
     one_seed_share: float = 1.0
+    # ((pattern, seed-steps/s), ...): a cell's speed measured outside the study (a benchmark of its
+    # settings), which plans it before it has run, in place of the per-env speed and the rule for
+    # more updates per env step
+    cell_speeds: tuple = ()
 
     def planning_speed(self, env: str, seeds: int = 2) -> float:
         s = self.seed_steps_per_sec
@@ -83,6 +87,12 @@ class Budget:
             return f"{s:,.0f} seed-steps/s{one}"
         envs = ", ".join(f"{e} {v:,.0f}" for e, v in s.items() if e != "*")
         return f"{envs} and elsewhere {s['*']:,.0f} seed-steps/s{one}"
+
+    def cell_speed(self, cell_id: str) -> float | None:
+        for pat, v in self.cell_speeds:
+            if cell_id in select(pat):
+                return float(v)
+        return None
 
     def seeds_for(self, cell_id: str, seeds: int) -> int:
         for pat, n in self.cell_seeds:
@@ -136,6 +146,7 @@ BUDGETS = {
         # the control at 1 update per env step: one HalfCheetah seed alone makes 6.5k env steps/s
         # on an H100 (docs/results/h100-2026-12-24/utd1.0.json), 26 min for 10M, so each of its 2
         # seeds needs a session's device time of its own (seed 1: halfcheetah/diayn-utd1-seed1)
+        cell_speeds=(("halfcheetah/diayn-utd1,halfcheetah/diayn-utd1-seed1", 6_500.0),),
         cell_seeds=(("hopper/diayn,halfcheetah/proposal,halfcheetah/vic,halfcheetah/valor,"
                      "halfcheetah/metra,halfcheetah/lsd,ant/metra,ant/lsd,ant_*/metra", 2),
                     ("halfcheetah/diayn-utd1", 1))),
@@ -329,7 +340,8 @@ def plan(budget, cell_cfgs, carried=None):
     for cell, cfg in cell_cfgs:
         state = carried.get(cell.id) or cell_state(cell)
         done = cfg.total_steps if cell.id in carried else (last_step(cell.run_dir) or 0)
-        base = speed.get(cell.id) or budget.planning_speed(cell.env, cfg.num_seeds) / max(1.0, cfg.utd / 0.125 / 2)
+        base = (speed.get(cell.id) or budget.cell_speed(cell.id)
+                or budget.planning_speed(cell.env, cfg.num_seeds) / max(1.0, cfg.utd / 0.125 / 2))
         left = max(0, cfg.total_steps - done)
         est = 0.0 if cell.skip_reason else (left * cfg.num_seeds / base + (budget.compile_seconds if left else 0))
         if state not in ("analysed", "skipped"):  # HalfCheetah's 3 seeds: 125-143 s on the CPU
@@ -337,7 +349,8 @@ def plan(budget, cell_cfgs, carried=None):
         total += est
         rows.append({"cell": cell.id, "env_steps": cfg.total_steps, "seeds": cfg.num_seeds,
                      "updates_per_env_step": cfg.utd, "done_steps": done, "est_minutes": est / 60,
-                     "speed_from": "measured" if cell.id in speed else "estimate", "state": state})
+                     "speed_from": "measured" if cell.id in speed else
+                     "benchmark" if budget.cell_speed(cell.id) else "estimate", "state": state})
     return rows, total
 
 
