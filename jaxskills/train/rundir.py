@@ -102,9 +102,13 @@ def commits(run_dir: str) -> list:
 COMMIT_ENV = "JAXSKILLS_COMMIT"
 
 
+def _given_commit() -> str:
+    return os.environ.get(COMMIT_ENV, "").strip()
+
+
 def code_commit(short: bool = False) -> str | None:
     """The git commit of the code running now (None: not a git checkout); $JAXSKILLS_COMMIT where set."""
-    given = os.environ.get(COMMIT_ENV, "").strip()
+    given = _given_commit()
     if given:
         return given[:7] if short else given
     return _git("rev-parse", *(["--short"] if short else []), "HEAD")
@@ -113,7 +117,7 @@ def code_commit(short: bool = False) -> str | None:
 def code_dirty() -> bool | None:
     """Whether tracked files differ from `code_commit()` (None: not a git checkout, or the commit
     given by $JAXSKILLS_COMMIT, which this copy's git cannot compare with)."""
-    if os.environ.get(COMMIT_ENV, "").strip():
+    if _given_commit():
         return None
     return None if code_commit() is None else bool(_git("status", "--porcelain", "--untracked-files=no"))
 

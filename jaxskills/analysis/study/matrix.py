@@ -340,7 +340,8 @@ def plan(budget, cell_cfgs, carried=None):
     for cell, cfg in cell_cfgs:
         state = carried.get(cell.id) or cell_state(cell)
         done = cfg.total_steps if cell.id in carried else (last_step(cell.run_dir) or 0)
-        base = (speed.get(cell.id) or budget.cell_speed(cell.id)
+        bench = budget.cell_speed(cell.id)
+        base = (speed.get(cell.id) or bench
                 or budget.planning_speed(cell.env, cfg.num_seeds) / max(1.0, cfg.utd / 0.125 / 2))
         left = max(0, cfg.total_steps - done)
         est = 0.0 if cell.skip_reason else (left * cfg.num_seeds / base + (budget.compile_seconds if left else 0))
@@ -350,7 +351,7 @@ def plan(budget, cell_cfgs, carried=None):
         rows.append({"cell": cell.id, "env_steps": cfg.total_steps, "seeds": cfg.num_seeds,
                      "updates_per_env_step": cfg.utd, "done_steps": done, "est_minutes": est / 60,
                      "speed_from": "measured" if cell.id in speed else
-                     "benchmark" if budget.cell_speed(cell.id) else "estimate", "state": state})
+                     "benchmark" if bench else "estimate", "state": state})
     return rows, total
 
 
